@@ -1,0 +1,15 @@
+#pragma once
+// Each sonospine command registers itself on the CLI app; main() calls these.
+// A command's callback returns its exit code through the shared int.
+#include <CLI/CLI.hpp>
+
+namespace sonospine::app {
+
+/// Exit codes: 0 success, 1 runtime failure (bad file, solver error), 2 bad usage or input format.
+struct CommandContext {
+  int exit_code = 0;
+};
+
+void addModelCommand(CLI::App& app, CommandContext& ctx);
+
+}  // namespace sonospine::app

@@ -1,0 +1,20 @@
+#include <exception>
+#include <iostream>
+
+#include "commands.hpp"
+
+int main(int argc, char** argv) {
+  CLI::App app{"sonospine: autonomous robotic ultrasound scanning for scoliosis assessment"};
+  app.require_subcommand(1);
+  sonospine::app::CommandContext ctx;
+  sonospine::app::addModelCommand(app, ctx);
+  try {
+    app.parse(argc, argv);
+  } catch (const CLI::ParseError& e) {
+    return app.exit(e) == 0 ? 0 : 2;
+  } catch (const std::exception& e) {
+    std::cerr << "error: " << e.what() << "\n";
+    return 1;
+  }
+  return ctx.exit_code;
+}

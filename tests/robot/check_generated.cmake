@@ -1,0 +1,11 @@
+execute_process(COMMAND ${PYTHON} ${SRC}/scripts/gen_xarm6_models.py ${SRC}/models/xarm6/params.json ${OUT}
+                RESULT_VARIABLE rc)
+if(NOT rc EQUAL 0)
+  message(FATAL_ERROR "generator failed")
+endif()
+foreach(f xarm6.urdf xarm6.xml)
+  execute_process(COMMAND ${CMAKE_COMMAND} -E compare_files ${OUT}/${f} ${SRC}/models/xarm6/${f} RESULT_VARIABLE diff)
+  if(NOT diff EQUAL 0)
+    message(FATAL_ERROR "models/xarm6/${f} is out of date: run scripts/gen_xarm6_models.py")
+  endif()
+endforeach()
