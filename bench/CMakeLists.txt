@@ -1,2 +1,2 @@
-add_executable(sonospine_bench_robot bench_robot_model.cpp)
-target_link_libraries(sonospine_bench_robot PRIVATE sonospine::robot benchmark::benchmark benchmark::benchmark_main sonospine_warnings)
+# One folder per stage; each defines its Google Benchmark programs.
+add_subdirectory(robot)

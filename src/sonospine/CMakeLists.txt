@@ -1,3 +1,10 @@
-# One library per pipeline stage; see each folder's README.md.
+# One library per pipeline stage (DESIGN.md section 1); see each folder's README.md.
 add_subdirectory(math)
 add_subdirectory(robot)
+add_subdirectory(io)
+add_subdirectory(control)
+add_subdirectory(lfd)
+add_subdirectory(sim)
+add_subdirectory(perception)
+add_subdirectory(imaging)
+add_subdirectory(scan)

@@ -1,0 +1,2 @@
+add_executable(sonospine_bench_robot bench_robot_model.cpp)
+target_link_libraries(sonospine_bench_robot PRIVATE sonospine::robot benchmark::benchmark benchmark::benchmark_main sonospine_warnings)

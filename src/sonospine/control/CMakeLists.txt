@@ -1,0 +1,1 @@
+# control stage: targets are added here.

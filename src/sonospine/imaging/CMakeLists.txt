@@ -1,0 +1,1 @@
+# imaging stage: targets are added here.

@@ -1,0 +1,1 @@
+# io stage: targets are added here.

@@ -1,0 +1,1 @@
+# lfd stage: targets are added here.
