@@ -1,0 +1,51 @@
+#include "sonospine/control/outer_loop.hpp"
+
+#include <algorithm>
+#include <cmath>
+
+#include "sonospine/math/so3.hpp"
+
+namespace sonospine::control {
+
+VirtualInput OuterLoop::compute(const OuterLoopInput& in) {
+  const auto& s = in.state;
+  const auto& t = in.terms;
+  const auto& r = in.ref;
+  const auto& g = in.gains;
+  VirtualInput v;
+
+  v.qdd = r.qdd - g.kd_posture.cwiseProduct(s.qd - r.qd) - g.kp_posture.cwiseProduct(s.q - r.q);
+
+  const Mat3& R = t.R_E;
+  const Vec3 ep = t.p_E - r.p;
+  const Vec3 ev = t.twist.head<3>() - r.pd;
+  v.pdd = r.pdd - R * (g.kd_position * (R.transpose() * ev)) - R * (g.kp_position * (R.transpose() * ep));
+
+  const Vec3 eR = math::rotationError(R, r.R);
+  const Vec3 ew = t.twist.tail<3>() - r.w;
+  v.wd = r.wd - R * (g.kd_orientation * (R.transpose() * ew)) - R * (g.kp_orientation * (R.transpose() * eR));
+
+  // PI force: f* = f_d - Kp (f - f_d) - Ki int(f - f_d), anti-windup by clamping.
+  const double ef = in.measured_force_N - r.force_N;
+  if (in.in_contact && g.ki_force > 0.0) {
+    force_integral_Ns_ += ef * in.dt_s;
+    const double lim = g.force_integral_limit_N / g.ki_force;
+    force_integral_Ns_ = std::clamp(force_integral_Ns_, -lim, lim);
+  }
+  const double vn = R.col(2).dot(t.twist.head<3>());  // speed into the body
+  v.force_N = r.force_N - g.kp_force * ef - g.ki_force * force_integral_Ns_ - g.kd_force_N_per_m_per_s * vn;
+
+  // Admittance (velocity mode): normal velocity from the force error.
+  const double efa = r.force_N - in.measured_force_N;
+  if (in.in_contact) {
+    admittance_integral_ += efa * in.dt_s;
+    const double lim = g.admittance_max_speed_m_per_s / std::max(g.admittance_i_m_per_s2_per_N, 1e-12);
+    admittance_integral_ = std::clamp(admittance_integral_, -lim, lim);
+  }
+  double vn_star = g.admittance_m_per_s_per_N * efa + g.admittance_i_m_per_s2_per_N * admittance_integral_;
+  vn_star = std::clamp(vn_star, -g.admittance_max_speed_m_per_s, g.admittance_max_speed_m_per_s);
+  v.normal_acc = g.admittance_velocity_gain * (vn_star - vn);
+  return v;
+}
+
+}  // namespace sonospine::control
