@@ -1,0 +1,127 @@
+#include "sonospine/lfd/gmr.hpp"
+
+#include <Eigen/Cholesky>
+#include <algorithm>
+#include <cmath>
+#include <string>
+
+namespace sonospine::lfd {
+
+namespace {
+constexpr double kLog2Pi = 1.8378770664093454835606594728112;
+
+Eigen::MatrixXd select(const Eigen::MatrixXd& A, const std::vector<int>& rows, const std::vector<int>& cols) {
+  Eigen::MatrixXd out(rows.size(), cols.size());
+  for (size_t i = 0; i < rows.size(); ++i)
+    for (size_t j = 0; j < cols.size(); ++j) out(i, j) = A(rows[i], cols[j]);
+  return out;
+}
+Eigen::VectorXd select(const Eigen::VectorXd& v, const std::vector<int>& idx) {
+  Eigen::VectorXd out(idx.size());
+  for (size_t i = 0; i < idx.size(); ++i) out[i] = v[idx[i]];
+  return out;
+}
+}  // namespace
+
+Eigen::MatrixXd GmrPrediction::covAt(int q) const {
+  const int O = outputs();
+  return Eigen::Map<const Eigen::MatrixXd>(Eigen::RowVectorXd(cov.row(q)).data(), O, O);
+}
+
+Gmr::Gmr(const Gmm& gmm, std::vector<int> input, std::vector<int> output) : in_(std::move(input)), out_(std::move(output)) {
+  const int D = gmm.dimension();
+  if (in_.empty() || out_.empty()) throw GmmError("GMR: needs at least one input and one output dimension");
+  std::vector<int> all = in_;
+  all.insert(all.end(), out_.begin(), out_.end());
+  for (int i : all)
+    if (i < 0 || i >= D) throw GmmError("GMR: dimension " + std::to_string(i) + " outside the model's 0.." + std::to_string(D - 1));
+  std::sort(all.begin(), all.end());
+  if (std::adjacent_find(all.begin(), all.end()) != all.end()) throw GmmError("GMR: a dimension is listed twice");
+
+  const int I = inputs(), O = outputs(), K = gmm.components();
+  cond_cov_flat_.resize(K, O * O);
+  for (int k = 0; k < K; ++k) {
+    const Eigen::MatrixXd& S = gmm.covariances()[k];
+    const Eigen::VectorXd mu = gmm.means().col(k);
+    Component c;
+    c.mu_in = select(mu, in_);
+    c.mu_out = select(mu, out_);
+    const Eigen::MatrixXd Sii = select(S, in_, in_);
+    const Eigen::MatrixXd Soi = select(S, out_, in_);
+    const Eigen::MatrixXd Soo = select(S, out_, out_);
+    const Eigen::LLT<Eigen::MatrixXd> llt(Sii);
+    if (llt.info() != Eigen::Success) throw GmmError("GMR: input covariance of component " + std::to_string(k) + " is not positive definite");
+    const Eigen::MatrixXd L = llt.matrixL();
+    c.L_in_inv = Eigen::MatrixXd::Identity(I, I);
+    llt.matrixL().solveInPlace(c.L_in_inv);
+    c.gain = llt.solve(Soi.transpose()).transpose();
+    c.cond_cov = Soo - c.gain * Soi.transpose();
+    c.cond_cov = 0.5 * (c.cond_cov + c.cond_cov.transpose()).eval();
+    c.log_weight = std::log(gmm.priors()[k]) - 0.5 * I * kLog2Pi - L.diagonal().array().log().sum();
+    cond_cov_flat_.row(k) = Eigen::Map<const Eigen::RowVectorXd>(c.cond_cov.data(), O * O);
+    comps_.push_back(std::move(c));
+  }
+}
+
+GmrPrediction Gmr::predict(const Eigen::MatrixXd& X) const {
+  const int I = inputs(), O = outputs(), K = static_cast<int>(comps_.size());
+  if (X.cols() != I)
+    throw GmmError("GMR: queries have " + std::to_string(X.cols()) + " columns, expected " + std::to_string(I));
+  const Eigen::Index Q = X.rows();
+  GmrPrediction p;
+
+  // Responsibilities, by log-sum-exp over the components.
+  Eigen::MatrixXd logw(Q, K);
+  for (int k = 0; k < K; ++k) {
+    const Component& c = comps_[k];
+    const Eigen::MatrixXd Z = c.L_in_inv * (X.rowwise() - c.mu_in.transpose()).transpose();  // I x Q
+    logw.col(k) = (c.log_weight - 0.5 * Z.colwise().squaredNorm().array()).matrix().transpose();
+  }
+  const Eigen::VectorXd m = logw.rowwise().maxCoeff();
+  Eigen::MatrixXd eta = (logw.colwise() - m).array().exp().matrix();
+  eta.array().colwise() /= eta.rowwise().sum().array();
+  p.responsibility = eta;
+
+  // Conditional means of each component and their mixture.
+  std::vector<Eigen::MatrixXd> mk(K);  // Q x O each
+  p.mean = Eigen::MatrixXd::Zero(Q, O);
+  for (int k = 0; k < K; ++k) {
+    const Component& c = comps_[k];
+    mk[k] = ((X.rowwise() - c.mu_in.transpose()) * c.gain.transpose()).rowwise() + c.mu_out.transpose();
+    p.mean.array() += mk[k].array().colwise() * eta.col(k).array();
+  }
+
+  // Covariance: the weighted conditional covariances plus the spread of the means.
+  p.cov = eta * cond_cov_flat_;  // Q x (O*O)
+  for (int k = 0; k < K; ++k) {
+    const Eigen::ArrayXXd dm = (mk[k] - p.mean).array().colwise() * eta.col(k).array().sqrt();
+    for (int b = 0; b < O; ++b)
+      for (int a = 0; a < O; ++a) p.cov.col(a + O * b).array() += dm.col(a) * dm.col(b);
+  }
+  return p;
+}
+
+void Gmr::predict(const Eigen::VectorXd& x, Eigen::VectorXd& mean, Eigen::MatrixXd& cov) const {
+  // Per-query form of eq. (15-17), written out directly (the batched predict()
+  // is checked against it).
+  const int I = inputs(), O = outputs(), K = static_cast<int>(comps_.size());
+  if (x.size() != I) throw GmmError("GMR: query has " + std::to_string(x.size()) + " values, expected " + std::to_string(I));
+  Eigen::VectorXd logw(K);
+  for (int k = 0; k < K; ++k) {
+    const Component& c = comps_[k];
+    logw[k] = c.log_weight - 0.5 * (c.L_in_inv * (x - c.mu_in)).squaredNorm();
+  }
+  Eigen::VectorXd eta = (logw.array() - logw.maxCoeff()).exp().matrix();
+  eta /= eta.sum();
+  mean = Eigen::VectorXd::Zero(O);
+  Eigen::MatrixXd second = Eigen::MatrixXd::Zero(O, O);
+  for (int k = 0; k < K; ++k) {
+    const Component& c = comps_[k];
+    const Eigen::VectorXd mk = c.mu_out + c.gain * (x - c.mu_in);
+    mean += eta[k] * mk;
+    second += eta[k] * (c.cond_cov + mk * mk.transpose());
+  }
+  cov = second - mean * mean.transpose();
+}
+
+}  // namespace sonospine::lfd
