@@ -1,0 +1,100 @@
+#pragma once
+// MetaIO (MetaImage) header parsing and the pieces shared by the sequence
+// metafile and volume readers/writers: number formatting that round-trips,
+// zlib (de)compression, streamed pixel payloads, atomic file replacement.
+#include <cstdint>
+#include <filesystem>
+#include <fstream>
+#include <map>
+#include <memory>
+#include <string>
+#include <string_view>
+#include <utility>
+#include <vector>
+
+#include "sonospine/io/file_error.hpp"
+
+namespace sonospine::io {
+
+/// "Key = Value" lines up to and including `ElementDataFile`.
+struct MetaHeader {
+  std::vector<std::pair<std::string, std::string>> fields;  ///< in file order
+  std::map<std::string, std::string> values;                ///< last occurrence wins (as PLUS and ITK)
+  std::uint64_t data_offset = 0;  ///< first byte after the ElementDataFile line
+  bool complete = false;          ///< ElementDataFile was found
+
+  const std::string* find(const std::string& key) const {
+    auto it = values.find(key);
+    return it == values.end() ? nullptr : &it->second;
+  }
+};
+
+/// Reads the header from the start of `in`. Throws FileError on a line that is
+/// not "Key = Value"; a header without ElementDataFile (truncated file) comes
+/// back with complete == false.
+MetaHeader readMetaHeader(const std::filesystem::path& file, std::istream& in);
+
+/// Trims spaces, tabs and CR/LF at both ends.
+std::string_view trim(std::string_view s);
+
+/// Parses whitespace-separated numbers; throws FileError naming `field` when a
+/// token is not a number or the count differs from `expected` (if >= 0).
+std::vector<double> parseNumbers(const std::filesystem::path& file, const std::string& field, std::string_view value,
+                                 int expected = -1);
+/// Same for non-negative integers.
+std::vector<std::uint64_t> parseCounts(const std::filesystem::path& file, const std::string& field,
+                                       std::string_view value, int expected = -1);
+/// "True"/"False" (case-insensitive, also 1/0); throws otherwise.
+bool parseBool(const std::filesystem::path& file, const std::string& field, std::string_view value);
+
+/// Shortest decimal text that reads back to the same double ("0.125", "1e-300").
+std::string formatNumber(double v);
+/// Numbers joined by single spaces.
+std::string formatNumbers(const double* v, int n);
+
+/// zlib deflate of a buffer; gzip framing when `gzip` (NRRD) or zlib (MetaIO).
+std::vector<std::uint8_t> compressBytes(const std::uint8_t* data, std::size_t n, bool gzip, int level = 6);
+
+/// Streams the pixel payload of an image file, raw or zlib/gzip-compressed
+/// (detected from the stream), from a byte offset. read() returns fewer bytes
+/// than asked only at the end of the data (a truncated or corrupt file);
+/// problem() then says why.
+class PayloadReader {
+ public:
+  PayloadReader(const std::filesystem::path& file, std::uint64_t offset, bool compressed,
+                std::uint64_t compressed_size = 0);
+  ~PayloadReader();
+  PayloadReader(const PayloadReader&) = delete;
+  PayloadReader& operator=(const PayloadReader&) = delete;
+
+  std::size_t read(std::uint8_t* dst, std::size_t n);
+  /// Skips n bytes; returns the number skipped.
+  std::size_t skip(std::size_t n);
+  const std::string& problem() const { return problem_; }
+  /// Bytes of the file from the payload offset to its end (raw payloads).
+  std::uint64_t availableRaw() const { return available_; }
+
+ private:
+  struct Z;
+  std::filesystem::path file_;
+  std::ifstream in_;
+  bool compressed_ = false;
+  std::uint64_t compressed_left_ = 0;  // 0 = until end of file
+  std::uint64_t available_ = 0;
+  std::unique_ptr<Z> z_;
+  std::vector<std::uint8_t> inbuf_;
+  std::string problem_;
+  bool ended_ = false;
+};
+
+/// Writes `path` through `path.tmp` + rename, so a reader never sees half a file.
+/// `write` gets the open stream; a FileError or stream failure leaves `path` untouched.
+template <typename Fn>
+void writeFileAtomically(const std::filesystem::path& path, Fn&& write);
+
+/// Case-insensitive ASCII comparison.
+bool iequals(std::string_view a, std::string_view b);
+
+}  // namespace sonospine::io
+
+#include "sonospine/io/metaio_impl.hpp"

@@ -1,0 +1,476 @@
+#include "sonospine/io/sequence_file.hpp"
+
+#include <fcntl.h>
+#include <unistd.h>
+
+#include <algorithm>
+#include <cerrno>
+#include <cmath>
+#include <cstdio>
+#include <cstring>
+#include <fstream>
+
+#include "sonospine/io/metaio.hpp"
+
+namespace sonospine::io {
+
+namespace {
+
+constexpr std::size_t kCountWidth = 10;  // digits reserved for the frame count in DimSize
+constexpr std::string_view kPadKey = "SonospinePadding =";
+constexpr std::string_view kDataLine = "ElementDataFile = LOCAL\n";
+constexpr std::size_t kPage = 4096;
+
+std::string frameLabel(std::size_t index) {
+  char buf[32];
+  std::snprintf(buf, sizeof buf, "Seq_Frame%04zu", index);
+  return buf;
+}
+
+std::string paddingLine(std::size_t bytes) {
+  // bytes >= kPadKey.size() + 1
+  std::string s(kPadKey);
+  s.append(bytes - kPadKey.size() - 1, ' ');
+  s += '\n';
+  return s;
+}
+
+std::string errnoText() { return std::strerror(errno); }
+
+void pwriteAll(const std::filesystem::path& file, int fd, const void* data, std::size_t n, std::uint64_t off) {
+  const auto* p = static_cast<const char*>(data);
+  while (n > 0) {
+    const ssize_t k = ::pwrite(fd, p, n, static_cast<off_t>(off));
+    if (k < 0) {
+      if (errno == EINTR) continue;
+      throw FileError(file, "", "write failed: " + errnoText());
+    }
+    p += k;
+    n -= static_cast<std::size_t>(k);
+    off += static_cast<std::uint64_t>(k);
+  }
+}
+
+void preadAll(const std::filesystem::path& file, int fd, void* data, std::size_t n, std::uint64_t off) {
+  auto* p = static_cast<char*>(data);
+  while (n > 0) {
+    const ssize_t k = ::pread(fd, p, n, static_cast<off_t>(off));
+    if (k < 0) {
+      if (errno == EINTR) continue;
+      throw FileError(file, "", "read failed: " + errnoText());
+    }
+    if (k == 0) throw FileError(file, "", "unexpected end of file while regrowing the header");
+    p += k;
+    n -= static_cast<std::size_t>(k);
+    off += static_cast<std::uint64_t>(k);
+  }
+}
+
+void syncFd(const std::filesystem::path& file, int fd) {
+  if (::fdatasync(fd) != 0) throw FileError(file, "", "fdatasync failed: " + errnoText());
+}
+
+void syncDirOf(const std::filesystem::path& file) {
+  const std::filesystem::path dir = file.has_parent_path() ? file.parent_path() : std::filesystem::path(".");
+  const int d = ::open(dir.c_str(), O_RDONLY | O_DIRECTORY | O_CLOEXEC);
+  if (d >= 0) {
+    ::fsync(d);
+    ::close(d);
+  }
+}
+
+bool validFieldName(std::string_view k) {
+  if (k.empty()) return false;
+  return std::all_of(k.begin(), k.end(), [](char c) {
+    return (c >= 'A' && c <= 'Z') || (c >= 'a' && c <= 'z') || (c >= '0' && c <= '9') || c == '_' || c == '-' ||
+           c == '.';
+  });
+}
+
+bool validFieldValue(std::string_view v) {
+  return v.find_first_of("\r\n") == std::string_view::npos && trim(v).size() == v.size();
+}
+
+std::filesystem::path tmpPath(const std::filesystem::path& p) {
+  std::filesystem::path t = p;
+  t += ".tmp";
+  return t;
+}
+
+}  // namespace
+
+SequenceFileWriter::SequenceFileWriter(const std::filesystem::path& path, SequenceWriterOptions options)
+    : path_(path), opt_(std::move(options)) {
+  const std::size_t s = opt_.slot_bytes;
+  if (s < 256 || s > kPage || (s & (s - 1)) != 0)
+    throw FileError(path_, "slot_bytes", "expected a power of two from 256 to 4096, got " + std::to_string(s));
+  if (opt_.width <= 0 || opt_.height <= 0)
+    throw FileError(path_, "DimSize", "frame size must be positive, got " + std::to_string(opt_.width) + " x " +
+                                          std::to_string(opt_.height));
+  if (!validFieldName(opt_.transform_name)) throw FileError(path_, "transform_name", "invalid name '" + opt_.transform_name + "'");
+  for (const auto& [k, v] : opt_.global_fields)
+    if (!validFieldName(k) || !validFieldValue(v) || k.rfind("Seq_Frame", 0) == 0 || k == "ElementDataFile")
+      throw FileError(path_, k, "invalid global field (name [A-Za-z0-9_.-], value on one line)");
+  if (opt_.image_to_probe && !opt_.image_to_probe->allFinite())
+    throw FileError(path_, "ImageToProbeTransform", "calibration has non-finite entries");
+  frame_bytes_ = static_cast<std::uint64_t>(opt_.width) * static_cast<std::uint64_t>(opt_.height);
+  capacity_ = std::max<std::size_t>(1, opt_.initial_capacity);
+  const std::string g = globalHeader(0);
+  global_bytes_ = g.size();
+  count_offset_ = g.find("DimSize = ") + std::string("DimSize = ").size() + std::to_string(opt_.width).size() + 1 +
+                  std::to_string(opt_.height).size() + 1;
+  if (count_offset_ / kPage != (count_offset_ + kCountWidth - 1) / kPage)
+    throw FileError(path_, "DimSize", "internal: frame count field straddles a page");
+  std::error_code ec;
+  std::filesystem::remove(tmpPath(path_), ec);  // left over from a crash while regrowing
+  createFile(path_, capacity_, fd_);
+}
+
+SequenceFileWriter::~SequenceFileWriter() {
+  try {
+    close();
+  } catch (...) {
+  }
+}
+
+std::string SequenceFileWriter::globalHeader(std::size_t count) const {
+  std::string h;
+  h += "ObjectType = Image\n";
+  h += "NDims = 3\n";
+  h += "BinaryData = True\n";
+  h += "BinaryDataByteOrderMSB = False\n";
+  h += "CompressedData = False\n";
+  std::string n = std::to_string(count);
+  n.resize(kCountWidth, ' ');
+  h += "DimSize = " + std::to_string(opt_.width) + " " + std::to_string(opt_.height) + " " + n + "\n";
+  h += "ElementSpacing = 1 1 1\n";
+  h += "Kinds = domain domain list\n";
+  h += "ElementType = MET_UCHAR\n";
+  h += "UltrasoundImageOrientation = MF\n";
+  h += "UltrasoundImageType = BRIGHTNESS\n";
+  if (opt_.image_to_probe) {
+    double v[16];
+    for (int r = 0; r < 4; ++r)
+      for (int c = 0; c < 4; ++c) v[4 * r + c] = (*opt_.image_to_probe)(r, c);
+    h += "ImageToProbeTransform = " + formatNumbers(v, 16) + "\n";
+  }
+  for (const auto& [k, v] : opt_.global_fields) h += k + " = " + v + "\n";
+  const std::size_t s = opt_.slot_bytes;
+  const std::size_t padded = (h.size() + kPadKey.size() + 1 + s - 1) / s * s;
+  h += paddingLine(padded - h.size());
+  return h;
+}
+
+std::string SequenceFileWriter::emptySlot() const { return paddingLine(opt_.slot_bytes); }
+
+std::string SequenceFileWriter::frameSlot(std::size_t index, const imaging::TrackedFrame& f) const {
+  const std::string label = frameLabel(index);
+  const std::string& t = opt_.transform_name;
+  const bool finite = f.probe_to_tracker.allFinite();
+  double v[16];
+  for (int r = 0; r < 4; ++r)
+    for (int c = 0; c < 4; ++c) v[4 * r + c] = finite ? f.probe_to_tracker(r, c) : (r == c ? 1.0 : 0.0);
+  std::string s;
+  s += label + "_" + t + "Transform = " + formatNumbers(v, 16) + "\n";
+  s += label + "_" + t + "TransformStatus = " + ((f.transform_ok && finite) ? "OK" : "INVALID") + "\n";
+  s += label + "_Timestamp = " + formatNumber(std::isfinite(f.timestamp_s) ? f.timestamp_s : 0.0) + "\n";
+  s += label + "_ImageStatus = " + (f.image_ok ? "OK" : "INVALID") + "\n";
+  for (const auto& [k, val] : f.fields) {
+    if (!validFieldName(k) || !validFieldValue(val))
+      throw FileError(path_, label + "_" + k, "invalid frame field (name [A-Za-z0-9_.-], value on one line)");
+    if (k == "Timestamp" || k == "ImageStatus" || k == t + "Transform" || k == t + "TransformStatus")
+      throw FileError(path_, label + "_" + k, "reserved field name; set it through the TrackedFrame members");
+    s += label + "_" + k + " = " + val + "\n";
+  }
+  const std::size_t room = opt_.slot_bytes - kPadKey.size() - 1;
+  if (s.size() > room)
+    throw FileError(path_, label, "frame fields take " + std::to_string(s.size()) + " bytes, more than the " +
+                                      std::to_string(room) + " a slot of " + std::to_string(opt_.slot_bytes) +
+                                      " bytes holds (raise slot_bytes)");
+  s += paddingLine(opt_.slot_bytes - s.size());
+  return s;
+}
+
+void SequenceFileWriter::createFile(const std::filesystem::path& file, std::size_t capacity, int& fd) const {
+  const std::filesystem::path tmp = tmpPath(file);
+  const int f = ::open(tmp.c_str(), O_RDWR | O_CREAT | O_TRUNC | O_CLOEXEC, 0644);
+  if (f < 0) throw FileError(file, "", "cannot create " + tmp.string() + ": " + errnoText());
+  try {
+    std::string h = globalHeader(0);
+    const std::string slot = emptySlot();
+    h.reserve(h.size() + capacity * slot.size() + kDataLine.size());
+    for (std::size_t i = 0; i < capacity; ++i) h += slot;
+    h += kDataLine;
+    pwriteAll(file, f, h.data(), h.size(), 0);
+    if (opt_.sync_each_frame) syncFd(file, f);
+    if (::rename(tmp.c_str(), file.c_str()) != 0) throw FileError(file, "", "cannot create the file: " + errnoText());
+    if (opt_.sync_each_frame) syncDirOf(file);
+  } catch (...) {
+    ::close(f);
+    ::unlink(tmp.c_str());
+    throw;
+  }
+  fd = f;
+}
+
+void SequenceFileWriter::grow() {
+  const std::size_t new_cap = capacity_ * 2;
+  const std::filesystem::path tmp = tmpPath(path_);
+  const int f = ::open(tmp.c_str(), O_RDWR | O_CREAT | O_TRUNC | O_CLOEXEC, 0644);
+  if (f < 0) throw FileError(path_, "", "cannot create " + tmp.string() + ": " + errnoText());
+  try {
+    const std::size_t s = opt_.slot_bytes;
+    std::string h = globalHeader(count_);
+    std::string slots(count_ * s, '\0');
+    preadAll(path_, fd_, slots.data(), slots.size(), global_bytes_);
+    h += slots;
+    const std::string empty = emptySlot();
+    for (std::size_t i = count_; i < new_cap; ++i) h += empty;
+    h += kDataLine;
+    pwriteAll(path_, f, h.data(), h.size(), 0);
+    const std::uint64_t old_data = global_bytes_ + capacity_ * s + kDataLine.size();
+    const std::uint64_t new_data = h.size();
+    std::vector<char> buf(std::size_t{4} << 20);
+    const std::uint64_t total = count_ * frame_bytes_;
+    for (std::uint64_t done = 0; done < total;) {
+      const std::size_t k = static_cast<std::size_t>(std::min<std::uint64_t>(buf.size(), total - done));
+      preadAll(path_, fd_, buf.data(), k, old_data + done);
+      pwriteAll(path_, f, buf.data(), k, new_data + done);
+      done += k;
+    }
+    if (opt_.sync_each_frame) syncFd(path_, f);
+    if (::rename(tmp.c_str(), path_.c_str()) != 0) throw FileError(path_, "", "cannot replace the file: " + errnoText());
+    if (opt_.sync_each_frame) syncDirOf(path_);
+  } catch (...) {
+    ::close(f);
+    ::unlink(tmp.c_str());
+    throw;
+  }
+  ::close(fd_);
+  fd_ = f;
+  capacity_ = new_cap;
+}
+
+void SequenceFileWriter::patchCount() {
+  std::string n = std::to_string(count_);
+  n.resize(kCountWidth, ' ');
+  pwriteAll(path_, fd_, n.data(), n.size(), count_offset_);
+}
+
+void SequenceFileWriter::append(const imaging::TrackedFrame& frame) {
+  if (fd_ < 0) throw FileError(path_, "", "append after close");
+  if (frame.image.width != opt_.width || frame.image.height != opt_.height ||
+      frame.image.pixels.size() != frame_bytes_)
+    throw FileError(path_, frameLabel(count_),
+                    "frame is " + std::to_string(frame.image.width) + " x " + std::to_string(frame.image.height) +
+                        ", the sequence is " + std::to_string(opt_.width) + " x " + std::to_string(opt_.height));
+  const std::string slot = frameSlot(count_, frame);  // validates before touching the file
+  if (count_ == capacity_) grow();
+  const std::uint64_t data = global_bytes_ + capacity_ * opt_.slot_bytes + kDataLine.size();
+  // 1. pixels beyond the counted frames, 2. the slot (one single-page write),
+  // 3. the count. A kill between any two steps leaves a valid file with count_ frames.
+  pwriteAll(path_, fd_, frame.image.pixels.data(), frame_bytes_, data + count_ * frame_bytes_);
+  pwriteAll(path_, fd_, slot.data(), slot.size(), global_bytes_ + count_ * opt_.slot_bytes);
+  if (opt_.sync_each_frame) syncFd(path_, fd_);
+  ++count_;
+  patchCount();
+  if (opt_.sync_each_frame) syncFd(path_, fd_);
+}
+
+void SequenceFileWriter::close() {
+  if (fd_ < 0) return;
+  const int f = fd_;
+  fd_ = -1;
+  const bool sync_failed = opt_.sync_each_frame && ::fsync(f) != 0;
+  if (::close(f) != 0 || sync_failed) throw FileError(path_, "", "closing failed: " + errnoText());
+}
+
+// ---------------------------------------------------------------------------
+
+namespace {
+
+struct FrameFields {
+  std::map<std::string, std::string> values;
+};
+
+}  // namespace
+
+SequenceReadResult readSequenceFile(const std::filesystem::path& path, const SequenceReadOptions& options) {
+  std::ifstream in(path, std::ios::binary);
+  if (!in) throw FileError(path, "", "cannot open for reading");
+  const MetaHeader h = readMetaHeader(path, in);
+  in.close();
+  std::error_code ec;
+  const std::uint64_t file_size = std::filesystem::file_size(path, ec);
+  if (!h.complete)
+    throw FileError(path, "ElementDataFile",
+                    "the header ends at byte " + std::to_string(file_size) +
+                        " without 'ElementDataFile' (file truncated, or not a MetaImage file)");
+  const auto require = [&](const std::string& key) -> const std::string& {
+    const std::string* v = h.find(key);
+    if (!v) throw FileError(path, key, "missing");
+    return *v;
+  };
+  SequenceReadResult res;
+  if (!iequals(require("ObjectType"), "Image"))
+    throw FileError(path, "ObjectType", "expected Image, got '" + require("ObjectType") + "'");
+  const std::uint64_t ndims = parseCounts(path, "NDims", require("NDims"), 1)[0];
+  if (ndims != 3 && ndims != 4)
+    throw FileError(path, "NDims", "expected 3 (2D frames + time) or 4, got " + std::to_string(ndims));
+  const std::vector<std::uint64_t> dims = parseCounts(path, "DimSize", require("DimSize"), static_cast<int>(ndims));
+  if (ndims == 4 && dims[2] != 1)
+    throw FileError(path, "DimSize", "expected 2D frames (third size 1 with NDims = 4), got " + require("DimSize"));
+  if (dims[0] == 0 || dims[1] == 0 || dims[0] > 65536 || dims[1] > 65536)
+    throw FileError(path, "DimSize", "expected a frame size from 1 x 1 to 65536 x 65536, got " + require("DimSize"));
+  res.width = static_cast<int>(dims[0]);
+  res.height = static_cast<int>(dims[1]);
+  res.frames_declared = static_cast<std::size_t>(dims.back());
+  if (const std::string* et = h.find("ElementType"); !et || *et != "MET_UCHAR")
+    throw FileError(path, "ElementType", "expected MET_UCHAR (8-bit B-mode frames), got '" + (et ? *et : "") + "'");
+  if (const std::string* ch = h.find("ElementNumberOfChannels"); ch && parseCounts(path, "ElementNumberOfChannels", *ch, 1)[0] != 1)
+    throw FileError(path, "ElementNumberOfChannels", "expected 1, got " + *ch);
+  if (const std::string* b = h.find("BinaryData"); b && !parseBool(path, "BinaryData", *b))
+    throw FileError(path, "BinaryData", "ASCII pixel data is not supported (expected True)");
+  bool compressed = false;
+  std::uint64_t compressed_size = 0;
+  if (const std::string* c = h.find("CompressedData")) compressed = parseBool(path, "CompressedData", *c);
+  if (const std::string* c = h.find("CompressedDataSize"); c && compressed)
+    compressed_size = parseCounts(path, "CompressedDataSize", *c, 1)[0];
+  std::string orientation = "MF";
+  if (const std::string* o = h.find("UltrasoundImageOrientation")) orientation = *o;
+  if (orientation.size() != 2 || (orientation[0] != 'M' && orientation[0] != 'U') ||
+      (orientation[1] != 'F' && orientation[1] != 'N'))
+    throw FileError(path, "UltrasoundImageOrientation", "expected MF, MN, UF or UN, got '" + orientation + "'");
+  if (const std::string* t = h.find("UltrasoundImageType"); t && *t != "BRIGHTNESS")
+    throw FileError(path, "UltrasoundImageType", "expected BRIGHTNESS (B-mode), got '" + *t + "'");
+
+  std::filesystem::path data_file = path;
+  std::uint64_t data_offset = h.data_offset;
+  const std::string& edf = require("ElementDataFile");
+  if (edf != "LOCAL") {
+    if (edf.rfind("LIST", 0) == 0 || edf.find('%') != std::string::npos)
+      throw FileError(path, "ElementDataFile", "expected LOCAL or one data file name, got '" + edf + "'");
+    data_file = path.parent_path() / edf;
+    data_offset = 0;
+    if (!std::filesystem::exists(data_file))
+      throw FileError(path, "ElementDataFile", "data file '" + data_file.string() + "' does not exist");
+  }
+
+  // Split fields into global and per-frame ones.
+  std::map<std::size_t, FrameFields> frames;
+  std::size_t beyond = 0;
+  for (const auto& [key, value] : h.fields) {
+    if (key.rfind("Seq_Frame", 0) == 0) {
+      std::size_t i = 9, idx = 0;
+      while (i < key.size() && key[i] >= '0' && key[i] <= '9' && i < 19) idx = idx * 10 + static_cast<std::size_t>(key[i++] - '0');
+      if (i > 9 && i < key.size() && key[i] == '_' && i + 1 < key.size()) {
+        if (idx < res.frames_declared)
+          frames[idx].values[key.substr(i + 1)] = value;
+        else
+          ++beyond;
+        continue;
+      }
+    }
+    if (key == "SonospinePadding" || key == "ElementDataFile") continue;
+    res.global_fields[key] = value;
+  }
+  if (beyond > 0)
+    res.warnings.push_back(std::to_string(beyond) + " frame fields belong to frames past DimSize (" +
+                           std::to_string(res.frames_declared) + " frames) and were ignored");
+  if (const std::string* c = h.find("ImageToProbeTransform")) {
+    const std::vector<double> v = parseNumbers(path, "ImageToProbeTransform", *c, 16);
+    Eigen::Matrix4d m;
+    for (int r = 0; r < 4; ++r)
+      for (int k = 0; k < 4; ++k) m(r, k) = v[static_cast<std::size_t>(4 * r + k)];
+    res.image_to_probe = m;
+  }
+
+  // Parse every declared frame's fields before reading pixels.
+  const std::string tname = options.transform_name + "Transform";
+  std::vector<imaging::TrackedFrame> parsed(res.frames_declared);
+  bool missing_timestamp = false;
+  for (std::size_t k = 0; k < res.frames_declared; ++k) {
+    imaging::TrackedFrame& f = parsed[k];
+    const std::string label = frameLabel(k);
+    auto it = frames.find(k);
+    static const std::map<std::string, std::string> kNone;
+    const std::map<std::string, std::string>& fv = it == frames.end() ? kNone : it->second.values;
+    const auto get = [&](const std::string& name) -> const std::string* {
+      auto j = fv.find(name);
+      return j == fv.end() ? nullptr : &j->second;
+    };
+    if (const std::string* st = get(tname + "Status")) f.transform_ok = *st == "OK";
+    if (const std::string* tv = get(tname)) {
+      const std::vector<double> v = parseNumbers(path, label + "_" + tname, *tv, 16);
+      for (int r = 0; r < 4; ++r)
+        for (int c = 0; c < 4; ++c) f.probe_to_tracker(r, c) = v[static_cast<std::size_t>(4 * r + c)];
+    } else if (f.transform_ok) {
+      throw FileError(path, label + "_" + tname,
+                      "missing (expected 16 numbers, row-major, mm; is the transform named differently?)");
+    }
+    if (const std::string* ts = get("Timestamp"))
+      f.timestamp_s = parseNumbers(path, label + "_Timestamp", *ts, 1)[0];
+    else
+      missing_timestamp = true;
+    if (const std::string* is = get("ImageStatus")) f.image_ok = *is == "OK";
+    for (const auto& [name, value] : fv)
+      if (name != tname && name != tname + "Status" && name != "Timestamp" && name != "ImageStatus")
+        f.fields[name] = value;
+  }
+  if (missing_timestamp) res.warnings.push_back("some frames have no Timestamp field; their timestamp is 0");
+
+  // Pixels, frame by frame; a short read ends the valid prefix.
+  const std::size_t frame_bytes = static_cast<std::size_t>(res.width) * static_cast<std::size_t>(res.height);
+  PayloadReader payload(data_file, data_offset, compressed, compressed_size);
+  const bool flip_x = orientation[0] == 'U', flip_y = orientation[1] == 'N';
+  for (std::size_t k = 0; k < res.frames_declared; ++k) {
+    imaging::TrackedFrame& f = parsed[k];
+    const bool keep = options.keep_unusable_frames || f.usable();
+    if (!keep) {
+      if (payload.skip(frame_bytes) < frame_bytes) {
+        res.truncated = true;
+        break;
+      }
+      ++res.frames_complete;
+      if (!f.transform_ok)
+        ++res.skipped_transform;
+      else
+        ++res.skipped_image;
+      continue;
+    }
+    f.image = imaging::Image8(res.width, res.height);
+    if (payload.read(f.image.pixels.data(), frame_bytes) < frame_bytes) {
+      res.truncated = true;
+      break;
+    }
+    ++res.frames_complete;
+    if (flip_x)
+      for (int r = 0; r < res.height; ++r) {
+        auto row = f.image.pixels.begin() + static_cast<std::ptrdiff_t>(r) * res.width;
+        std::reverse(row, row + res.width);
+      }
+    if (flip_y)
+      for (int r = 0; r < res.height / 2; ++r)
+        std::swap_ranges(f.image.pixels.begin() + static_cast<std::ptrdiff_t>(r) * res.width,
+                         f.image.pixels.begin() + static_cast<std::ptrdiff_t>(r + 1) * res.width,
+                         f.image.pixels.begin() + static_cast<std::ptrdiff_t>(res.height - 1 - r) * res.width);
+    if (!f.usable()) {
+      if (!f.transform_ok)
+        ++res.skipped_transform;
+      else
+        ++res.skipped_image;
+    }
+    res.frames.push_back(std::move(f));
+  }
+  if (res.truncated) {
+    const std::string msg = "pixel data truncated: DimSize declares " + std::to_string(res.frames_declared) +
+                            " frames of " + std::to_string(res.width) + " x " + std::to_string(res.height) +
+                            " bytes, only " + std::to_string(res.frames_complete) + " are complete (" +
+                            payload.problem() + ")";
+    if (!options.allow_truncated) throw FileError(path, "ElementDataFile", msg);
+    res.warnings.push_back(msg);
+  }
+  return res;
+}
+
+}  // namespace sonospine::io
