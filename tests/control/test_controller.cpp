@@ -232,3 +232,77 @@ TEST(Controller, ForceOnStiffPatchSettlesAtTenNewtons) {
   EXPECT_NEAR(settled.back(), 10.0, 0.05);
   EXPECT_LT(f_max, 12.0);  // no more than 2 N overshoot
 }
+
+TEST(Controller, VelocityModeAdmittanceHoldsTenNewtons) {
+  // The xArm's joint-velocity mode: commands at 250 Hz, applied 4 ms later by
+  // a stiff joint-velocity servo with gravity compensation (the controller's
+  // own servo on the real arm, modelled as PD around the integral of the
+  // command). The normal direction is an admittance.
+  Sim sim;
+  sim.reset(kStart);
+  const robot::RobotTerms t0 = termsAt(sim.state());
+  FlatPatch patch;
+  patch.z_top = t0.p_E.z();
+  sim.setPatch(patch);
+  ControllerConfig cfg;
+  cfg.qp.contact = ContactType::NormalPoint;
+  cfg.qp.mode = ActuationMode::Velocity;
+  cfg.qp.weights = {0.1, 1.0, 1.5, 2.0};
+  Controller ctl(model(), cfg);
+  ctl.reset(sim.state());
+  TaskReferences ref;
+  ref.q = kStart;
+  ref.p = t0.p_E;
+  ref.R = t0.R_E;
+  ImpedanceGains g;
+  g.kp_posture.setZero();
+  g.kd_posture.setConstant(5.0);
+  // The defaults suit tissue of about 1 N/mm; this patch is 5 N/mm stiffer, so
+  // the admittance (force error -> velocity) is scaled down by 5.
+  g.admittance_m_per_s_per_N /= 5.0;
+  g.admittance_i_m_per_s2_per_N /= 5.0;
+  VecN qd_cmd = VecN::Zero(), qd_pending = VecN::Zero(), q_servo = kStart;
+  int pending_at = -1;
+  double f = 0.0, f_sensor = 0.0, f_max = 0.0;
+  std::vector<double> history, settled;
+  robot::RobotWorkspace ws(model());
+  robot::RobotTerms t;
+  for (int k = 0; k < 5000; ++k) {
+    const robot::RobotState s = sim.state();
+    ref.force_N = std::min(10.0, 10.0 * k / 500.0);
+    if (k % 10 == 0 && k >= 10) f_sensor = history[k - 10];
+    const ControlOutput& out = ctl.step({s, ref, g, f_sensor, true});
+    ASSERT_EQ(out.status, QpStatus::Optimal) << "step " << k;
+    if (k == pending_at) qd_cmd = qd_pending;  // the command sent 4 ms ago takes effect
+    if (out.velocity_command_due) {
+      qd_pending = out.qd_command;
+      pending_at = k + 4;
+    }
+    robot::updateRobotTerms(model(), s, ws, t);
+    q_servo += qd_cmd * 0.001;  // the servo tracks the integral of the commanded velocity
+    const VecN tau = t.h + 400.0 * (q_servo - s.q) + 40.0 * (qd_cmd - s.qd);
+    f = sim.step(tau.cwiseMax(-model().limits().tau_max_Nm).cwiseMin(model().limits().tau_max_Nm));
+    history.push_back(f);
+    if (std::getenv("SONOSPINE_TRACE") && k % 50 == 0)
+      std::printf("%d f=%.3f z=%.5f an*=%.4f qd0=%.4f\n", k, f, t.p_E.z(), out.virtual_input.normal_acc, qd_cmd[1]);
+    f_max = std::max(f_max, f);
+    if (k >= 3000) settled.push_back(f);
+  }
+  for (double x : settled) EXPECT_NEAR(x, 10.0, 1.0);
+  EXPECT_NEAR(settled.back(), 10.0, 0.2);
+  EXPECT_LT(f_max, 12.0);
+}
+
+TEST(VelocityCommandIntegrator, IntegratesAccelerationAndIssuesAt250Hz) {
+  VelocityCommandIntegrator integ;  // 1 kHz control, 4 ms command period
+  integ.reset(VecN::Constant(0.1));
+  VecN cmd = VecN::Zero();
+  int issued = 0;
+  for (int k = 0; k < 100; ++k) {
+    if (integ.update(VecN::Constant(2.0), cmd)) ++issued;
+  }
+  EXPECT_EQ(issued, 25);
+  EXPECT_NEAR(cmd[0], 0.1 + 2.0 * 0.1, 1e-12);  // 100 ms at 2 rad/s^2
+  for (int k = 0; k < 10000; ++k) integ.update(VecN::Constant(50.0), cmd);
+  EXPECT_LE(cmd.maxCoeff(), 3.14 + 1e-12);  // clamped to the joint speed limit
+}

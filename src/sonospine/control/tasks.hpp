@@ -45,8 +45,8 @@ struct ImpedanceGains {
   double kd_force_N_per_m_per_s = 100.0;
   double force_integral_limit_N = 10.0;  ///< anti-windup: |ki * integral| <= this
   // Velocity mode: admittance along z_E, force error -> normal velocity.
-  double admittance_m_per_s_per_N = 0.002;      ///< proportional
-  double admittance_i_m_per_s2_per_N = 0.004;   ///< integral
+  double admittance_m_per_s_per_N = 0.004;      ///< proportional (loop gain = this x tissue stiffness, 1/s)
+  double admittance_i_m_per_s2_per_N = 0.0;     ///< integral (0: the arm's position-holding servo leaves no steady error)
   double admittance_velocity_gain = 30.0;       ///< 1/s, normal velocity tracking
   double admittance_max_speed_m_per_s = 0.02;
 };
