@@ -1,1 +1,2 @@
 # tests of the imaging stage
+sonospine_add_test(test_imaging SOURCES test_reconstruction.cpp test_coronal.cpp test_curve.cpp LIBS sonospine::imaging)

@@ -28,8 +28,8 @@ struct HoleFillingConfig {
   /// Half-width of the search kernel in voxels: a hole is filled only if known
   /// voxels lie within this many voxels on both sides of it along one of the
   /// 13 lines through it (axes, face and body diagonals), so gaps up to
-  /// 2 * max_radius_vox - 1 voxels wide close and the volume never grows
-  /// outwards (no growth above the skin or past the sweep ends).
+  /// max_radius_vox voxels wide close and the volume never grows outwards
+  /// (no growth above the skin or past the sweep ends).
   int max_radius_vox = 4;
 };
 
