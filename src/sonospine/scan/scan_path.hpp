@@ -1,0 +1,52 @@
+#pragma once
+// The sweep path over the back, found from the back surface: for stations
+// from the waist to the neck, the midline groove of the back (the skin over
+// the spinous processes), smoothed, with the skin point, outward normal and
+// sweep tangent at each station. Immutable.
+#include <Eigen/Core>
+#include <vector>
+
+#include "sonospine/perception/back_surface.hpp"
+
+namespace sonospine::scan {
+
+struct ScanPathConfig {
+  double start_y_m = -0.22;              ///< waist end (about L5), world y
+  double end_y_m = 0.22;                 ///< neck end (about T1), world y
+  double midline_guess_x_m = 0.40;       ///< where to start looking for the midline at the waist
+  double search_halfwidth_m = 0.04;      ///< lateral search range around the previous station
+  double station_spacing_m = 0.004;
+  double band_m = 0.004;                 ///< half-width in y of the cloud slice per station
+  double smoothing_window_m = 0.04;      ///< moving average of the midline along y
+  double normal_radius_m = 0.02;         ///< neighbourhood of the smoothed normal
+};
+
+struct PathStation {
+  double s_m = 0.0;                  ///< arc length from the start
+  Eigen::Vector3d point = Eigen::Vector3d::Zero();       ///< skin point on the midline
+  Eigen::Vector3d normal_out = Eigen::Vector3d::UnitZ(); ///< outward skin normal
+  Eigen::Vector3d tangent = Eigen::Vector3d::UnitY();    ///< unit sweep direction, in the tangent plane
+};
+
+class ScanPath {
+ public:
+  /// Finds the midline path on the surface; throws std::runtime_error when
+  /// the surface does not cover the requested range.
+  static ScanPath fromSurface(const perception::BackSurface& surface, const ScanPathConfig& cfg = {});
+  /// A path through given stations (points and normals), e.g. from a file or a test.
+  static ScanPath fromStations(std::vector<Eigen::Vector3d> points, std::vector<Eigen::Vector3d> normals);
+
+  double length_m() const { return stations_.back().s_m; }
+  const std::vector<PathStation>& stations() const { return stations_; }
+  /// Linearly interpolated station at arc length s (clamped to the path).
+  PathStation at(double s_m) const;
+
+ private:
+  std::vector<PathStation> stations_;
+};
+
+/// Desired probe orientation at a station: z_E along the inward normal, y_E
+/// along the sweep tangent projected on the tangent plane, x_E = y_E x z_E.
+Eigen::Matrix3d probeOrientation(const Eigen::Vector3d& normal_out, const Eigen::Vector3d& tangent);
+
+}  // namespace sonospine::scan

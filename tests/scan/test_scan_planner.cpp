@@ -1,0 +1,77 @@
+// The planner against an analytic back: a midline groove that follows a
+// lateral curve; the path must find the groove, and the references must
+// advance at the sweep speed with z_E along the inward normal.
+#include <gtest/gtest.h>
+
+#include <random>
+
+#include "sonospine/scan/scan_planner.hpp"
+
+using namespace sonospine;
+using namespace sonospine::scan;
+
+namespace {
+double grooveX(double y) { return 0.40 + 0.012 * std::sin(M_PI * (y + 0.25) / 0.5); }
+// A rounded back (higher at the midline) with a 3 mm deep, 2 cm wide groove on the midline.
+double height(double x, double y) {
+  const double dx = x - grooveX(y);
+  return -0.03 - 0.4 * dx * dx - 0.003 * std::exp(-dx * dx / (2 * 0.008 * 0.008)) - 0.05 * y * y;
+}
+perception::BackSurface surface() {
+  std::mt19937 g(51);
+  std::normal_distribution<double> noise(0.0, 0.0005);
+  std::vector<Eigen::Vector3d> pts;
+  for (double x = 0.28; x <= 0.52; x += 0.002)
+    for (double y = -0.26; y <= 0.26; y += 0.002) pts.emplace_back(x, y, height(x, y) + noise(g));
+  return perception::BackSurface::fromCloud(pts);
+}
+}  // namespace
+
+TEST(ScanPath, FollowsTheMidlineGrooveOfTheBack) {
+  const perception::BackSurface s = surface();
+  ScanPathConfig cfg;
+  const ScanPath path = ScanPath::fromSurface(s, cfg);
+  ASSERT_GT(path.stations().size(), 50u);
+  double worst = 0;
+  for (const auto& st : path.stations()) {
+    worst = std::max(worst, std::abs(st.point.x() - grooveX(st.point.y())));
+    EXPECT_NEAR(st.point.z(), height(st.point.x(), st.point.y()), 0.0015);
+  }
+  EXPECT_LT(worst, 0.002);
+  EXPECT_NEAR(path.length_m(), 0.44, 0.01);
+}
+
+TEST(ScanPlanner, ReferencesAdvanceAtSweepSpeedWithProbeAlongInwardNormal) {
+  const ScanPath path = ScanPath::fromSurface(surface());
+  ScanPlanner planner(path, SweepConfig{0.003, 10.0});
+  EXPECT_NEAR(planner.sweepDuration_s(), path.length_m() / 0.003, 1e-9);
+  for (double t = 0; t < planner.sweepDuration_s(); t += 10.0) {
+    const control::TaskReferences r0 = planner.sweepReference(t, 0.0);
+    const control::TaskReferences r1 = planner.sweepReference(t + 1.0, 0.0);
+    EXPECT_NEAR((r1.p - r0.p).norm(), 0.003, 2e-4);
+    EXPECT_NEAR(r0.pd.norm(), 0.003, 1e-12);
+    EXPECT_NEAR((r0.R.transpose() * r0.R - Eigen::Matrix3d::Identity()).norm(), 0.0, 1e-12);
+    EXPECT_NEAR(r0.R.determinant(), 1.0, 1e-12);
+    const PathStation st = path.at(0.003 * t);
+    EXPECT_GT(r0.R.col(2).dot(-st.normal_out), 1.0 - 1e-9);  // z_E into the body
+    EXPECT_GT(r0.R.col(1).y(), 0.99);                         // y_E towards the neck
+    EXPECT_DOUBLE_EQ(r0.force_N, 10.0);
+    // A lateral offset moves the reference along x_E.
+    const control::TaskReferences rl = planner.sweepReference(t, 0.005);
+    EXPECT_NEAR((rl.p - r0.p).dot(r0.R.col(0)), 0.005, 1e-12);
+  }
+  EXPECT_TRUE(planner.sweepReference(planner.sweepDuration_s() + 5, 0).pd.isZero());
+}
+
+TEST(ScanPlanner, DefaultForceFollowsBmi) {
+  EXPECT_EQ(defaultForceN(22.0, false), 10.0);
+  EXPECT_EQ(defaultForceN(17.0, false), 7.0);
+  EXPECT_EQ(defaultForceN(32.0, false), 15.0);
+  EXPECT_EQ(defaultForceN(22.0, true), 15.0);
+}
+
+TEST(ScanPath, UncoveredRangeIsAClearError) {
+  ScanPathConfig cfg;
+  cfg.end_y_m = 0.6;  // beyond the cloud
+  EXPECT_THROW((void)ScanPath::fromSurface(surface(), cfg), std::runtime_error);
+}
