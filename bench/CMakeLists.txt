@@ -1,2 +1,3 @@
 # One folder per stage; each defines its Google Benchmark programs.
 add_subdirectory(robot)
+add_subdirectory(imaging)
