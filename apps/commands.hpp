@@ -11,5 +11,6 @@ struct CommandContext {
 };
 
 void addModelCommand(CLI::App& app, CommandContext& ctx);
+void addLearnCommand(CLI::App& app, CommandContext& ctx);
 
 }  // namespace sonospine::app

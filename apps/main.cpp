@@ -8,6 +8,7 @@ int main(int argc, char** argv) {
   app.require_subcommand(1);
   sonospine::app::CommandContext ctx;
   sonospine::app::addModelCommand(app, ctx);
+  sonospine::app::addLearnCommand(app, ctx);
   try {
     app.parse(argc, argv);
   } catch (const CLI::ParseError& e) {

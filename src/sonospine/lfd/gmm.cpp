@@ -137,11 +137,17 @@ Params kmeansStart(const Eigen::MatrixXd& Z, int K, double prior, int lloyd, std
   }
 
   std::vector<int> label(N, 0);
+  const Eigen::VectorXd z2 = Z.rowwise().squaredNorm();
+  Eigen::MatrixXd dist(N, K);
   auto assign = [&] {
+    // Squared distances to every centre at once: |z|^2 + |c|^2 - 2 z.c
+    dist.noalias() = -2.0 * Z * C;
+    dist.colwise() += z2;
+    dist.rowwise() += C.colwise().squaredNorm();
     bool changed = false;
     for (Eigen::Index n = 0; n < N; ++n) {
       Eigen::Index best = 0;
-      (C.colwise() - Z.row(n).transpose()).colwise().squaredNorm().minCoeff(&best);
+      dist.row(n).minCoeff(&best);
       if (label[n] != best) changed = true;
       label[n] = static_cast<int>(best);
     }
@@ -187,30 +193,34 @@ struct RunResult {
   std::vector<double> history;
 };
 
-double inverseTrace(const Eigen::LLT<Eigen::MatrixXd>& llt, Eigen::Index D) {
-  Eigen::MatrixXd Linv = Eigen::MatrixXd::Identity(D, D);
-  llt.matrixL().solveInPlace(Linv);
-  return Linv.squaredNorm();  // tr(Sigma^-1) = ||L^-1||_F^2
-}
-
 RunResult runEm(const Eigen::MatrixXd& Z, Params p, const GmmOptions& opt) {
   const Eigen::Index N = Z.rows(), D = Z.cols();
   const int K = static_cast<int>(p.pi.size());
   const double lambda = opt.covariance_prior;
+  // Buffers reused across iterations (the samples as columns, scratch, N x K).
+  const Eigen::MatrixXd Zt = Z.transpose();
+  Eigen::MatrixXd Y(D, N), logR(N, K), R(N, K);
+  Eigen::VectorXd lse(N), Nk(K);
+  Eigen::MatrixXd Linv(D, D);
   RunResult res;
   double prev = -std::numeric_limits<double>::infinity();
   for (int it = 0;; ++it) {
     // E-step (and the objective of the current parameters).
-    const Gmm model(p.pi, p.mu, p.cov);
-    Eigen::MatrixXd logR = model.componentLogDensities(Z);
-    logR.rowwise() += p.pi.array().log().matrix().transpose();
-    const Eigen::VectorXd lse = rowLogSumExp(logR);
-    const double ll = lse.sum();
     double penalty = 0.0;
     for (int k = 0; k < K; ++k) {
       const Eigen::LLT<Eigen::MatrixXd> llt(p.cov[k]);
-      penalty += 0.5 * lambda * inverseTrace(llt, D);
+      if (llt.info() != Eigen::Success) throw std::runtime_error("GMM: EM produced a covariance that is not positive definite");
+      Y = Zt.colwise() - p.mu.col(k);
+      llt.matrixL().solveInPlace(Y);
+      Linv.setIdentity();
+      llt.matrixL().solveInPlace(Linv);
+      penalty += 0.5 * lambda * Linv.squaredNorm();  // tr(Sigma^-1) = ||L^-1||_F^2
+      const double log_norm = std::log(p.pi[k]) - 0.5 * static_cast<double>(D) * kLog2Pi -
+                              Eigen::MatrixXd(llt.matrixL()).diagonal().array().log().sum();
+      logR.col(k) = (log_norm - 0.5 * Y.colwise().squaredNorm().array()).matrix().transpose();
     }
+    lse = rowLogSumExp(logR);
+    const double ll = lse.sum();
     const double f = (ll - penalty) / static_cast<double>(N);
     if (!std::isfinite(f)) throw std::runtime_error("GMM: EM objective is not finite");
     res.history.push_back(f);
@@ -226,8 +236,8 @@ RunResult runEm(const Eigen::MatrixXd& Z, Params p, const GmmOptions& opt) {
     prev = f;
 
     // M-step: MAP update with the diagonal covariance prior.
-    const Eigen::MatrixXd R = (logR.colwise() - lse).array().exp().matrix();  // N x K responsibilities
-    const Eigen::VectorXd Nk = R.colwise().sum().transpose();
+    R = (logR.colwise() - lse).array().exp().matrix();  // responsibilities
+    Nk = R.colwise().sum().transpose();
     const double floor = 1e-10 * static_cast<double>(N);
     for (int k = 0; k < K; ++k) {
       if (Nk[k] < floor) {
@@ -240,12 +250,15 @@ RunResult runEm(const Eigen::MatrixXd& Z, Params p, const GmmOptions& opt) {
         continue;
       }
       p.pi[k] = Nk[k] / static_cast<double>(N);
-      p.mu.col(k) = Z.transpose() * R.col(k) / Nk[k];
-      const Eigen::MatrixXd Zc = Z.rowwise() - p.mu.col(k).transpose();
-      const Eigen::MatrixXd W = Zc.array().colwise() * R.col(k).array();
-      Eigen::MatrixXd S = Zc.transpose() * W;
+      p.mu.col(k).noalias() = Zt * R.col(k);
+      p.mu.col(k) /= Nk[k];
+      Y = Zt.colwise() - p.mu.col(k);
+      Y.array().rowwise() *= R.col(k).transpose().array().sqrt();
+      Eigen::MatrixXd S = Eigen::MatrixXd::Zero(D, D);
+      S.selfadjointView<Eigen::Lower>().rankUpdate(Y);
+      S = S.selfadjointView<Eigen::Lower>();
       S.diagonal().array() += lambda;
-      p.cov[k] = 0.5 * (S + S.transpose()) / Nk[k];
+      p.cov[k] = S / Nk[k];
     }
     p.pi /= p.pi.sum();
   }

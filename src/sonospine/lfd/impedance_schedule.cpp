@@ -438,7 +438,7 @@ ImpedanceSchedule ImpedanceSchedule::fromJson(const json& j, const std::string& 
   if (!kj.is_number_integer() || kj.get<long>() < 1) rd.fail("k", "a positive integer", kj);
   const int K = kj.get<int>();
   const json& bj = rd.member(j, "", "bic", "an object \"K\" -> BIC");
-  if (!bj.is_object() || bj.empty()) rd.fail("bic", "a non-empty object \"K\" -> BIC", bj);
+  if (!bj.is_object()) rd.fail("bic", "an object \"K\" -> BIC", bj);
   for (const auto& [key, val] : bj.items()) {
     int kk = 0;
     try {
@@ -451,7 +451,7 @@ ImpedanceSchedule ImpedanceSchedule::fromJson(const json& j, const std::string& 
     if (kk < 1) rd.fail("bic." + key, "a key that is a positive integer K");
     s.bic_[kk] = rd.number(val, "bic." + key);
   }
-  if (!s.bic_.count(K)) rd.fail("bic", "an entry for the chosen k = " + std::to_string(K));
+  if (!s.bic_.empty() && !s.bic_.count(K)) rd.fail("bic", "an entry for the chosen k = " + std::to_string(K));
   if (j.contains("bic_samples")) s.bic_samples_ = rd.number(j["bic_samples"], "bic_samples");
 
   const json& gj = rd.member(j, "", "gmm", "an object {priors, means, covariances}");

@@ -1,0 +1,127 @@
+// sonospine learn: variable impedance from demonstrations (DIR/demo_*.csv) ->
+// impedance JSON (GMM, BIC, gain schedule) and a plot-ready CSV of the learned
+// bands next to it. docs/impedance.md describes the method and the files.
+#include <Eigen/Eigenvalues>
+#include <cstdio>
+#include <filesystem>
+#include <iostream>
+#include <string>
+
+#include "commands.hpp"
+#include "sonospine/lfd/learn.hpp"
+
+namespace sonospine::app {
+
+namespace {
+
+// Smallest and largest stiffness eigenvalue over the schedule, with where they occur.
+template <typename M>
+std::string gainRange(const std::vector<M>& K, const Eigen::VectorXd& progress) {
+  double lo = 1e300, hi = -1e300, d_lo = 0, d_hi = 0;
+  for (size_t i = 0; i < K.size(); ++i) {
+    const auto e = Eigen::SelfAdjointEigenSolver<M>(K[i]).eigenvalues();
+    if (e.minCoeff() < lo) lo = e.minCoeff(), d_lo = progress[static_cast<Eigen::Index>(i)];
+    if (e.maxCoeff() > hi) hi = e.maxCoeff(), d_hi = progress[static_cast<Eigen::Index>(i)];
+  }
+  char buf[160];
+  std::snprintf(buf, sizeof buf, "min %.0f at d = %.2f, max %.0f at d = %.2f", lo, d_lo, hi, d_hi);
+  return buf;
+}
+
+// --k: "auto" or a positive integer.
+std::string checkK(const std::string& s) {
+  if (s == "auto") return {};
+  try {
+    size_t used = 0;
+    const int k = std::stoi(s, &used);
+    if (used == s.size() && k >= 1 && k <= 64) return {};
+  } catch (const std::exception&) {
+  }
+  return "--k must be auto or a number of components from 1 to 64, not '" + s + "'";
+}
+
+// --bic-samples: "auto" (autocorrelation estimate), "all" (every sample), or a number > 1.
+std::string checkBicSamples(const std::string& s) {
+  if (s == "auto" || s == "all") return {};
+  try {
+    size_t used = 0;
+    const double n = std::stod(s, &used);
+    if (used == s.size() && n > 1.0) return {};
+  } catch (const std::exception&) {
+  }
+  return "--bic-samples must be auto, all or a number above 1, not '" + s + "'";
+}
+
+}  // namespace
+
+void addLearnCommand(CLI::App& app, CommandContext& ctx) {
+  struct Opts {
+    std::string dir;
+    std::string out;
+    std::string k = "auto";
+    int k_max = 8;
+    unsigned long long seed = 1;
+    int restarts = 5;
+    std::string damping = "automatic";
+    std::string bic_samples = "auto";
+  };
+  auto opts = std::make_shared<Opts>();
+  CLI::App* cmd = app.add_subcommand("learn", "Learn the variable impedance (GMM/GMR) from demonstrations DIR/demo_*.csv");
+  cmd->add_option("dir", opts->dir, "Folder with the demonstrations demo_*.csv")->required();
+  cmd->add_option("--out", opts->out, "Impedance JSON to write; impedance_bands.csv goes next to it")->required();
+  cmd->add_option("--k", opts->k, "Number of GMM components, or auto (BIC over 1..kmax)")
+      ->capture_default_str()
+      ->check(CLI::Validator(checkK, "auto|N"));
+  cmd->add_option("--kmax", opts->k_max, "Largest K tried by BIC")->capture_default_str()->check(CLI::Range(1, 64));
+  cmd->add_option("--seed", opts->seed, "Seed of the k-means++ starts")->capture_default_str();
+  cmd->add_option("--restarts", opts->restarts, "EM runs per K")->capture_default_str()->check(CLI::Range(1, 1000));
+  cmd->add_option("--damping", opts->damping, "automatic, critical or velocity")
+      ->capture_default_str()
+      ->check(CLI::IsMember({"automatic", "auto", "critical", "velocity"}));
+  cmd->add_option("--bic-samples", opts->bic_samples, "Samples counted by BIC: auto (effective), all, or a number")
+      ->capture_default_str()
+      ->check(CLI::Validator(checkBicSamples, "auto|all|N"));
+  cmd->callback([opts, &ctx] {
+    try {
+      const auto demos = lfd::readDemonstrations(opts->dir);
+      lfd::LearnOptions lo;
+      lo.k = opts->k == "auto" ? 0 : std::stoi(opts->k);
+      lo.k_max = opts->k_max;
+      lo.gmm.restarts = opts->restarts;
+      lo.schedule.damping = lfd::dampingModeFromString(opts->damping);
+      const double n_all = static_cast<double>(demos.size()) * demos.front().samples();
+      if (opts->bic_samples == "all") lo.bic_samples = n_all;
+      else if (opts->bic_samples != "auto") lo.bic_samples = std::stod(opts->bic_samples);
+      std::mt19937_64 rng(opts->seed);
+      const lfd::LearnResult r = lfd::learnImpedance(demos, lo, rng);
+
+      const std::filesystem::path out = opts->out;
+      const std::filesystem::path bands = out.parent_path() / "impedance_bands.csv";
+      r.schedule.save(out);
+      lfd::writeBandsCsv(bands, r.schedule);
+
+      const auto& s = r.schedule;
+      std::printf("learn: %zu demonstrations x %d samples from %s\n", demos.size(), demos.front().samples(), opts->dir.c_str());
+      std::printf("BIC with n_eff = %.1f of %.0f samples (autocorrelation time %.1f samples):\n", r.bic_samples, n_all,
+                  r.effective.tau_samples);
+      for (const auto& [k, b] : s.bic()) std::printf("  K = %d  BIC %.1f%s\n", k, b, k == s.k() ? "  <- chosen" : "");
+      std::printf("chosen K = %d (EM %d iterations, average log-likelihood %.3f)\n", s.k(), r.report.iterations,
+                  r.report.average_log_likelihood);
+      std::printf("position K_P (1/s^2): %s (range %g..%g), damping %s\n",
+                  gainRange(s.kpPosition(), s.progress()).c_str(), lo.schedule.position.kp_min,
+                  lo.schedule.position.kp_max, lfd::toString(s.dampingPosition()));
+      std::printf("orientation K_P (1/s^2): %s (range %g..%g), damping %s\n",
+                  gainRange(s.kpOrientation(), s.progress()).c_str(), lo.schedule.orientation.kp_min,
+                  lo.schedule.orientation.kp_max, lfd::toString(s.dampingOrientation()));
+      std::printf("wrote %s and %s\n", out.string().c_str(), bands.string().c_str());
+    } catch (const lfd::DemoError& e) {
+      std::cerr << "error: " << e.what() << "\n";
+      ctx.exit_code = 2;
+    } catch (const std::exception& e) {
+      std::cerr << "error: " << e.what() << "\n";
+      ctx.exit_code = 1;
+    }
+  });
+}
+
+}  // namespace sonospine::app
