@@ -1,3 +1,4 @@
 # One folder per stage; each defines its Google Benchmark programs.
 add_subdirectory(robot)
 add_subdirectory(imaging)
+add_subdirectory(lfd)
