@@ -12,5 +12,8 @@ struct CommandContext {
 
 void addModelCommand(CLI::App& app, CommandContext& ctx);
 void addLearnCommand(CLI::App& app, CommandContext& ctx);
+void addQpCommand(CLI::App& app, CommandContext& ctx);
+void addReconstructCommand(CLI::App& app, CommandContext& ctx);
+void addMeasureCommand(CLI::App& app, CommandContext& ctx);
 
 }  // namespace sonospine::app

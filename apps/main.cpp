@@ -9,6 +9,9 @@ int main(int argc, char** argv) {
   sonospine::app::CommandContext ctx;
   sonospine::app::addModelCommand(app, ctx);
   sonospine::app::addLearnCommand(app, ctx);
+  sonospine::app::addQpCommand(app, ctx);
+  sonospine::app::addReconstructCommand(app, ctx);
+  sonospine::app::addMeasureCommand(app, ctx);
   try {
     app.parse(argc, argv);
   } catch (const CLI::ParseError& e) {

@@ -316,6 +316,8 @@ std::size_t fillHoles(std::vector<std::uint8_t>& values, const std::vector<std::
         unsigned sum = 0, cnt = 0;
         for (const auto& dir : kDirs) {
           const int len2 = dir[0] * dir[0] + dir[1] * dir[1] + dir[2] * dir[2];
+          // Directions come in order of length; a longer one cannot beat (or tie) a nearer hit.
+          if (bracketed && best < len2) break;
           int found[2] = {0, 0};
           for (int side = 0; side < 2; ++side) {
             const int sg = side == 0 ? 1 : -1;

@@ -1,0 +1,101 @@
+// sonospine reconstruct: tracked frames (PLUS sequence metafile) -> 3D volume
+// (NRRD or MetaImage), with a JSON summary on stdout.
+#include <chrono>
+#include <iostream>
+#include <memory>
+#include <nlohmann/json.hpp>
+
+#include "commands.hpp"
+#include "sonospine/imaging/volume_reconstructor.hpp"
+#include "sonospine/io/sequence_file.hpp"
+#include "sonospine/io/volume_file.hpp"
+
+namespace sonospine::app {
+
+namespace {
+double secondsSince(std::chrono::steady_clock::time_point t0) {
+  return std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+}
+}  // namespace
+
+void addReconstructCommand(CLI::App& app, CommandContext& ctx) {
+  struct Opts {
+    std::string input, output, compounding = "mean", axes = "scan", transform = "ProbeToTracker";
+    double spacing_mm = 0.5;
+    int hole_radius = imaging::HoleFillingConfig{}.max_radius_vox;
+    bool gzip = false, strict = false;
+  };
+  auto o = std::make_shared<Opts>();
+  CLI::App* cmd = app.add_subcommand("reconstruct", "Reconstruct a volume from a tracked sequence (.seq.mha)");
+  cmd->add_option("sequence", o->input, "PLUS sequence metafile (.seq.mha, or .mhd + raw)")->required();
+  cmd->add_option("--out", o->output, "Output volume: .nrrd, .mha or .mhd")->required();
+  cmd->add_option("--spacing", o->spacing_mm, "Voxel size, mm")->capture_default_str()->check(CLI::PositiveNumber);
+  cmd->add_option("--compounding", o->compounding, "mean or max")->capture_default_str()->check(CLI::IsMember({"mean", "max"}));
+  cmd->add_option("--axes", o->axes, "Volume axes: scan (aligned with the sweep) or tracker")
+      ->capture_default_str()
+      ->check(CLI::IsMember({"scan", "tracker"}));
+  cmd->add_option("--hole-radius", o->hole_radius, "Hole-filling kernel half-width in voxels (0: off)")
+      ->capture_default_str()
+      ->check(CLI::Range(0, 32));
+  cmd->add_option("--transform", o->transform, "Frame transform name in the file (<name>Transform)")->capture_default_str();
+  cmd->add_flag("--gzip", o->gzip, "Compress the volume (NRRD gzip / MetaImage zlib)");
+  cmd->add_flag("--strict", o->strict, "Fail on a truncated sequence instead of using its complete frames");
+  cmd->callback([o, &ctx] {
+    try {
+      const auto t0 = std::chrono::steady_clock::now();
+      io::SequenceReadOptions ro;
+      ro.transform_name = o->transform;
+      ro.allow_truncated = !o->strict;
+      const io::SequenceReadResult seq = io::readSequenceFile(o->input, ro);
+      for (const std::string& w : seq.warnings) std::cerr << "warning: " << o->input << ": " << w << "\n";
+      const double t_read = secondsSince(t0);
+
+      imaging::ReconstructionConfig cfg;
+      cfg.spacing_mm = o->spacing_mm;
+      cfg.compounding = o->compounding == "max" ? imaging::Compounding::Max : imaging::Compounding::Mean;
+      cfg.axes = o->axes == "tracker" ? imaging::VolumeAxes::Tracker : imaging::VolumeAxes::ScanAligned;
+      cfg.hole_filling.enabled = o->hole_radius > 0;
+      cfg.hole_filling.max_radius_vox = o->hole_radius;
+      if (seq.image_to_probe) cfg.image_to_probe = *seq.image_to_probe;
+      const auto t1 = std::chrono::steady_clock::now();
+      const imaging::ReconstructionResult rec = imaging::reconstructVolume(seq.frames, cfg);
+      const double t_rec = secondsSince(t1);
+      const auto t2 = std::chrono::steady_clock::now();
+      io::writeVolume(o->output, rec.volume, {.compress = o->gzip});
+      const double t_write = secondsSince(t2);
+
+      const imaging::Volume& v = rec.volume;
+      nlohmann::json j;
+      j["input"] = o->input;
+      j["output"] = o->output;
+      j["frames"] = {{"declared", seq.frames_declared},
+                     {"complete", seq.frames_complete},
+                     {"used", rec.frames_used},
+                     {"skipped", seq.skipped() + rec.frames_skipped},
+                     {"skipped_transform_status", seq.skipped_transform},
+                     {"skipped_image_status", seq.skipped_image},
+                     {"skipped_bad_pose", rec.frames_skipped},
+                     {"truncated", seq.truncated}};
+      j["calibration"] = seq.image_to_probe ? "file (ImageToProbeTransform)" : "default (0.125 mm/pixel, column 320)";
+      j["volume"] = {{"size", v.size},
+                     {"spacing_mm", o->spacing_mm},
+                     {"origin_mm", {v.origin_mm.x(), v.origin_mm.y(), v.origin_mm.z()}},
+                     {"voxels", v.voxelCount()},
+                     {"empty_voxels", rec.voxels_empty},
+                     {"holes_filled", rec.holes_filled},
+                     {"compounding", o->compounding},
+                     {"axes", o->axes}};
+      j["time_s"] = {{"read", t_read}, {"reconstruct", t_rec}, {"write", t_write}, {"total", secondsSince(t0)}};
+      j["frames_per_s"] = t_rec > 0 ? static_cast<double>(rec.frames_used) / t_rec : 0.0;
+      std::cout << j.dump(2) << "\n";
+    } catch (const io::FileError& e) {
+      std::cerr << "error: " << e.what() << "\n";
+      ctx.exit_code = 1;
+    } catch (const imaging::ReconstructionError& e) {
+      std::cerr << "error: " << o->input << ": " << e.what() << "\n";
+      ctx.exit_code = 1;
+    }
+  });
+}
+
+}  // namespace sonospine::app
