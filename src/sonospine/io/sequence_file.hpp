@@ -35,7 +35,7 @@ struct SequenceWriterOptions {
   /// so the calibration travels with the frames; not written when empty.
   std::optional<Eigen::Matrix4d> image_to_probe = imaging::defaultImageToProbe();
   /// Frames whose fields fit in the header before the file is regrown (doubling).
-  std::size_t initial_capacity = 4096;
+  std::size_t initial_capacity = 2048;
   /// Bytes reserved per frame for its fields: a power of two from 256 to 4096,
   /// so each slot lies within one 4 KiB page and is written in one piece.
   std::size_t slot_bytes = 1024;
