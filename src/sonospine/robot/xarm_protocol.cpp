@@ -1,0 +1,172 @@
+#include "sonospine/robot/xarm_protocol.hpp"
+
+#include <Eigen/Geometry>
+#include <bit>
+#include <cstring>
+
+namespace sonospine::robot::xarm {
+
+void putU16BE(std::vector<std::uint8_t>& out, std::uint16_t v) {
+  out.push_back(static_cast<std::uint8_t>(v >> 8));
+  out.push_back(static_cast<std::uint8_t>(v & 0xFF));
+}
+
+void putF32LE(std::vector<std::uint8_t>& out, float v) {
+  const auto u = std::bit_cast<std::uint32_t>(v);
+  for (int i = 0; i < 4; ++i) out.push_back(static_cast<std::uint8_t>((u >> (8 * i)) & 0xFF));
+}
+
+std::uint16_t getU16BE(const std::uint8_t* p) { return static_cast<std::uint16_t>((p[0] << 8) | p[1]); }
+
+std::uint32_t getU32BE(const std::uint8_t* p) {
+  return (static_cast<std::uint32_t>(p[0]) << 24) | (static_cast<std::uint32_t>(p[1]) << 16) |
+         (static_cast<std::uint32_t>(p[2]) << 8) | static_cast<std::uint32_t>(p[3]);
+}
+
+std::uint64_t getU64BE(const std::uint8_t* p) {
+  return (static_cast<std::uint64_t>(getU32BE(p)) << 32) | getU32BE(p + 4);
+}
+
+float getF32LE(const std::uint8_t* p) {
+  std::uint32_t u = 0;
+  for (int i = 0; i < 4; ++i) u |= static_cast<std::uint32_t>(p[i]) << (8 * i);
+  return std::bit_cast<float>(u);
+}
+
+std::vector<std::uint8_t> encodeRequest(std::uint16_t tid, std::uint8_t reg, std::span<const std::uint8_t> params) {
+  std::vector<std::uint8_t> f;
+  f.reserve(kHeaderSize + 1 + params.size());
+  putU16BE(f, tid);
+  putU16BE(f, kProtocolPrivate);
+  putU16BE(f, static_cast<std::uint16_t>(1 + params.size()));
+  f.push_back(reg);
+  f.insert(f.end(), params.begin(), params.end());
+  return f;
+}
+
+std::vector<std::uint8_t> jointVelocityParams(const std::array<float, kAxes>& qd, bool sync, float duration_s) {
+  std::vector<std::uint8_t> p;
+  p.reserve(4 * kAxes + 5);
+  for (float v : qd) putF32LE(p, v);
+  p.push_back(sync ? 1 : 0);
+  putF32LE(p, duration_s);
+  return p;
+}
+
+bool decodeReply(std::span<const std::uint8_t> frame, Reply& out, std::string& why) {
+  if (frame.size() < kHeaderSize + 2) {
+    why = "reply of " + std::to_string(frame.size()) + " bytes is shorter than a header, register and status";
+    return false;
+  }
+  const std::size_t length = getU16BE(frame.data() + 4);
+  if (length + kHeaderSize != frame.size()) {
+    why = "reply length field " + std::to_string(length) + " disagrees with " + std::to_string(frame.size() - kHeaderSize) +
+          " bytes after the header";
+    return false;
+  }
+  out.tid = getU16BE(frame.data());
+  out.protocol = getU16BE(frame.data() + 2);
+  out.reg = frame[6];
+  out.status = frame[7];
+  out.params.assign(frame.begin() + 8, frame.end());
+  return true;
+}
+
+ReportSpec reportSpec(ReportKind kind) {
+  // 30000 runs at 250 Hz, or 200 Hz with an FT sensor: the slower rate is the nominal period.
+  if (kind == ReportKind::kRealtime) return {496, 784, 30000, 1.0 / 200.0};
+  return {87, 87, 30003, 1.0 / 100.0};
+}
+
+namespace {
+
+Eigen::Matrix<double, 6, 1> f32x6(const std::uint8_t* p) {
+  Eigen::Matrix<double, 6, 1> v;
+  for (int i = 0; i < 6; ++i) v[i] = getF32LE(p + 4 * i);
+  return v;
+}
+
+// Byte offsets (0-based) in the port 30000 frame (UFACTORY "Data Description of TCP port").
+namespace rt {
+constexpr std::size_t kTimestamp = 4, kStateMode = 12, kCmdNum = 13, kTargetQ = 32, kTargetQd = 60, kQ = 116,
+                      kQd = 144, kCurrents = 200, kTorques = 228, kTcpPose = 472, kTcpSpeed = 496, kFtRaw = 688,
+                      kFtFiltered = 712;
+}
+// Byte offsets in the port 30003 frame.
+namespace dev {
+constexpr std::size_t kStateMode = 4, kCmdNum = 5, kQ = 7, kTcpPose = 35, kTorques = 59, kFtFiltered = 87,
+                      kFtRaw = 111, kFtEnd = 135;
+}
+
+void setPose(const std::uint8_t* p, Report& r) {
+  const auto pose = f32x6(p);
+  r.tcp_position_m = pose.head<3>() * 1e-3;
+  r.tcp_rpy_rad = pose.tail<3>();
+}
+
+}  // namespace
+
+bool decodeReport(ReportKind kind, std::span<const std::uint8_t> frame, Report& r, std::string& why) {
+  const ReportSpec spec = reportSpec(kind);
+  if (frame.size() < 4) {
+    why = "report frame shorter than its length field";
+    return false;
+  }
+  const std::uint32_t length = getU32BE(frame.data());
+  if (length != frame.size()) {
+    why = "report length field " + std::to_string(length) + " disagrees with " + std::to_string(frame.size()) + " bytes";
+    return false;
+  }
+  if (length < spec.min_length) {
+    why = "report of " + std::to_string(length) + " bytes is shorter than " + std::to_string(spec.min_length);
+    return false;
+  }
+  const std::uint8_t* d = frame.data();
+  r = Report{};
+  r.kind = kind;
+  r.length = length;
+  if (kind == ReportKind::kRealtime) {
+    r.controller_time_us = getU64BE(d + rt::kTimestamp);
+    r.state = d[rt::kStateMode] & 0x0F;
+    r.mode = d[rt::kStateMode] >> 4;
+    r.cmd_count = getU16BE(d + rt::kCmdNum);
+    r.q_target_rad = f32x6(d + rt::kTargetQ);
+    r.qd_target_rad_per_s = f32x6(d + rt::kTargetQd);
+    r.q_rad = f32x6(d + rt::kQ);
+    r.qd_rad_per_s = f32x6(d + rt::kQd);
+    r.currents_A = f32x6(d + rt::kCurrents);
+    r.tau_Nm = f32x6(d + rt::kTorques);
+    setPose(d + rt::kTcpPose, r);
+    r.has_velocity = true;
+    if (length >= rt::kTcpSpeed + 24) {
+      r.tcp_speed = f32x6(d + rt::kTcpSpeed);
+      r.tcp_speed.head<3>() *= 1e-3;
+    }
+    if (length >= rt::kFtFiltered + 24) {
+      r.ft_raw = f32x6(d + rt::kFtRaw);
+      r.ft_filtered = f32x6(d + rt::kFtFiltered);
+      r.has_ft = true;
+    }
+  } else {
+    r.state = d[dev::kStateMode] & 0x0F;
+    r.mode = d[dev::kStateMode] >> 4;
+    r.cmd_count = getU16BE(d + dev::kCmdNum);
+    r.q_rad = f32x6(d + dev::kQ);
+    setPose(d + dev::kTcpPose, r);
+    r.tau_Nm = f32x6(d + dev::kTorques);
+    if (length >= dev::kFtEnd) {
+      r.ft_filtered = f32x6(d + dev::kFtFiltered);
+      r.ft_raw = f32x6(d + dev::kFtRaw);
+      r.has_ft = true;
+    }
+  }
+  return true;
+}
+
+Eigen::Matrix3d rpyToRotation(const Eigen::Vector3d& rpy) {
+  return (Eigen::AngleAxisd(rpy[2], Eigen::Vector3d::UnitZ()) * Eigen::AngleAxisd(rpy[1], Eigen::Vector3d::UnitY()) *
+          Eigen::AngleAxisd(rpy[0], Eigen::Vector3d::UnitX()))
+      .toRotationMatrix();
+}
+
+}  // namespace sonospine::robot::xarm
