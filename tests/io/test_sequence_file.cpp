@@ -408,6 +408,11 @@ TEST(SequenceFileBadInput, ClearErrors) {
   SequenceReadOptions strict;
   strict.allow_truncated = false;
   EXPECT_THROW(readSequenceFile(shortp, strict), FileError);
+
+  // An absurd frame count allocates nothing up front: the data decides.
+  const SequenceReadResult huge = readSequenceFile(make("huge.mha", plusHeader("4 3 99999999999", "LOCAL"), 36));
+  EXPECT_TRUE(huge.truncated);
+  EXPECT_EQ(huge.frames.size(), 3u);
 }
 
 TEST(SequenceFileBadInput, NonOkFramesAreSkippedAndCounted) {

@@ -144,6 +144,13 @@ TEST(VolumeFile, BadInputGivesClearErrors) {
   m.replace(m.find("DimSize = 13 7 5"), 16, "DimSize = 13 7 9");
   writeText(dir / "dims.mha", m);
   expectField(dir / "dims.mha", "data");
+  m.replace(m.find("DimSize = 13 7 9"), 16, "DimSize = 999999 99999 9");  // would be 9e11 bytes
+  writeText(dir / "huge.mha", m);
+  expectField(dir / "huge.mha", "DimSize");
+  std::string mh(mha.begin(), mha.end());
+  mh.replace(mh.find("DimSize = 13 7 5"), 16, "DimSize = 2000 2000 1000");  // 4e9 bytes, file has 455
+  writeText(dir / "big.mha", mh);
+  expectField(dir / "big.mha", "data");
   EXPECT_THROW(readVolume(dir / "v.png"), FileError);
   EXPECT_THROW(readVolume(dir / "missing.nrrd"), FileError);
   Volume bad = v;

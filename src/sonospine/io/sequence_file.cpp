@@ -9,6 +9,7 @@
 #include <cstdio>
 #include <cstring>
 #include <fstream>
+#include <optional>
 
 #include "sonospine/io/metaio.hpp"
 
@@ -385,65 +386,71 @@ SequenceReadResult readSequenceFile(const std::filesystem::path& path, const Seq
     res.image_to_probe = m;
   }
 
-  // Parse every declared frame's fields before reading pixels.
+  // Frame by frame: fields, then pixels; a short read ends the valid prefix.
+  // (Nothing is allocated per declared frame up front: DimSize may be corrupt.)
   const std::string tname = options.transform_name + "Transform";
-  std::vector<imaging::TrackedFrame> parsed(res.frames_declared);
   bool missing_timestamp = false;
+  const std::size_t frame_bytes = static_cast<std::size_t>(res.width) * static_cast<std::size_t>(res.height);
+  PayloadReader payload(data_file, data_offset, compressed, compressed_size);
+  const bool flip_x = orientation[0] == 'U', flip_y = orientation[1] == 'N';
+  static const std::map<std::string, std::string> kNone;
   for (std::size_t k = 0; k < res.frames_declared; ++k) {
-    imaging::TrackedFrame& f = parsed[k];
+    imaging::TrackedFrame f;
     const std::string label = frameLabel(k);
     auto it = frames.find(k);
-    static const std::map<std::string, std::string> kNone;
     const std::map<std::string, std::string>& fv = it == frames.end() ? kNone : it->second.values;
     const auto get = [&](const std::string& name) -> const std::string* {
       auto j = fv.find(name);
       return j == fv.end() ? nullptr : &j->second;
     };
-    if (const std::string* st = get(tname + "Status")) f.transform_ok = *st == "OK";
-    if (const std::string* tv = get(tname)) {
-      const std::vector<double> v = parseNumbers(path, label + "_" + tname, *tv, 16);
-      for (int r = 0; r < 4; ++r)
-        for (int c = 0; c < 4; ++c) f.probe_to_tracker(r, c) = v[static_cast<std::size_t>(4 * r + c)];
-    } else if (f.transform_ok) {
-      throw FileError(path, label + "_" + tname,
-                      "missing (expected 16 numbers, row-major, mm; is the transform named differently?)");
+    // A bad field only counts when the frame's pixels are there: past the end
+    // of a truncated file the frame is simply not part of the valid prefix.
+    std::optional<FileError> field_error;
+    bool no_timestamp = false;
+    try {
+      if (const std::string* st = get(tname + "Status")) f.transform_ok = *st == "OK";
+      if (const std::string* tv = get(tname)) {
+        const std::vector<double> v = parseNumbers(path, label + "_" + tname, *tv, 16);
+        for (int r = 0; r < 4; ++r)
+          for (int c = 0; c < 4; ++c) f.probe_to_tracker(r, c) = v[static_cast<std::size_t>(4 * r + c)];
+      } else if (f.transform_ok) {
+        throw FileError(path, label + "_" + tname,
+                        "missing (expected 16 numbers, row-major, mm; is the transform named differently?)");
+      }
+      if (const std::string* ts = get("Timestamp"))
+        f.timestamp_s = parseNumbers(path, label + "_Timestamp", *ts, 1)[0];
+      else
+        no_timestamp = true;
+      if (const std::string* is = get("ImageStatus")) f.image_ok = *is == "OK";
+      for (const auto& [name, value] : fv)
+        if (name != tname && name != tname + "Status" && name != "Timestamp" && name != "ImageStatus")
+          f.fields[name] = value;
+    } catch (const FileError& e) {
+      field_error = e;
     }
-    if (const std::string* ts = get("Timestamp"))
-      f.timestamp_s = parseNumbers(path, label + "_Timestamp", *ts, 1)[0];
-    else
-      missing_timestamp = true;
-    if (const std::string* is = get("ImageStatus")) f.image_ok = *is == "OK";
-    for (const auto& [name, value] : fv)
-      if (name != tname && name != tname + "Status" && name != "Timestamp" && name != "ImageStatus")
-        f.fields[name] = value;
-  }
-  if (missing_timestamp) res.warnings.push_back("some frames have no Timestamp field; their timestamp is 0");
-
-  // Pixels, frame by frame; a short read ends the valid prefix.
-  const std::size_t frame_bytes = static_cast<std::size_t>(res.width) * static_cast<std::size_t>(res.height);
-  PayloadReader payload(data_file, data_offset, compressed, compressed_size);
-  const bool flip_x = orientation[0] == 'U', flip_y = orientation[1] == 'N';
-  for (std::size_t k = 0; k < res.frames_declared; ++k) {
-    imaging::TrackedFrame& f = parsed[k];
-    const bool keep = options.keep_unusable_frames || f.usable();
+    const bool keep = !field_error && (options.keep_unusable_frames || f.usable());
     if (!keep) {
       if (payload.skip(frame_bytes) < frame_bytes) {
         res.truncated = true;
         break;
       }
-      ++res.frames_complete;
+    } else {
+      f.image = imaging::Image8(res.width, res.height);
+      if (payload.read(f.image.pixels.data(), frame_bytes) < frame_bytes) {
+        res.truncated = true;
+        break;
+      }
+    }
+    if (field_error) throw *field_error;
+    ++res.frames_complete;
+    missing_timestamp = missing_timestamp || no_timestamp;
+    if (!f.usable()) {
       if (!f.transform_ok)
         ++res.skipped_transform;
       else
         ++res.skipped_image;
-      continue;
     }
-    f.image = imaging::Image8(res.width, res.height);
-    if (payload.read(f.image.pixels.data(), frame_bytes) < frame_bytes) {
-      res.truncated = true;
-      break;
-    }
-    ++res.frames_complete;
+    if (!keep) continue;
     if (flip_x)
       for (int r = 0; r < res.height; ++r) {
         auto row = f.image.pixels.begin() + static_cast<std::ptrdiff_t>(r) * res.width;
@@ -454,14 +461,9 @@ SequenceReadResult readSequenceFile(const std::filesystem::path& path, const Seq
         std::swap_ranges(f.image.pixels.begin() + static_cast<std::ptrdiff_t>(r) * res.width,
                          f.image.pixels.begin() + static_cast<std::ptrdiff_t>(r + 1) * res.width,
                          f.image.pixels.begin() + static_cast<std::ptrdiff_t>(res.height - 1 - r) * res.width);
-    if (!f.usable()) {
-      if (!f.transform_ok)
-        ++res.skipped_transform;
-      else
-        ++res.skipped_image;
-    }
     res.frames.push_back(std::move(f));
   }
+  if (missing_timestamp) res.warnings.push_back("some frames have no Timestamp field; their timestamp is 0");
   if (res.truncated) {
     const std::string msg = "pixel data truncated: DimSize declares " + std::to_string(res.frames_declared) +
                             " frames of " + std::to_string(res.width) + " x " + std::to_string(res.height) +

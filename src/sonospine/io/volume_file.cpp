@@ -30,7 +30,14 @@ std::string lowerExt(const std::filesystem::path& p) {
   return e;
 }
 
-void readAll(const std::filesystem::path& path, PayloadReader& payload, imaging::Volume& v) {
+void readAll(const std::filesystem::path& path, PayloadReader& payload, imaging::Volume& v, bool compressed) {
+  // Check what the file can hold before allocating: a corrupt size must not allocate gigabytes.
+  const double need = static_cast<double>(v.voxelCount());
+  const double can = static_cast<double>(payload.availableRaw()) * (compressed ? 1032.0 : 1.0);  // deflate's limit
+  if (can < need)
+    throw FileError(path, "data", "truncated: the sizes need " + std::to_string(v.voxelCount()) +
+                                      " voxel bytes but the file holds " + std::to_string(payload.availableRaw()) +
+                                      (compressed ? " compressed bytes" : " bytes"));
   v.voxels.resize(v.voxelCount());
   const std::size_t got = payload.read(v.voxels.data(), v.voxels.size());
   if (got < v.voxels.size())
@@ -199,7 +206,7 @@ imaging::Volume readNrrd(const std::filesystem::path& path) {
   }
   in.close();
   PayloadReader payload(data_path, offset, gz);
-  readAll(path, payload, v);
+  readAll(path, payload, v, gz);
   return v;
 }
 
@@ -318,7 +325,7 @@ imaging::Volume readMetaImage(const std::filesystem::path& path) {
     }
   }
   PayloadReader payload(data_path, offset, compressed, csize);
-  readAll(path, payload, v);
+  readAll(path, payload, v, compressed);
   return v;
 }
 
