@@ -1,0 +1,108 @@
+// `sonospine learn` end to end: files in, files out, exit codes.
+#include <gtest/gtest.h>
+#include <sys/wait.h>
+#include <unistd.h>
+
+#include <filesystem>
+#include <fstream>
+#include <sstream>
+
+#include "sonospine/lfd/impedance_schedule.hpp"
+#include "synthetic_demos.hpp"
+
+using namespace sonospine::lfd;
+namespace fs = std::filesystem;
+
+namespace {
+
+fs::path tempDir(const std::string& name) {
+  const fs::path dir = fs::temp_directory_path() / ("sonospine_cli_" + name + "_" + std::to_string(::getpid()));
+  fs::remove_all(dir);
+  fs::create_directories(dir);
+  return dir;
+}
+
+struct CommandResult {
+  int code;
+  std::string out, err;
+};
+
+CommandResult learn(const std::string& args, const fs::path& dir) {
+  const std::string cmd = std::string("'") + SONOSPINE_APP + "' learn " + args + " > '" + (dir / "stdout").string() +
+                          "' 2> '" + (dir / "stderr").string() + "'";
+  const int status = std::system(cmd.c_str());
+  auto slurp = [](const fs::path& f) {
+    std::ifstream in(f);
+    std::stringstream ss;
+    ss << in.rdbuf();
+    return ss.str();
+  };
+  return {WIFEXITED(status) ? WEXITSTATUS(status) : -1, slurp(dir / "stdout"), slurp(dir / "stderr")};
+}
+
+void writeDemos(const fs::path& dir) {
+  const auto demos = lfdtest::syntheticDemos(5, 200, 7);
+  for (size_t i = 0; i < demos.size(); ++i) writeDemonstration(dir / ("demo_" + std::to_string(i + 1) + ".csv"), demos[i]);
+}
+
+}  // namespace
+
+TEST(LearnCommand, WritesImpedanceAndBands) {
+  const fs::path dir = tempDir("ok");
+  fs::create_directories(dir / "demos");
+  fs::create_directories(dir / "out");
+  writeDemos(dir / "demos");
+  const CommandResult r = learn("'" + (dir / "demos").string() + "' --out '" + (dir / "out" / "impedance.json").string() + "' --seed 3", dir);
+  ASSERT_EQ(r.code, 0) << r.err;
+  EXPECT_NE(r.out.find("chosen K = "), std::string::npos) << r.out;
+  EXPECT_NE(r.out.find("position K_P"), std::string::npos) << r.out;
+  EXPECT_TRUE(fs::exists(dir / "out" / "impedance_bands.csv"));
+  const ImpedanceSchedule s = ImpedanceSchedule::load(dir / "out" / "impedance.json");
+  EXPECT_EQ(s.bic().size(), 8u);
+  EXPECT_LT(s.at(0.5).kp_orientation.trace(), s.at(0.15).kp_orientation.trace());
+
+  const CommandResult fixed = learn("'" + (dir / "demos").string() + "' --out '" + (dir / "out" / "k3.json").string() + "' --k 3", dir);
+  ASSERT_EQ(fixed.code, 0) << fixed.err;
+  EXPECT_EQ(ImpedanceSchedule::load(dir / "out" / "k3.json").k(), 3);
+  fs::remove_all(dir);
+}
+
+TEST(LearnCommand, BadInputFilesExitWithTwoAndNameFileAndRow) {
+  const fs::path dir = tempDir("bad");
+  fs::create_directories(dir / "demos");
+  writeDemos(dir / "demos");
+  // Corrupt one value of demo_3.csv (data row 10 is line 11).
+  std::ifstream in(dir / "demos" / "demo_3.csv");
+  std::vector<std::string> lines;
+  for (std::string l; std::getline(in, l);) lines.push_back(l);
+  in.close();
+  lines[10] = lines[10].substr(0, lines[10].find(',')) + ",NaN" + lines[10].substr(lines[10].find(',', lines[10].find(',') + 1));
+  std::ofstream(dir / "demos" / "demo_3.csv") << [&] {
+    std::string s;
+    for (const auto& l : lines) s += l + "\n";
+    return s;
+  }();
+  const std::string out = "--out '" + (dir / "impedance.json").string() + "'";
+  CommandResult r = learn("'" + (dir / "demos").string() + "' " + out, dir);
+  EXPECT_EQ(r.code, 2);
+  EXPECT_NE(r.err.find("demo_3.csv: line 11 (data row 10)"), std::string::npos) << r.err;
+  EXPECT_NE(r.err.find("'px'"), std::string::npos) << r.err;
+  EXPECT_FALSE(fs::exists(dir / "impedance.json"));
+
+  r = learn("'" + (dir / "missing").string() + "' " + out, dir);
+  EXPECT_EQ(r.code, 2);
+  EXPECT_NE(r.err.find("not a folder"), std::string::npos) << r.err;
+
+  r = learn("'" + (dir / "demos").string() + "' " + out + " --k many", dir);
+  EXPECT_EQ(r.code, 2);
+  fs::remove_all(dir);
+}
+
+TEST(LearnCommand, UnwritableOutputExitsWithOne) {
+  const fs::path dir = tempDir("unwritable");
+  writeDemos(dir);
+  const CommandResult r = learn("'" + dir.string() + "' --out '" + (dir / "no" / "such" / "impedance.json").string() + "' --k 2 --restarts 1", dir);
+  EXPECT_EQ(r.code, 1);
+  EXPECT_NE(r.err.find("cannot write"), std::string::npos) << r.err;
+  fs::remove_all(dir);
+}
