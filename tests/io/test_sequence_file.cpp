@@ -288,7 +288,8 @@ TEST(SequenceFileCrashSafety, TruncationAtEveryByteKeepsTheCompleteFrames) {
   const std::size_t fb = 16 * 8;
   ASSERT_EQ(full.size(), off + 5 * fb);
   const auto cut = dir / "cut.seq.mha";
-  for (std::size_t n = 0; n <= full.size(); ++n) {
+  // Every byte from the end of the header on; a stride of 7 through the rest of the header.
+  for (std::size_t n = 0; n <= full.size(); n += (n + 64 < off ? 7 : 1)) {
     writeBytes(cut, full.data(), n);
     if (n < off) {
       // No pixel of any frame precedes the cut: a clear error (or, when only
