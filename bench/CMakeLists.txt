@@ -2,3 +2,4 @@
 add_subdirectory(robot)
 add_subdirectory(imaging)
 add_subdirectory(lfd)
+add_subdirectory(control)

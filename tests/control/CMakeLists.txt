@@ -1,1 +1,7 @@
 # tests of the control stage
+sonospine_add_test(test_qp_solver SOURCES test_qp_solver.cpp LIBS sonospine::qp)
+if(TARGET sonospine)
+  # sonospine qp: a known solution, an infeasible problem, malformed input (exit code 2).
+  add_test(NAME cmd_qp COMMAND ${CMAKE_COMMAND} -DBIN=$<TARGET_FILE:sonospine> -DWORK=${CMAKE_CURRENT_BINARY_DIR}/cmd_qp
+                               -P ${CMAKE_CURRENT_SOURCE_DIR}/check_cmd_qp.cmake)
+endif()
