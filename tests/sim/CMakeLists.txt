@@ -1,1 +1,4 @@
 # tests of the sim stage
+sonospine_add_test(test_sim
+  SOURCES test_subject.cpp test_anatomy.cpp test_tissue.cpp test_twin.cpp
+  LIBS sonospine::sim)
