@@ -350,6 +350,10 @@ void QpSolver::recomputeFromActiveSet() {
     const double wj = w[j];
     for (int i = 0; i < n; ++i) x_[i] += wj * cj[i];
   }
+  for (int j = 0; j < q; ++j) {
+    const Active a = act_[static_cast<size_t>(j)];
+    if (a.index >= m_eq_ + m_) x_[a.index - m_eq_ - m_] = a.side > 0 ? lo_[a.index] : hi_[a.index];
+  }
   for (int i = 0; i < q; ++i) u_[i] = w[i];
   for (int k = q - 1; k >= 0; --k) {
     const double* ck = R + k * n;
@@ -498,6 +502,7 @@ QpStatus QpSolver::run() {
         for (int i = 0; i < n; ++i) x[i] += f * z[i];
       }
       if (t2 <= t1) {  // full step: p becomes active
+        if (p >= mg) x[p - mg] = ps > 0 ? lo_[p] : hi_[p];  // an active bound holds exactly
         addActive(p, ps, up);
         ++it;
         break;
