@@ -5,3 +5,6 @@ target_link_libraries(sonospine PRIVATE sonospine::imaging sonospine::io sonospi
 # sonospine qp: the control stage's QP solver on a JSON problem.
 target_sources(sonospine PRIVATE cmd_qp.cpp)
 target_link_libraries(sonospine PRIVATE sonospine::qp)
+# sonospine ft300 and xarm: hardware bring-up against the real devices (or tools/emulators).
+target_sources(sonospine PRIVATE cmd_ft300.cpp cmd_xarm.cpp)
+target_link_libraries(sonospine PRIVATE sonospine::hardware)

@@ -6,3 +6,10 @@ sonospine_add_test(test_hardware
   SOURCES test_xarm_protocol.cpp test_xarm_client.cpp test_ft300_protocol.cpp test_ft300.cpp
   LIBS sonospine::hardware sonospine::emulators)
 
+# The bring-up commands against the emulators (exit codes and printed values).
+if(TARGET sonospine)
+  add_test(NAME cli_hardware_bringup
+    COMMAND ${CMAKE_COMMAND} -DBIN=$<TARGET_FILE:sonospine> -DXARM_EMU=$<TARGET_FILE:xarm_emulator>
+            -DFT300_EMU=$<TARGET_FILE:ft300_emulator> -P ${CMAKE_CURRENT_SOURCE_DIR}/check_cli_hardware.cmake)
+  set_tests_properties(cli_hardware_bringup PROPERTIES TIMEOUT 60)
+endif()
