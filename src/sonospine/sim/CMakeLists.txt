@@ -7,3 +7,10 @@ target_include_directories(sonospine_sim PUBLIC ${PROJECT_SOURCE_DIR}/src)
 target_link_libraries(sonospine_sim
   PUBLIC sonospine::robot sonospine::math mujoco::mujoco Eigen3::Eigen nlohmann_json::nlohmann_json
   PRIVATE yaml-cpp sonospine_warnings)
+
+# B-mode ultrasound simulator (docs/ultrasound.md).
+find_package(OpenCV REQUIRED COMPONENTS core imgproc)
+add_library(sonospine_ultrasound ultrasound_simulator.cpp)
+add_library(sonospine::ultrasound ALIAS sonospine_ultrasound)
+target_include_directories(sonospine_ultrasound PUBLIC ${PROJECT_SOURCE_DIR}/src)
+target_link_libraries(sonospine_ultrasound PUBLIC sonospine::sim opencv_core opencv_imgproc PRIVATE sonospine_warnings)
