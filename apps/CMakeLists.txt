@@ -8,3 +8,6 @@ target_link_libraries(sonospine PRIVATE sonospine::qp)
 # sonospine ft300 and xarm: hardware bring-up against the real devices (or tools/emulators).
 target_sources(sonospine PRIVATE cmd_ft300.cpp cmd_xarm.cpp)
 target_link_libraries(sonospine PRIVATE sonospine::hardware)
+# sonospine synth-us and detect: simulated B-mode frames, spinous-process detection.
+target_sources(sonospine PRIVATE cmd_synth_us.cpp cmd_detect.cpp)
+target_link_libraries(sonospine PRIVATE sonospine::ultrasound sonospine::detector opencv_imgcodecs)

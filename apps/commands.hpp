@@ -17,5 +17,7 @@ void addReconstructCommand(CLI::App& app, CommandContext& ctx);
 void addMeasureCommand(CLI::App& app, CommandContext& ctx);
 void addFt300Command(CLI::App& app, CommandContext& ctx);
 void addXArmCommand(CLI::App& app, CommandContext& ctx);
+void addSynthUsCommand(CLI::App& app, CommandContext& ctx);
+void addDetectCommand(CLI::App& app, CommandContext& ctx);
 
 }  // namespace sonospine::app

@@ -14,6 +14,8 @@ int main(int argc, char** argv) {
   sonospine::app::addMeasureCommand(app, ctx);
   sonospine::app::addFt300Command(app, ctx);
   sonospine::app::addXArmCommand(app, ctx);
+  sonospine::app::addSynthUsCommand(app, ctx);
+  sonospine::app::addDetectCommand(app, ctx);
   try {
     app.parse(argc, argv);
   } catch (const CLI::ParseError& e) {
