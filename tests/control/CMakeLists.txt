@@ -1,4 +1,5 @@
 # tests of the control stage
+sonospine_add_test(test_controller SOURCES test_controller.cpp test_inverse_dynamics_qp.cpp LIBS sonospine::control)
 sonospine_add_test(test_qp_solver SOURCES test_qp_solver.cpp LIBS sonospine::qp)
 if(TARGET sonospine)
   # sonospine qp: a known solution, an infeasible problem, malformed input (exit code 2).

@@ -23,7 +23,9 @@ const ControlOutput& Controller::step(const StepInput& in) {
   ContactGeometry c = in.contact ? *in.contact : contactFromProbe(terms_);
   c.measured_force_N = in.measured_force_N;
   const QpProblem& qp = idqp_.build(in.state, terms_, c, out_.virtual_input);
+  const auto t0 = std::chrono::steady_clock::now();
   const QpResult& res = solver_.solve(qp);
+  out_.qp_time_us = std::chrono::duration<double, std::micro>(std::chrono::steady_clock::now() - t0).count();
   out_.status = res.status;
   out_.qp_iterations = res.iterations;
   if (res.status == QpStatus::Optimal) {

@@ -4,6 +4,7 @@
 // checked; on failure the command falls back to holding (gravity
 // compensation with joint damping, or a decaying velocity command) and the
 // status is reported so a supervisor can act.
+#include <chrono>
 #include <optional>
 
 #include "sonospine/control/actuation.hpp"
@@ -30,6 +31,7 @@ struct ControlOutput {
   VecN qd_command = VecN::Zero();   ///< velocity mode: the latest command
   VirtualInput virtual_input{};
   int qp_iterations = 0;
+  double qp_time_us = 0.0;          ///< wall time of the solve
 };
 
 class Controller {

@@ -32,8 +32,12 @@ VirtualInput OuterLoop::compute(const OuterLoopInput& in) {
     const double lim = g.force_integral_limit_N / g.ki_force;
     force_integral_Ns_ = std::clamp(force_integral_Ns_, -lim, lim);
   }
+  // Damping on the fast part of the normal speed only: slow normal motion
+  // (breathing, the curve of the back) is the skin moving, not ringing.
   const double vn = R.col(2).dot(t.twist.head<3>());  // speed into the body
-  v.force_N = r.force_N - g.kp_force * ef - g.ki_force * force_integral_Ns_ - g.kd_force_N_per_m_per_s * vn;
+  const double a_lp = 1.0 - std::exp(-in.dt_s / g.force_damping_highpass_s);
+  vn_slow_ += a_lp * (vn - vn_slow_);
+  v.force_N = r.force_N - g.kp_force * ef - g.ki_force * force_integral_Ns_ - g.kd_force_N_per_m_per_s * (vn - vn_slow_);
 
   // Admittance (velocity mode): normal velocity from the force error.
   const double efa = r.force_N - in.measured_force_N;

@@ -20,12 +20,13 @@ struct OuterLoopInput {
 class OuterLoop {
  public:
   VirtualInput compute(const OuterLoopInput& in);
-  void reset() { force_integral_Ns_ = 0.0; admittance_integral_ = 0.0; }
+  void reset() { force_integral_Ns_ = 0.0; admittance_integral_ = 0.0; vn_slow_ = 0.0; }
   double forceIntegral() const { return force_integral_Ns_; }
 
  private:
   double force_integral_Ns_ = 0.0;    ///< integral of (f - f_d)
   double admittance_integral_ = 0.0;  ///< integral of (f_d - f), velocity mode
+  double vn_slow_ = 0.0;              ///< low-passed normal speed (the skin's own motion)
 };
 
 }  // namespace sonospine::control

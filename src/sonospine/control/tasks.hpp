@@ -43,6 +43,7 @@ struct ImpedanceGains {
   /// speed into the body). The force loop closes on a delayed 100 Hz sensor,
   /// so the compliant contact needs this damping to settle without ringing.
   double kd_force_N_per_m_per_s = 100.0;
+  double force_damping_highpass_s = 0.16;  ///< the damping sees the normal speed minus its low-pass (~1 Hz)
   double force_integral_limit_N = 10.0;  ///< anti-windup: |ki * integral| <= this
   // Velocity mode: admittance along z_E, force error -> normal velocity.
   double admittance_m_per_s_per_N = 0.004;      ///< proportional (loop gain = this x tissue stiffness, 1/s)
