@@ -6,6 +6,7 @@
 #include <filesystem>
 #include <fstream>
 #include <sstream>
+#include <vector>
 
 #include "sonospine/lfd/impedance_schedule.hpp"
 #include "synthetic_demos.hpp"
@@ -27,9 +28,21 @@ struct CommandResult {
   std::string out, err;
 };
 
-CommandResult learn(const std::string& args, const fs::path& dir) {
-  const std::string cmd = std::string("'") + SONOSPINE_APP + "' learn " + args + " > '" + (dir / "stdout").string() +
-                          "' 2> '" + (dir / "stderr").string() + "'";
+// Runs `sonospine learn ARGS...` (each argument quoted), output captured in dir.
+CommandResult learn(const std::vector<std::string>& args, const fs::path& dir) {
+  std::string cmd = "'";
+  cmd += SONOSPINE_APP;
+  cmd += "' learn";
+  for (const auto& a : args) {
+    cmd += " '";
+    cmd += a;
+    cmd += "'";
+  }
+  cmd += " > '";
+  cmd += (dir / "stdout").string();
+  cmd += "' 2> '";
+  cmd += (dir / "stderr").string();
+  cmd += "'";
   const int status = std::system(cmd.c_str());
   auto slurp = [](const fs::path& f) {
     std::ifstream in(f);
@@ -52,7 +65,7 @@ TEST(LearnCommand, WritesImpedanceAndBands) {
   fs::create_directories(dir / "demos");
   fs::create_directories(dir / "out");
   writeDemos(dir / "demos");
-  const CommandResult r = learn("'" + (dir / "demos").string() + "' --out '" + (dir / "out" / "impedance.json").string() + "' --seed 3", dir);
+  const CommandResult r = learn({(dir / "demos").string(), "--out", (dir / "out" / "impedance.json").string(), "--seed", "3"}, dir);
   ASSERT_EQ(r.code, 0) << r.err;
   EXPECT_NE(r.out.find("chosen K = "), std::string::npos) << r.out;
   EXPECT_NE(r.out.find("position K_P"), std::string::npos) << r.out;
@@ -61,7 +74,7 @@ TEST(LearnCommand, WritesImpedanceAndBands) {
   EXPECT_EQ(s.bic().size(), 8u);
   EXPECT_LT(s.at(0.5).kp_orientation.trace(), s.at(0.15).kp_orientation.trace());
 
-  const CommandResult fixed = learn("'" + (dir / "demos").string() + "' --out '" + (dir / "out" / "k3.json").string() + "' --k 3", dir);
+  const CommandResult fixed = learn({(dir / "demos").string(), "--out", (dir / "out" / "k3.json").string(), "--k", "3"}, dir);
   ASSERT_EQ(fixed.code, 0) << fixed.err;
   EXPECT_EQ(ImpedanceSchedule::load(dir / "out" / "k3.json").k(), 3);
   fs::remove_all(dir);
@@ -76,24 +89,31 @@ TEST(LearnCommand, BadInputFilesExitWithTwoAndNameFileAndRow) {
   std::vector<std::string> lines;
   for (std::string l; std::getline(in, l);) lines.push_back(l);
   in.close();
-  lines[10] = lines[10].substr(0, lines[10].find(',')) + ",NaN" + lines[10].substr(lines[10].find(',', lines[10].find(',') + 1));
-  std::ofstream(dir / "demos" / "demo_3.csv") << [&] {
-    std::string s;
-    for (const auto& l : lines) s += l + "\n";
-    return s;
-  }();
-  const std::string out = "--out '" + (dir / "impedance.json").string() + "'";
-  CommandResult r = learn("'" + (dir / "demos").string() + "' " + out, dir);
+  {
+    // Replace the second field (px) of line 11 by NaN.
+    const std::string& l = lines[10];
+    const size_t c1 = l.find(','), c2 = l.find(',', c1 + 1);
+    std::string changed = l.substr(0, c1 + 1);
+    changed += "NaN";
+    changed += l.substr(c2);
+    lines[10] = changed;
+  }
+  {
+    std::ofstream out(dir / "demos" / "demo_3.csv");
+    for (const auto& l : lines) out << l << "\n";
+  }
+  const std::string out = (dir / "impedance.json").string();
+  CommandResult r = learn({(dir / "demos").string(), "--out", out}, dir);
   EXPECT_EQ(r.code, 2);
   EXPECT_NE(r.err.find("demo_3.csv: line 11 (data row 10)"), std::string::npos) << r.err;
   EXPECT_NE(r.err.find("'px'"), std::string::npos) << r.err;
   EXPECT_FALSE(fs::exists(dir / "impedance.json"));
 
-  r = learn("'" + (dir / "missing").string() + "' " + out, dir);
+  r = learn({(dir / "missing").string(), "--out", out}, dir);
   EXPECT_EQ(r.code, 2);
   EXPECT_NE(r.err.find("not a folder"), std::string::npos) << r.err;
 
-  r = learn("'" + (dir / "demos").string() + "' " + out + " --k many", dir);
+  r = learn({(dir / "demos").string(), "--out", out, "--k", "many"}, dir);
   EXPECT_EQ(r.code, 2);
   fs::remove_all(dir);
 }
@@ -101,7 +121,7 @@ TEST(LearnCommand, BadInputFilesExitWithTwoAndNameFileAndRow) {
 TEST(LearnCommand, UnwritableOutputExitsWithOne) {
   const fs::path dir = tempDir("unwritable");
   writeDemos(dir);
-  const CommandResult r = learn("'" + dir.string() + "' --out '" + (dir / "no" / "such" / "impedance.json").string() + "' --k 2 --restarts 1", dir);
+  const CommandResult r = learn({dir.string(), "--out", (dir / "no" / "such" / "impedance.json").string(), "--k", "2", "--restarts", "1"}, dir);
   EXPECT_EQ(r.code, 1);
   EXPECT_NE(r.err.find("cannot write"), std::string::npos) << r.err;
   fs::remove_all(dir);
