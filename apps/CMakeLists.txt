@@ -11,3 +11,6 @@ target_link_libraries(sonospine PRIVATE sonospine::hardware)
 # sonospine synth-us and detect: simulated B-mode frames, spinous-process detection.
 target_sources(sonospine PRIVATE cmd_synth_us.cpp cmd_detect.cpp)
 target_link_libraries(sonospine PRIVATE sonospine::ultrasound sonospine::detector opencv_imgcodecs)
+# sonospine subjects: the twin's virtual subjects and their ground truth.
+target_sources(sonospine PRIVATE cmd_subjects.cpp)
+target_link_libraries(sonospine PRIVATE sonospine::sim)

@@ -19,5 +19,6 @@ void addFt300Command(CLI::App& app, CommandContext& ctx);
 void addXArmCommand(CLI::App& app, CommandContext& ctx);
 void addSynthUsCommand(CLI::App& app, CommandContext& ctx);
 void addDetectCommand(CLI::App& app, CommandContext& ctx);
+void addSubjectsCommand(CLI::App& app, CommandContext& ctx);
 
 }  // namespace sonospine::app

@@ -16,6 +16,7 @@ int main(int argc, char** argv) {
   sonospine::app::addXArmCommand(app, ctx);
   sonospine::app::addSynthUsCommand(app, ctx);
   sonospine::app::addDetectCommand(app, ctx);
+  sonospine::app::addSubjectsCommand(app, ctx);
   try {
     app.parse(argc, argv);
   } catch (const CLI::ParseError& e) {
