@@ -96,7 +96,7 @@ TEST(Gmr, MixtureCovarianceIncludesSpreadOfMeans) {
   const GmrPrediction p = Gmr(g, {0}, {1}).predict(Eigen::Vector3d(-1.0, 0.0, 0.7));
   for (int q = 0; q < 3; ++q) {
     EXPECT_NEAR(p.mean(q, 0), 1.5, 1e-12);
-    EXPECT_NEAR(p.cov(q, 0), 0.09 + 0.25 * 0.75 * 4.0, 1e-12);
+    EXPECT_NEAR(p.cov(0, q), 0.09 + 0.25 * 0.75 * 4.0, 1e-12);
     EXPECT_NEAR(p.responsibility(q, 0), 0.25, 1e-12);
   }
 }
@@ -111,7 +111,7 @@ TEST(Gmr, ResponsibilitiesFollowTheInput) {
   EXPECT_NEAR(p.mean(0, 0), 10.0, 1e-6);
   EXPECT_NEAR(p.mean(1, 0), 15.0, 1e-12);
   EXPECT_NEAR(p.mean(2, 0), 20.0, 1e-6);
-  EXPECT_NEAR(p.cov(1, 0), 0.04 + 25.0, 1e-9);  // largest where the components disagree
+  EXPECT_NEAR(p.cov(0, 1), 0.04 + 25.0, 1e-9);  // largest where the components disagree
 }
 
 TEST(Gmr, RejectsBadDimensions) {

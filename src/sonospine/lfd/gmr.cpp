@@ -25,7 +25,7 @@ Eigen::VectorXd select(const Eigen::VectorXd& v, const std::vector<int>& idx) {
 
 Eigen::MatrixXd GmrPrediction::covAt(int q) const {
   const int O = outputs();
-  return Eigen::Map<const Eigen::MatrixXd>(Eigen::RowVectorXd(cov.row(q)).data(), O, O);
+  return Eigen::Map<const Eigen::MatrixXd>(cov.col(q).data(), O, O);
 }
 
 Gmr::Gmr(const Gmm& gmm, std::vector<int> input, std::vector<int> output) : in_(std::move(input)), out_(std::move(output)) {
@@ -39,7 +39,7 @@ Gmr::Gmr(const Gmm& gmm, std::vector<int> input, std::vector<int> output) : in_(
   if (std::adjacent_find(all.begin(), all.end()) != all.end()) throw GmmError("GMR: a dimension is listed twice");
 
   const int I = inputs(), O = outputs(), K = gmm.components();
-  cond_cov_flat_.resize(K, O * O);
+  cond_cov_flat_.resize(O * O, K);
   for (int k = 0; k < K; ++k) {
     const Eigen::MatrixXd& S = gmm.covariances()[k];
     const Eigen::VectorXd mu = gmm.means().col(k);
@@ -58,7 +58,7 @@ Gmr::Gmr(const Gmm& gmm, std::vector<int> input, std::vector<int> output) : in_(
     c.cond_cov = Soo - c.gain * Soi.transpose();
     c.cond_cov = 0.5 * (c.cond_cov + c.cond_cov.transpose()).eval();
     c.log_weight = std::log(gmm.priors()[k]) - 0.5 * I * kLog2Pi - L.diagonal().array().log().sum();
-    cond_cov_flat_.row(k) = Eigen::Map<const Eigen::RowVectorXd>(c.cond_cov.data(), O * O);
+    cond_cov_flat_.col(k) = Eigen::Map<const Eigen::VectorXd>(c.cond_cov.data(), O * O);
     comps_.push_back(std::move(c));
   }
 }
@@ -82,21 +82,26 @@ GmrPrediction Gmr::predict(const Eigen::MatrixXd& X) const {
   eta.array().colwise() /= eta.rowwise().sum().array();
   p.responsibility = eta;
 
-  // Conditional means of each component and their mixture.
-  std::vector<Eigen::MatrixXd> mk(K);  // Q x O each
-  p.mean = Eigen::MatrixXd::Zero(Q, O);
+  // Conditional means of each component (O x Q, one column per query) and their mixture.
+  const Eigen::MatrixXd Xt = X.transpose();  // I x Q
+  std::vector<Eigen::MatrixXd> mk(K);
+  Eigen::MatrixXd mean_t = Eigen::MatrixXd::Zero(O, Q);
   for (int k = 0; k < K; ++k) {
     const Component& c = comps_[k];
-    mk[k] = ((X.rowwise() - c.mu_in.transpose()) * c.gain.transpose()).rowwise() + c.mu_out.transpose();
-    p.mean.array() += mk[k].array().colwise() * eta.col(k).array();
+    mk[k] = (c.gain * (Xt.colwise() - c.mu_in)).colwise() + c.mu_out;
+    mean_t.array() += mk[k].array().rowwise() * eta.col(k).transpose().array();
   }
+  p.mean = mean_t.transpose();
 
-  // Covariance: the weighted conditional covariances plus the spread of the means.
-  p.cov = eta * cond_cov_flat_;  // Q x (O*O)
-  for (int k = 0; k < K; ++k) {
-    const Eigen::ArrayXXd dm = (mk[k] - p.mean).array().colwise() * eta.col(k).array().sqrt();
-    for (int b = 0; b < O; ++b)
-      for (int a = 0; a < O; ++a) p.cov.col(a + O * b).array() += dm.col(a) * dm.col(b);
+  // Covariance, one column per query: the weighted conditional covariances (one
+  // product for all queries) plus the spread of the means, D D^T with
+  // D = [sqrt(eta_k) (mu_k|d - mu)]_k.
+  p.cov.noalias() = cond_cov_flat_ * eta.transpose();  // (O*O) x Q
+  Eigen::MatrixXd Dq(O, K);
+  for (Eigen::Index q = 0; q < Q; ++q) {
+    for (int k = 0; k < K; ++k) Dq.col(k) = std::sqrt(eta(q, k)) * (mk[k].col(q) - mean_t.col(q));
+    Eigen::Map<Eigen::MatrixXd> C(p.cov.col(q).data(), O, O);
+    C.noalias() += Dq * Dq.transpose();
   }
   return p;
 }

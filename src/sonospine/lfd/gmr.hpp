@@ -19,7 +19,7 @@ namespace sonospine::lfd {
 /// Predictions for Q queries with O outputs.
 struct GmrPrediction {
   Eigen::MatrixXd mean;           ///< Q x O
-  Eigen::MatrixXd cov;            ///< Q x (O*O): row q is Sigma(d_q), column-major flattened
+  Eigen::MatrixXd cov;            ///< (O*O) x Q: column q is Sigma(d_q), column-major flattened
   Eigen::MatrixXd responsibility; ///< Q x K: eta_k(d_q)
   int outputs() const { return static_cast<int>(mean.cols()); }
   int queries() const { return static_cast<int>(mean.rows()); }
@@ -54,7 +54,7 @@ class Gmr {
   };
   std::vector<int> in_, out_;
   std::vector<Component> comps_;
-  Eigen::MatrixXd cond_cov_flat_;  // K x (O*O)
+  Eigen::MatrixXd cond_cov_flat_;  // (O*O) x K
 };
 
 }  // namespace sonospine::lfd
