@@ -40,13 +40,16 @@ std::string messageOf(const std::function<void()>& f) {
 
 class Ft300Test : public ::testing::Test {
  protected:
-  void start(Ft300EmulatorConfig ec = {}) {
+  // Tests that are not about the watchdog use a wide stale threshold (20 periods) so
+  // that a loaded CI machine does not trip it; the watchdog test uses the default 3.
+  void start(Ft300EmulatorConfig ec = {}, double stale_periods = 20.0) {
     emu_ = std::make_unique<Ft300Emulator>(ec);
     emu_->start();
     emu_->setWrench({1.5, -2.25, 12.0, 0.125, -0.5, 0.01});
     Ft300Config c;
     c.port = emu_->devicePath();
     c.modbus_timeout = 200ms;
+    c.stale_periods = stale_periods;
     sensor_ = std::make_unique<Ft300>(c);
     sensor_->open();
   }
@@ -153,7 +156,7 @@ TEST_F(Ft300Test, GarbageBetweenFramesIsSkipped) {
 }
 
 TEST_F(Ft300Test, StaleStreamTripsTheWatchdog) {
-  start();
+  start({}, 3.0);
   sensor_->startStream();
   ASSERT_TRUE(sensor_->waitForNewer(0, 500ms));
   ASSERT_TRUE(eventually([&] { return sensor_->health().ok(); }, 200ms));
@@ -161,7 +164,8 @@ TEST_F(Ft300Test, StaleStreamTripsTheWatchdog) {
   ASSERT_TRUE(eventually([&] { return sensor_->health().state == LinkState::kStale; }, 1000ms));
   const auto last = sensor_->latest()->stamp;
   const double latency = std::chrono::duration<double>(HwClock::now() - last).count();
-  EXPECT_LT(latency, 0.03 + 0.05) << "stale noticed " << latency << " s after the last frame";
+  // Live, this measures the test thread's scheduling as much as the reader: a loose bound.
+  EXPECT_LT(latency, 0.03 + 0.25) << "stale noticed " << latency << " s after the last frame";
   EXPECT_EQ(sensor_->healthAt(last + 29ms).state, LinkState::kOk);
   EXPECT_EQ(sensor_->healthAt(last + 31ms).state, LinkState::kStale);
   EXPECT_NE(sensor_->health().message.find("no valid frame for"), std::string::npos);

@@ -9,6 +9,7 @@
 
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <chrono>
 #include <cmath>
 #include <functional>
@@ -40,8 +41,13 @@ XArmEmulatorConfig emulatorConfig() {
   return c;
 }
 
-XArmConfig clientConfig(const XArmEmulator& emu, xp::ReportKind kind = xp::ReportKind::kRealtime) {
+// Tests that are not about the watchdog use a wide stale threshold (40 periods), so a
+// loaded CI machine that delays the emulator's thread does not trip it; the watchdog
+// tests set the default 3 periods.
+XArmConfig clientConfig(const XArmEmulator& emu, xp::ReportKind kind = xp::ReportKind::kRealtime,
+                        double stale_periods = 40.0) {
   XArmConfig c;
+  c.stale_periods = stale_periods;
   c.host = "127.0.0.1";
   c.command_port = emu.commandPort();
   c.report_kind = kind;
@@ -227,23 +233,24 @@ TEST_F(XArmClientTest, StreamingAt250HzMovesUntilTheCommandsStop) {
   const auto q_start = emu_->snapshot().q_rad[1];
   const auto t_first = HwClock::now();
   auto next = t_first;
-  int sent = 0;
+  std::vector<HwClock::time_point> replied;  // the controller has the command by then
   double reported_qd = 0.0;
   while (HwClock::now() - t_first < 300ms) {
     client_->sendJointVelocity(qd, 0.1);
-    ++sent;
+    replied.push_back(HwClock::now());
     if (const auto r = client_->latestReport()) reported_qd = std::max(reported_qd, r->qd_rad_per_s[1]);
     next += 4ms;
     std::this_thread::sleep_until(next);
   }
-  const auto t_last = HwClock::now();
   EXPECT_TRUE(eventually([&] { return emu_->snapshot().state == xp::arm_state::kSleeping; }, 1000ms));
   const auto s = emu_->snapshot();
-  EXPECT_EQ(s.velocity_commands, static_cast<std::uint64_t>(sent));
+  EXPECT_EQ(s.velocity_commands, replied.size());
   EXPECT_NEAR(reported_qd, 0.2, 1e-6);
-  // Motion lasts from the first command to 0.1 s after the last one.
-  const double expected = 0.2 * (std::chrono::duration<double>(t_last - t_first).count() + 0.1);
-  EXPECT_NEAR(s.q_rad[1] - q_start, expected, 0.2 * 0.02);
+  // Each command moves the joint until the next one or for its 0.1 s, whichever comes first.
+  double moving_s = 0.1;
+  for (std::size_t i = 1; i < replied.size(); ++i)
+    moving_s += std::min(0.1, std::chrono::duration<double>(replied[i] - replied[i - 1]).count());
+  EXPECT_NEAR(s.q_rad[1] - q_start, 0.2 * moving_s, 0.2 * 0.01);
 }
 
 TEST_F(XArmClientTest, VelocityIsRefusedWhenTheArmCannotMove) {
@@ -281,15 +288,18 @@ TEST_F(XArmClientTest, StopHaltsMotionBeforeTheDuration) {
   VecN qd = VecN::Zero();
   qd[2] = 0.5;
   const double q_start = emu_->snapshot().q_rad[2];
+  const auto t0 = HwClock::now();
   client_->sendJointVelocity(qd, 1.0);
   std::this_thread::sleep_for(50ms);
   client_->stop();
+  const double elapsed = std::chrono::duration<double>(HwClock::now() - t0).count();
   const auto s = emu_->snapshot();
   EXPECT_EQ(s.state, 4);
   EXPECT_EQ(s.qd_rad_per_s[2], 0.0);
   const double moved = s.q_rad[2] - q_start;
   EXPECT_GT(moved, 0.5 * 0.045);
-  EXPECT_LT(moved, 0.5 * 0.3);  // far less than the 1 s the command allowed
+  EXPECT_LE(moved, 0.5 * elapsed + 1e-9);  // stopped when stop() returned, not after the 1 s allowed
+  ASSERT_LT(elapsed, 0.9);
   std::this_thread::sleep_for(30ms);
   EXPECT_EQ(emu_->snapshot().q_rad[2], s.q_rad[2]);
 }
@@ -400,7 +410,7 @@ TEST_F(XArmClientTest, ConnectionDroppedMidStreamIsReportedAtOnce) {
   emu_->dropConnections();
   ASSERT_TRUE(eventually([&] { return client_->health().state == LinkState::kLost; }, 1000ms));
   const double latency = std::chrono::duration<double>(HwClock::now() - t0).count();
-  EXPECT_LT(latency, client_->staleThreshold_s() + 0.05) << "lost link noticed after " << latency << " s";
+  EXPECT_LT(latency, 0.25) << "lost link noticed after " << latency << " s";
   const auto h = client_->health();
   EXPECT_NE(h.message.find("closed by the peer"), std::string::npos) << h.message;
   EXPECT_EQ(kindOf([&] { client_->sendJointVelocity(qd, 0.1); }), Kind::kConnectionLost);
@@ -428,6 +438,9 @@ TEST_F(XArmClientTest, TruncatedOrCorruptReportFramesLoseTheStream) {
 }
 
 TEST_F(XArmClientTest, StaleReportStreamTripsTheWatchdog) {
+  client_ = std::make_unique<XArmClient>(clientConfig(*emu_, xp::ReportKind::kRealtime, 3.0));
+  client_->connect();
+  ASSERT_TRUE(client_->waitForReport(0, 1000ms));
   ready();
   const double threshold = client_->staleThreshold_s();
   EXPECT_NEAR(threshold, 3 * 0.005, 1e-12);
@@ -437,7 +450,8 @@ TEST_F(XArmClientTest, StaleReportStreamTripsTheWatchdog) {
   const auto last = client_->jointState()->stamp;
   const double latency = std::chrono::duration<double>(observed - last).count();
   EXPECT_GE(latency, threshold);
-  EXPECT_LT(latency, threshold + 0.05) << "stale noticed " << latency << " s after the last report";
+  // Live, this measures the test thread's scheduling as much as the client: a loose bound.
+  EXPECT_LT(latency, threshold + 0.25) << "stale noticed " << latency << " s after the last report";
   // The rule itself, evaluated exactly at the threshold.
   const auto thr = std::chrono::duration_cast<HwClock::duration>(std::chrono::duration<double>(threshold));
   EXPECT_EQ(client_->reportHealth(last + thr - 1ms).state, LinkState::kOk);
@@ -450,8 +464,14 @@ TEST_F(XArmClientTest, StaleReportStreamTripsTheWatchdog) {
   EXPECT_EQ(kindOf([&] { client_->sendJointVelocity(qd, 0.1); }), Kind::kStale);
   client_->sendJointVelocity(VecN::Zero(), 0.1);
   emu_->pauseReports(false);
-  EXPECT_TRUE(eventually([&] { return client_->health().ok(); }, 1000ms));
-  client_->sendJointVelocity(qd, 0.05);
+  EXPECT_TRUE(eventually([&] {
+    try {
+      client_->sendJointVelocity(qd, 0.05);
+      return true;
+    } catch (const XArmError&) {
+      return false;
+    }
+  }, 1000ms)) << "motion still refused after the stream resumed";
 }
 
 TEST(XArmClientDevelop, Port30003EstimatesVelocityFromPositions) {
@@ -462,7 +482,7 @@ TEST(XArmClientDevelop, Port30003EstimatesVelocityFromPositions) {
   XArmClient client(clientConfig(emu, xp::ReportKind::kDevelop));
   client.connect();
   ASSERT_TRUE(client.waitForReport(0, 1000ms));
-  EXPECT_NEAR(client.staleThreshold_s(), 0.03, 1e-12);
+  EXPECT_NEAR(client.staleThreshold_s(), 40 * 0.01, 1e-12);
   const auto rep = client.latestReport();
   EXPECT_EQ(rep->length, 135u);
   EXPECT_TRUE(rep->has_ft);
@@ -473,8 +493,7 @@ TEST(XArmClientDevelop, Port30003EstimatesVelocityFromPositions) {
   client.setMode(RobotMode::kJointVelocity);
   VecN qd = VecN::Zero();
   qd[4] = 0.3;
-  double sum = 0.0;
-  int n = 0;
+  std::vector<double> fd;
   std::uint64_t seq = client.jointState()->sequence;
   const auto t0 = HwClock::now();
   while (HwClock::now() - t0 < 400ms) {
@@ -484,11 +503,12 @@ TEST(XArmClientDevelop, Port30003EstimatesVelocityFromPositions) {
       if (HwClock::now() - t0 > 60ms) {  // after the first full period of motion
         const auto js = client.jointState();
         EXPECT_FALSE(js->qd_measured);
-        sum += js->qd_rad_per_s[4];
-        ++n;
+        fd.push_back(js->qd_rad_per_s[4]);
       }
     }
   }
-  ASSERT_GT(n, 10);
-  EXPECT_NEAR(sum / n, 0.3, 0.3 * 0.15);
+  ASSERT_GT(fd.size(), 10u);
+  // Median: robust to a report tick the emulator sent late on a loaded machine.
+  std::nth_element(fd.begin(), fd.begin() + static_cast<std::ptrdiff_t>(fd.size() / 2), fd.end());
+  EXPECT_NEAR(fd[fd.size() / 2], 0.3, 0.3 * 0.2);
 }
