@@ -59,7 +59,9 @@ TEST(Twin, WholeSpineIsReachableWithTheProbeNormalToTheSkin) {
           robot::probePose(model, r.q, ws, R_E, p_E);
           EXPECT_LT((p_E - target).norm(), 1e-5);
           EXPECT_LT((R_E - R).norm(), 1e-4);
-          if (si < builtins) EXPECT_LT(R_E.col(2).z(), -0.7);  // pointing down into the back
+          if (si < builtins) {
+            EXPECT_LT(R_E.col(2).z(), -0.7);  // pointing down into the back
+          }
           for (int j = 0; j < robot::kDof; ++j) {
             EXPECT_GE(r.q[j], lim.q_min_rad[j]);
             EXPECT_LE(r.q[j], lim.q_max_rad[j]);

@@ -419,22 +419,20 @@ void Anatomy::buildSkin() {
   }
   for (const Vector3d& p : q) z_table_ = std::min(z_table_, p.z() - 0.08);
 
-  // Slope bound for ray casting: sampled on a 1 cm grid with margin; the ray
-  // caster falls back to bisection where it is exceeded.
+  // Slope bound for ray casting: sampled on a 1 cm grid at exhalation with a
+  // margin (breathing adds at most amp * 0.7 / (y_T12 - y_S1) of slope); the
+  // ray caster falls back to bisection where it is exceeded.
   double slope = 0.0, zmax = -1e9;
   const double amp = 1e-3 * subject_.breathing.amplitude_mm;
-  const double t_peak = subject_.breathing.rate_hz > 0 ? 0.5 / subject_.breathing.rate_hz : 0.0;
   for (double y = y_lo_ - 2 * kEndFall_m; y <= y_hi_ + 2 * kEndFall_m; y += 0.01) {
     const double xc = bounded(line_x_, y).value;
     for (double x = xc - 2.5 * half_width_; x <= xc + 2.5 * half_width_; x += 0.01) {
-      for (double t : {0.0, amp > 0 ? t_peak : 0.0}) {
-        const SkinSample sk = skin(x, y, t);
-        slope = std::max(slope, std::hypot(sk.dz_dx, sk.dz_dy));
-        zmax = std::max(zmax, sk.z);
-      }
+      const SkinSample sk = skin(x, y, 0.0);
+      slope = std::max(slope, std::hypot(sk.dz_dx, sk.dz_dy));
+      zmax = std::max(zmax, sk.z);
     }
   }
-  max_slope_ = 1.3 * slope + 0.2;
+  max_slope_ = 1.3 * slope + 0.2 + amp * 0.7 / (y_t12_ - y_s1_);
   max_height_ = zmax + amp + groove_depth_ + bump_height_ + 0.005;
 }
 
@@ -451,23 +449,42 @@ Eigen::Vector2d Anatomy::midline(double y) const {
   return Eigen::Vector2d(x, skin(x, y, 0.0).z);
 }
 
+void Anatomy::breathingPhase(double t, double& phase, double& rate) const {
+  const double om = 2.0 * kPi * subject_.breathing.rate_hz;
+  phase = 0.5 * (1.0 - std::cos(om * t));
+  rate = 0.5 * om * std::sin(om * t);
+}
+
 SkinSample Anatomy::skin(double x, double y, double t) const {
+  double phase = 0.0, rate = 0.0;
+  if (subject_.breathing.amplitude_mm > 0.0) breathingPhase(t, phase, rate);
+  return skinAtPhase(x, y, phase, rate);
+}
+
+void Anatomy::sampleTissue(const Vector3d* points, int n, double t, TissuePoint* out) const {
+  double phase = 0.0, rate = 0.0;
+  if (subject_.breathing.amplitude_mm > 0.0) breathingPhase(t, phase, rate);
+  for (int i = 0; i < n; ++i) {
+    out[i].skin = skinAtPhase(points[i].x(), points[i].y(), phase, rate);
+    out[i].stiffness_N_per_m = stiffness_N_per_m(points[i].x(), points[i].y());
+  }
+}
+
+SkinSample Anatomy::skinAtPhase(double x, double y, double phase, double phase_rate) const {
   const Sample1d X = bounded(line_x_, y);
   const Sample1d M = bounded(line_m_, y);
   const double u = x - X.value;
 
-  // Breathing: b(y, t) = amp w(y) (1 - cos(2 pi f t)) / 2.
+  // Breathing: b(y, t) = amp w(y) phase(t), phase = (1 - cos(2 pi f t)) / 2.
   double b = 0.0, b_y = 0.0, b_t = 0.0;
   const double amp = 1e-3 * subject_.breathing.amplitude_mm;
   if (amp > 0.0) {
     double dw = 0.0;
     const double span = y_t12_ - y_s1_;
     const double w = 0.3 + 0.7 * smoothstep((y - y_s1_) / span, dw);
-    const double om = 2.0 * kPi * subject_.breathing.rate_hz;
-    const double phase = 0.5 * (1.0 - std::cos(om * t));
     b = amp * w * phase;
     b_y = amp * 0.7 * dw / span * phase;
-    b_t = amp * w * 0.5 * om * std::sin(om * t);
+    b_t = amp * w * phase_rate;
   }
   const double H0 = M.value - z_table_ + b;
   const double H0_y = M.slope + b_y;

@@ -58,6 +58,7 @@ class Anatomy final : public TissueSurface {
   double damping_s() const override { return subject_.tissue.damping_s; }
   double maxSlope() const override { return max_slope_; }
   double maxHeight() const override { return max_height_; }
+  void sampleTissue(const Eigen::Vector3d* points, int n, double t, TissuePoint* out) const override;
   /// Vertical displacement of the back by breathing at height y (m); 0 when exhaled.
   double breathingOffset_m(double y, double t) const;
   /// Skin height on the spinous-process line at y: (x on the line, z).
@@ -84,6 +85,9 @@ class Anatomy final : public TissueSurface {
   void buildSpine();
   void buildSolids();
   void buildSkin();
+  /// Breathing phase (1 - cos(w t)) / 2 and its time derivative.
+  void breathingPhase(double t, double& phase, double& rate) const;
+  SkinSample skinAtPhase(double x, double y, double phase, double phase_rate) const;
   double levelShift(int level, double t) const { return breathingOffset_m(vertebrae_[static_cast<size_t>(level)].centre.y(), t); }
 
   Subject subject_;

@@ -17,6 +17,12 @@ struct SkinSample {
   Eigen::Vector3d normal() const { return Eigen::Vector3d(-dz_dx, -dz_dy, 1.0).normalized(); }
 };
 
+/// Skin and stiffness at one point.
+struct TissuePoint {
+  SkinSample skin;
+  double stiffness_N_per_m = 0.0;
+};
+
 class TissueSurface {
  public:
   virtual ~TissueSurface() = default;
@@ -29,6 +35,14 @@ class TissueSurface {
   virtual double maxSlope() const = 0;
   /// An upper bound of z over the surface at any time (used by ray casting).
   virtual double maxHeight() const = 0;
+  /// skin() and stiffness_N_per_m() at n points (x, y of each) at one time:
+  /// the tissue model's inner loop. The default calls the two per point.
+  virtual void sampleTissue(const Eigen::Vector3d* points, int n, double t, TissuePoint* out) const {
+    for (int i = 0; i < n; ++i) {
+      out[i].skin = skin(points[i].x(), points[i].y(), t);
+      out[i].stiffness_N_per_m = stiffness_N_per_m(points[i].x(), points[i].y());
+    }
+  }
 };
 
 /// A horizontal patch z = height_m with uniform stiffness (test fixture, "rigid table").

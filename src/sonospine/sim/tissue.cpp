@@ -20,6 +20,8 @@ TissueContactModel::TissueContactModel(const TissueContactConfig& config) : conf
                            coord(j, config_.points_along, config_.face_thickness_m), 0.0);
     }
   }
+  world_.resize(points_.size());
+  tissue_.resize(points_.size());
 }
 
 void TissueContactModel::compute(const TissueSurface& surface, double t, const Eigen::Matrix3d& R_E,
@@ -32,10 +34,13 @@ void TissueContactModel::compute(const TissueSurface& surface, double t, const E
   const double damping = surface.damping_s();
   Vector3d weighted_point = Vector3d::Zero(), weighted_normal = Vector3d::Zero();
   double weighted_depth = 0.0;
-  for (const Vector3d& local : points_) {
-    const Vector3d r = R_E * local;
-    const Vector3d p = p_E + r;
-    const SkinSample sk = surface.skin(p.x(), p.y(), t);
+  const int n = static_cast<int>(points_.size());
+  for (int i = 0; i < n; ++i) world_[static_cast<size_t>(i)] = p_E + R_E * points_[static_cast<size_t>(i)];
+  surface.sampleTissue(world_.data(), n, t, tissue_.data());
+  for (int i = 0; i < n; ++i) {
+    const Vector3d& p = world_[static_cast<size_t>(i)];
+    const Vector3d r = p - p_E;
+    const SkinSample& sk = tissue_[static_cast<size_t>(i)].skin;
     const double nz = 1.0 / std::sqrt(1.0 + sk.dz_dx * sk.dz_dx + sk.dz_dy * sk.dz_dy);
     const double depth = (sk.z - p.z()) * nz;  // distance below the local tangent plane
     if (depth <= 0.0) continue;
@@ -43,7 +48,7 @@ void TissueContactModel::compute(const TissueSurface& surface, double t, const E
     const Vector3d v = v_E + w.cross(r);
     const Vector3d v_rel = v - Vector3d(0.0, 0.0, sk.dz_dt);  // the skin moves vertically while breathing
     const double depth_rate = -n.dot(v_rel);
-    const double k = surface.stiffness_N_per_m(p.x(), p.y()) * inv_n;
+    const double k = tissue_[static_cast<size_t>(i)].stiffness_N_per_m * inv_n;
     const double fn = std::max(0.0, k * depth + damping * k * depth_rate);
     out.penetration_m = std::max(out.penetration_m, depth);
     if (fn <= 0.0) continue;

@@ -41,13 +41,16 @@ class TissueContactModel {
   const std::vector<Eigen::Vector3d>& samplePoints() const { return points_; }
 
   /// Contact for the probe face at pose (R_E, p_E) moving with linear velocity
-  /// v_E (of the point p_E) and angular velocity w, against `surface` at time t.
+  /// v_E (of the point p_E) and angular velocity w, against `surface` at time
+  /// t. Uses scratch memory of this object: one model per thread.
   void compute(const TissueSurface& surface, double t, const Eigen::Matrix3d& R_E, const Eigen::Vector3d& p_E,
                const Eigen::Vector3d& v_E, const Eigen::Vector3d& w, ContactState& out) const;
 
  private:
   TissueContactConfig config_;
   std::vector<Eigen::Vector3d> points_;
+  mutable std::vector<Eigen::Vector3d> world_;  // scratch: sample points in the world
+  mutable std::vector<TissuePoint> tissue_;     // scratch: skin and stiffness under them
 };
 
 }  // namespace sonospine::sim
