@@ -5,12 +5,15 @@ target_link_libraries(sonospine PRIVATE sonospine::imaging sonospine::io sonospi
 # sonospine qp: the control stage's QP solver on a JSON problem.
 target_sources(sonospine PRIVATE cmd_qp.cpp)
 target_link_libraries(sonospine PRIVATE sonospine::qp)
+# sonospine scan: the closed-loop scan on the twin.
+target_sources(sonospine PRIVATE cmd_scan.cpp)
+target_link_libraries(sonospine PRIVATE sonospine::scan)
 # sonospine ft300 and xarm: hardware bring-up against the real devices (or tools/emulators).
 target_sources(sonospine PRIVATE cmd_ft300.cpp cmd_xarm.cpp)
 target_link_libraries(sonospine PRIVATE sonospine::hardware)
-# sonospine synth-us and detect: simulated B-mode frames, spinous-process detection.
-target_sources(sonospine PRIVATE cmd_synth_us.cpp cmd_detect.cpp)
-target_link_libraries(sonospine PRIVATE sonospine::ultrasound sonospine::detector opencv_imgcodecs)
 # sonospine subjects: the twin's virtual subjects and their ground truth.
 target_sources(sonospine PRIVATE cmd_subjects.cpp)
 target_link_libraries(sonospine PRIVATE sonospine::sim)
+# sonospine synth-us and detect: simulated B-mode frames, spinous-process detection.
+target_sources(sonospine PRIVATE cmd_synth_us.cpp cmd_detect.cpp)
+target_link_libraries(sonospine PRIVATE sonospine::ultrasound sonospine::detector opencv_imgcodecs)

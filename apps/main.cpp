@@ -12,6 +12,7 @@ int main(int argc, char** argv) {
   sonospine::app::addQpCommand(app, ctx);
   sonospine::app::addReconstructCommand(app, ctx);
   sonospine::app::addMeasureCommand(app, ctx);
+  sonospine::app::addScanCommand(app, ctx);
   sonospine::app::addFt300Command(app, ctx);
   sonospine::app::addXArmCommand(app, ctx);
   sonospine::app::addSynthUsCommand(app, ctx);

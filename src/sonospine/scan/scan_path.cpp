@@ -2,7 +2,6 @@
 
 #include <algorithm>
 #include <cmath>
-#include <map>
 #include <optional>
 #include <stdexcept>
 #include <string>
@@ -22,37 +21,91 @@ Eigen::Matrix3d probeOrientation(const Eigen::Vector3d& normal_out, const Eigen:
 }
 
 namespace {
-/// x of the lowest point of the smoothed height profile across the slice.
-std::optional<double> grooveX(const perception::BackSurface& surface, double y, double x_centre, const ScanPathConfig& c) {
-  const double bin = 0.002;
-  std::map<int, std::pair<double, int>> bins;  // bin -> (sum z, count)
-  for (const auto& p : surface.points()) {
-    if (std::abs(p.y() - y) > c.band_m || std::abs(p.x() - x_centre) > c.search_halfwidth_m + 0.01) continue;
-    auto& b = bins[static_cast<int>(std::floor(p.x() / bin))];
-    b.first += p.z();
-    b.second += 1;
-  }
-  if (bins.size() < 5) return std::nullopt;
-  // Smooth over +-3 bins, then take the lowest bin within the search range.
-  std::optional<double> best_x;
-  double best_z = 1e9;
-  for (const auto& [k, v] : bins) {
-    double sz = 0;
-    int n = 0;
-    for (int j = k - 3; j <= k + 3; ++j) {
-      const auto it = bins.find(j);
-      if (it == bins.end()) continue;
-      sz += it->second.first;
-      n += it->second.second;
-    }
-    const double x = (k + 0.5) * bin;
-    if (std::abs(x - x_centre) > c.search_halfwidth_m) continue;
-    if (sz / n < best_z) {
-      best_z = sz / n;
-      best_x = x;
+
+/// Kernel-smoothed height of the cloud (Gaussian in x and y) at the points
+/// xs of one slice at y; NaN where no data lies near.
+std::vector<double> smoothedProfile(const std::vector<Eigen::Vector3d>& pts, double y, const std::vector<double>& xs,
+                                    double sx, double sy) {
+  std::vector<double> num(xs.size(), 0.0), den(xs.size(), 0.0);
+  const double x_lo = xs.front() - 3 * sx, x_hi = xs.back() + 3 * sx;
+  for (const auto& p : pts) {
+    const double dy = p.y() - y;
+    if (std::abs(dy) > 3 * sy || p.x() < x_lo || p.x() > x_hi) continue;
+    const double wy = std::exp(-0.5 * dy * dy / (sy * sy));
+    for (std::size_t j = 0; j < xs.size(); ++j) {
+      const double dx = p.x() - xs[j];
+      if (std::abs(dx) > 3 * sx) continue;
+      const double w = wy * std::exp(-0.5 * dx * dx / (sx * sx));
+      num[j] += w * p.z();
+      den[j] += w;
     }
   }
-  return best_x;
+  std::vector<double> z(xs.size());
+  for (std::size_t j = 0; j < xs.size(); ++j) z[j] = den[j] > 1e-3 ? num[j] / den[j] : std::nan("");
+  return z;
+}
+
+/// The midline groove x at each y: the depression of the smoothed height
+/// profile, d(x) = z(x) - (z(x - w) + z(x + w)) / 2 with w = 20 mm (so the
+/// rounded shape of the back does not pull the answer outwards), chosen
+/// jointly over all slices by dynamic programming with a penalty on lateral
+/// jumps between neighbouring slices.
+std::vector<double> grooveLine(const perception::BackSurface& surface, const std::vector<double>& ys, double x_centre,
+                               const ScanPathConfig& c) {
+  const double step = 0.001, w = 0.02;
+  const int nw = static_cast<int>(std::lround(w / step));
+  const int half = static_cast<int>(std::lround(c.search_halfwidth_m / step));
+  std::vector<double> xs;
+  for (int j = -half - nw; j <= half + nw; ++j) xs.push_back(x_centre + j * step);
+  const int ncand = 2 * half + 1;
+  const std::size_t n = ys.size();
+  std::vector<std::vector<double>> score(n, std::vector<double>(static_cast<std::size_t>(ncand), 1e9));
+  for (std::size_t i = 0; i < n; ++i) {
+    const std::vector<double> z = smoothedProfile(surface.points(), ys[i], xs, 0.004, 0.006);
+    int valid = 0;
+    for (int k = 0; k < ncand; ++k) {
+      const std::size_t j = static_cast<std::size_t>(k + nw);
+      const double d = z[j] - 0.5 * (z[j - static_cast<std::size_t>(nw)] + z[j + static_cast<std::size_t>(nw)]);
+      if (std::isfinite(d)) {
+        score[i][static_cast<std::size_t>(k)] = d;
+        ++valid;
+      }
+    }
+    if (valid < ncand / 2) {
+      throw std::runtime_error("scan path: the point cloud does not cover the back at y = " + std::to_string(ys[i]) + " m");
+    }
+  }
+  // Viterbi: cost = sum of depressions (m) + lambda * (dx / station)^2.
+  const double lambda = 2e-4 * c.station_spacing_m / 0.004;
+  std::vector<std::vector<double>> cost(n, std::vector<double>(static_cast<std::size_t>(ncand)));
+  std::vector<std::vector<int>> from(n, std::vector<int>(static_cast<std::size_t>(ncand), 0));
+  cost[0] = score[0];
+  const int max_jump = std::max(1, static_cast<int>(std::lround(0.5 * c.station_spacing_m / step)));
+  for (std::size_t i = 1; i < n; ++i) {
+    for (int k = 0; k < ncand; ++k) {
+      double best = 1e18;
+      int arg = k;
+      for (int d = -max_jump; d <= max_jump; ++d) {
+        const int kp = k + d;
+        if (kp < 0 || kp >= ncand) continue;
+        const double jump = d * step / c.station_spacing_m;
+        const double v = cost[i - 1][static_cast<std::size_t>(kp)] + lambda * jump * jump;
+        if (v < best) {
+          best = v;
+          arg = kp;
+        }
+      }
+      cost[i][static_cast<std::size_t>(k)] = best + score[i][static_cast<std::size_t>(k)];
+      from[i][static_cast<std::size_t>(k)] = arg;
+    }
+  }
+  std::vector<double> line(n);
+  int k = static_cast<int>(std::min_element(cost[n - 1].begin(), cost[n - 1].end()) - cost[n - 1].begin());
+  for (std::size_t i = n; i-- > 0;) {
+    line[i] = xs[static_cast<std::size_t>(k + nw)];
+    k = from[i][static_cast<std::size_t>(k)];
+  }
+  return line;
 }
 }  // namespace
 
@@ -60,17 +113,9 @@ ScanPath ScanPath::fromSurface(const perception::BackSurface& surface, const Sca
   const double dir = c.end_y_m >= c.start_y_m ? 1.0 : -1.0;
   const int n = static_cast<int>(std::floor(std::abs(c.end_y_m - c.start_y_m) / c.station_spacing_m)) + 1;
   if (n < 3) throw std::runtime_error("scan path: start and end are closer than three stations");
-  std::vector<double> ys(n), xs(n);
-  double x_prev = c.midline_guess_x_m;
-  for (int i = 0; i < n; ++i) {
-    ys[i] = c.start_y_m + dir * i * c.station_spacing_m;
-    const auto x = grooveX(surface, ys[i], x_prev, c);
-    if (!x) {
-      throw std::runtime_error("scan path: the point cloud does not cover the back at y = " + std::to_string(ys[i]) + " m");
-    }
-    xs[i] = *x;
-    x_prev = *x;
-  }
+  std::vector<double> ys(n);
+  for (int i = 0; i < n; ++i) ys[i] = c.start_y_m + dir * i * c.station_spacing_m;
+  const std::vector<double> xs = grooveLine(surface, ys, c.midline_guess_x_m, c);
   // Moving average of the midline along y.
   const int half = std::max(1, static_cast<int>(std::lround(0.5 * c.smoothing_window_m / c.station_spacing_m)));
   std::vector<Eigen::Vector3d> points(n), normals(n);

@@ -1,8 +1,10 @@
 #pragma once
 // The sweep path over the back, found from the back surface: for stations
 // from the waist to the neck, the midline groove of the back (the skin over
-// the spinous processes), smoothed, with the skin point, outward normal and
-// sweep tangent at each station. Immutable.
+// the spinous processes: the deepest local depression of the kernel-smoothed
+// height profile, chosen over all stations at once by dynamic programming),
+// with the skin point, outward normal and sweep tangent at each station.
+// Immutable.
 #include <Eigen/Core>
 #include <vector>
 
@@ -14,10 +16,9 @@ struct ScanPathConfig {
   double start_y_m = -0.22;              ///< waist end (about L5), world y
   double end_y_m = 0.22;                 ///< neck end (about T1), world y
   double midline_guess_x_m = 0.40;       ///< where to start looking for the midline at the waist
-  double search_halfwidth_m = 0.04;      ///< lateral search range around the previous station
+  double search_halfwidth_m = 0.06;      ///< lateral search range around the guess
   double station_spacing_m = 0.004;
-  double band_m = 0.004;                 ///< half-width in y of the cloud slice per station
-  double smoothing_window_m = 0.04;      ///< moving average of the midline along y
+  double smoothing_window_m = 0.02;      ///< moving average of the midline along y
   double normal_radius_m = 0.02;         ///< neighbourhood of the smoothed normal
 };
 

@@ -1,0 +1,203 @@
+// sonospine scan: a complete simulated scan of a subject on the digital twin.
+#include <unistd.h>
+
+#include <chrono>
+#include <cstdio>
+#include <filesystem>
+#include <fstream>
+#include <iostream>
+#include <memory>
+#include <sstream>
+
+#include "commands.hpp"
+#include "sonospine/lfd/impedance_schedule.hpp"
+#include "sonospine/perception/back_surface.hpp"
+#include "sonospine/scan/scan_imaging.hpp"
+#include "sonospine/scan/scan_outputs.hpp"
+#include "sonospine/scan/scan_session.hpp"
+#include "sonospine/scan/twin_scan_io.hpp"
+#include "sonospine/sim/subject.hpp"
+#include "sonospine/sim/twin.hpp"
+#include "sonospine/sim/world.hpp"
+
+namespace sonospine::app {
+
+namespace {
+
+struct ScanOptions {
+  std::string subject = "subject-1";
+  std::string subject_file;
+  double force_N = 0.0;  // 0: from the subject
+  std::vector<double> weights;
+  std::string mode = "torque";
+  std::string impedance = "constant";
+  std::uint64_t seed = 1;
+  std::string out;
+  double sweep_s = 0.0;  // 0: the whole spine
+  double speed_mm_s = 3.0;
+  std::string detector = "heatmap";
+  bool images = true;
+};
+
+/// A progress line: a bar on a terminal, plain lines (every 10 %) otherwise.
+class Progress {
+ public:
+  Progress() : tty_(isatty(STDERR_FILENO) != 0), wall0_(std::chrono::steady_clock::now()) {}
+  void update(double frac, double t_sim, scan::Phase phase) {
+    const double wall = std::chrono::duration<double>(std::chrono::steady_clock::now() - wall0_).count();
+    const double remaining = frac > 0.02 ? wall * (1.0 - frac) / frac : -1.0;
+    char line[200];
+    const int pct = static_cast<int>(frac * 100.0 + 0.5);
+    if (tty_) {
+      const int filled = pct / 4;
+      std::string bar(static_cast<std::size_t>(filled), '#');
+      bar.resize(25, '.');
+      std::snprintf(line, sizeof line, "\r[%s] %3d%% %-8s sim %6.1f s  elapsed %5.1f s  remaining %s", bar.c_str(), pct,
+                    scan::phaseName(phase), t_sim, wall, remaining < 0 ? "  ?  " : (std::to_string(static_cast<int>(remaining)) + " s").c_str());
+      std::cerr << line << std::flush;
+      if (phase == scan::Phase::Done) std::cerr << "\n";
+    } else if (pct / 10 != last_decile_ || phase == scan::Phase::Done) {
+      last_decile_ = pct / 10;
+      std::snprintf(line, sizeof line, "scan %3d%% %-8s sim %.1f s elapsed %.1f s\n", pct, scan::phaseName(phase), t_sim, wall);
+      std::cerr << line;
+    }
+  }
+
+ private:
+  bool tty_;
+  std::chrono::steady_clock::time_point wall0_;
+  int last_decile_ = -1;
+};
+
+/// The planned path with the true spinous-process line at the same y.
+void writePathCsv(const std::filesystem::path& file, const scan::ScanPath& path, const sim::Anatomy& anatomy) {
+  std::ofstream f(file);
+  f << "s_m,x_m,y_m,z_m,nx,ny,nz,true_line_x_m,true_line_z_m\n";
+  f.precision(7);
+  for (const auto& st : path.stations()) {
+    const Eigen::Vector2d line = anatomy.midline(st.point.y());
+    f << st.s_m << ',' << st.point.x() << ',' << st.point.y() << ',' << st.point.z() << ',' << st.normal_out.x() << ','
+      << st.normal_out.y() << ',' << st.normal_out.z() << ',' << line.x() << ',' << line.y() << '\n';
+  }
+  if (!f) throw std::runtime_error(file.string() + ": write failed");
+}
+
+int runScan(const ScanOptions& o) {
+  const sim::Subject subject = o.subject_file.empty() ? sim::builtinSubject(o.subject) : sim::loadSubject(o.subject_file);
+  auto anatomy = std::make_shared<const sim::Anatomy>(subject);
+  sim::TwinConfig tc;
+  tc.seed = o.seed;
+  tc.mode = o.mode == "velocity" ? sim::ActuationMode::Velocity : sim::ActuationMode::Torque;
+  sim::Twin twin(tc, anatomy);
+
+  // Perception: one depth image of the back, the surface, the sweep path.
+  sim::DepthCameraConfig camera = twin.config().camera;
+  camera.width = 424;  // a RealSense depth mode (424 x 240)
+  camera.height = 240;
+  const sim::PointCloud cloud = twin.captureDepth(camera);
+  perception::BackSurfaceConfig bc;
+  bc.viewpoint = cloud.camera_position;
+  const perception::BackSurface surface = perception::BackSurface::fromCloud(cloud.points, bc);
+  const auto& vs = anatomy->vertebrae();
+  scan::ScanPathConfig pc;
+  pc.start_y_m = vs[static_cast<std::size_t>(sim::levelIndex("L5"))].skin_above_tip.y();
+  pc.end_y_m = vs[static_cast<std::size_t>(sim::levelIndex("T1"))].skin_above_tip.y();
+  pc.midline_guess_x_m = vs[static_cast<std::size_t>(sim::levelIndex("L5"))].skin_above_tip.x();
+  const scan::ScanPath path = scan::ScanPath::fromSurface(surface, pc);
+  scan::SweepConfig sc;
+  sc.speed_m_per_s = o.speed_mm_s * 1e-3;
+  sc.force_N = o.force_N > 0 ? o.force_N : scan::defaultForceN(subject.bmi, subject.phantom);
+  const scan::ScanPlanner planner(path, sc);
+
+  scan::ScanSessionConfig cfg;
+  cfg.mode = o.mode == "velocity" ? control::ActuationMode::Velocity : control::ActuationMode::Torque;
+  if (subject.phantom) cfg.weights = {0.1, 1.0, 1.5, 2.0};
+  if (!o.weights.empty()) cfg.weights = {o.weights[0], o.weights[1], o.weights[2], o.weights[3]};
+  if (o.sweep_s > 0) cfg.sweep_limit_s = o.sweep_s;
+  const lfd::ImpedanceSchedule schedule =
+      o.impedance == "constant" ? lfd::ImpedanceSchedule::constant() : lfd::ImpedanceSchedule::load(o.impedance);
+
+  // Start 8 cm above the waist end of the path, probe down.
+  const scan::PathStation st0 = path.at(0.0);
+  const sim::IkResult ik = twin.placeProbeOnSkin(st0.point.x(), st0.point.y(), -0.08);
+  if (!ik.converged) throw std::runtime_error("cannot place the probe above the start of the scan (IK did not converge)");
+
+  const std::filesystem::path out(o.out);
+  std::filesystem::create_directories(out);
+  std::unique_ptr<scan::ScanImaging> imaging;
+  scan::ImageCallback on_image;
+  if (o.images) {
+    scan::ScanImagingConfig ic;
+    ic.detector = o.detector;
+    ic.seed = o.seed;
+    imaging = std::make_unique<scan::ScanImaging>(*anatomy, out, ic);
+    on_image = [&](double t, const Eigen::Matrix3d& R, const Eigen::Vector3d& p, double f) { return imaging->onFrame(t, R, p, f); };
+  }
+
+  scan::TwinScanIo io(twin);
+  scan::ScanSession session(twin.robotModel(), io, planner, schedule, cfg);
+  Progress progress;
+  const scan::ScanResult result = session.run(on_image, [&](double f, double t, scan::Phase p) { progress.update(f, t, p); });
+  scan::ScanMetadata meta{subject.name, o.mode, sc.force_N, cfg.weights, o.impedance, o.seed};
+  nlohmann::json summary = scan::summaryJson(result, meta);
+  summary["curvature"]["true_deg"] = anatomy->trueCobb_deg();
+  if (imaging) {
+    std::cerr << "reconstructing the volume from " << result.figures.frames << " frames ...\n";
+    const scan::ImagingOutputs im = imaging->finish();
+    summary["curvature"]["estimated_deg"] = im.spa_deg ? nlohmann::json(*im.spa_deg) : nlohmann::json();
+    summary["curvature"]["spinous_process_angle_deg"] = im.spa_deg ? nlohmann::json(*im.spa_deg) : nlohmann::json();
+    if (!im.spa_deg) summary["curvature"]["note"] = im.curve_note;
+    summary["imaging"] = {{"detector", imaging->detectorName()},
+                          {"sequence", im.sequence.filename().string()},
+                          {"volume", im.volume.filename().string()},
+                          {"coronal", im.coronal.filename().string()},
+                          {"reconstruction_s", im.reconstruction_s}};
+  }
+  {
+    std::ofstream f(out / "summary.json");
+    f << summary.dump(2) << "\n";
+    if (!f) throw std::runtime_error((out / "summary.json").string() + ": write failed");
+  }
+  scan::writeLogCsv(out / "log.csv", result.log);
+  writePathCsv(out / "path.csv", path, *anatomy);
+  std::cout << "subject " << subject.name << ", " << o.mode << " mode, " << sc.force_N << " N, sweep "
+            << result.figures.sweep_length_m * 1e3 << " mm\n"
+            << "force error rms " << summary["force"]["rms_error_N"] << " N, max " << summary["force"]["max_abs_error_N"]
+            << " N; lateral rms " << summary["pose"]["lateral_rms_mm"] << " mm; orientation rms "
+            << summary["pose"]["orientation_rms_deg"] << " deg; real-time factor " << result.figures.real_time_factor
+            << "\ncurvature: estimated " << summary["curvature"]["estimated_deg"] << " deg, true "
+            << summary["curvature"]["true_deg"] << " deg\nwrote " << (out / "summary.json").string() << ", "
+            << (out / "log.csv").string() << "\n";
+  return result.figures.aborted ? 1 : 0;
+}
+
+}  // namespace
+
+void addScanCommand(CLI::App& app, CommandContext& ctx) {
+  auto o = std::make_shared<ScanOptions>();
+  CLI::App* cmd = app.add_subcommand("scan", "Run a complete simulated scan of a subject and write its report");
+  auto* subj = cmd->add_option("--subject", o->subject, "Built-in subject (sonospine subjects lists them)")->capture_default_str();
+  cmd->add_option("--subject-file", o->subject_file, "Subject YAML file")->excludes(subj)->check(CLI::ExistingFile);
+  cmd->add_option("--force", o->force_N, "Contact force reference (N); default from the subject")->check(CLI::Range(1.0, 20.0));
+  cmd->add_option("--weights", o->weights, "Task weights posture,position,orientation,force")->expected(4)->delimiter(',');
+  cmd->add_option("--mode", o->mode, "Actuation mode")->check(CLI::IsMember({"torque", "velocity"}))->capture_default_str();
+  cmd->add_option("--impedance", o->impedance, "Impedance schedule JSON (sonospine learn) or 'constant'")->capture_default_str();
+  cmd->add_option("--seed", o->seed, "Random seed of the twin's sensors")->capture_default_str();
+  cmd->add_option("--sweep-seconds", o->sweep_s, "Stop the sweep after this long (0: the whole spine)");
+  cmd->add_option("--speed", o->speed_mm_s, "Sweep speed (mm/s)")->check(CLI::Range(0.5, 20.0))->capture_default_str();
+  cmd->add_option("--detector", o->detector, "Spinous-process detector steering the probe")
+      ->check(CLI::IsMember({"heatmap", "classical", "none"}))
+      ->capture_default_str();
+  cmd->add_flag("!--no-images", o->images, "Skip the ultrasound frames (control only)");
+  cmd->add_option("--out", o->out, "Output folder")->required();
+  cmd->callback([o, &ctx] {
+    try {
+      ctx.exit_code = runScan(*o);
+    } catch (const std::exception& e) {
+      std::cerr << "error: " << e.what() << "\n";
+      ctx.exit_code = 1;
+    }
+  });
+}
+
+}  // namespace sonospine::app

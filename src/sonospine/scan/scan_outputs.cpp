@@ -1,0 +1,74 @@
+#include "sonospine/scan/scan_outputs.hpp"
+
+#include <cmath>
+#include <fstream>
+#include <stdexcept>
+
+namespace sonospine::scan {
+
+namespace {
+nlohmann::json numberOrNull(double v, bool ok = true) { return (ok && std::isfinite(v)) ? nlohmann::json(v) : nlohmann::json(); }
+}  // namespace
+
+nlohmann::json summaryJson(const ScanResult& r, const ScanMetadata& m) {
+  const ScanFigures& f = r.figures;
+  nlohmann::json j;
+  j["subject"] = m.subject;
+  j["settings"] = {{"mode", m.mode},
+                   {"force_N", m.force_N},
+                   {"weights", {m.weights.posture, m.weights.position, m.weights.orientation, m.weights.force}},
+                   {"impedance", m.impedance},
+                   {"seed", m.seed}};
+  const bool t = f.has_truth;
+  j["force"] = {{"rms_error_N", numberOrNull(f.force_rms_error_N, t)},
+                {"max_abs_error_N", numberOrNull(f.force_max_abs_error_N, t)},
+                {"max_N", numberOrNull(f.force_max_N, t)}};
+  j["force_sensor"] = {{"rms_error_N", f.sensor_rms_error_N},
+                       {"max_abs_error_N", f.sensor_max_abs_error_N},
+                       {"max_N", f.sensor_max_N}};
+  j["pose"] = {{"lateral_rms_mm", numberOrNull(f.lateral_rms_mm, t)},
+               {"orientation_rms_deg", numberOrNull(f.orientation_rms_deg, t)}};
+  const bool detector = f.frames > 0 && f.detected_fraction > 0;
+  j["centering"] = {{"offset_rms_mm", numberOrNull(f.centering_offset_rms_mm, detector)},
+                    {"detected_fraction", f.frames > 0 ? nlohmann::json(f.detected_fraction) : nlohmann::json()}};
+  j["curvature"] = {{"estimated_deg", nullptr}, {"true_deg", nullptr}};
+  j["timing"] = {{"real_time_factor", f.real_time_factor},
+                 {"control_step_us_median", f.control_step_us_median},
+                 {"qp_us_median", f.qp_us_median},
+                 {"qp_us_p99", f.qp_us_p99},
+                 {"simulated_s", f.simulated_s},
+                 {"sweep_s", f.sweep_duration_s}};
+  nlohmann::json events = nlohmann::json::array();
+  for (const auto& e : f.events) events.push_back({{"t_s", e.t}, {"cause", e.cause}, {"action", e.action}});
+  j["safety"] = {{"aborted", f.aborted}, {"events", events}, {"qp_failures", f.qp_failures}};
+  j["sweep"] = {{"length_m", f.sweep_length_m}, {"duration_s", f.sweep_duration_s}};
+  j["frames"] = f.frames;
+  return j;
+}
+
+void writeLogCsv(const std::filesystem::path& file, const std::vector<LogRow>& log) {
+  std::ofstream out(file);
+  if (!out) throw std::runtime_error(file.string() + ": cannot be written");
+  out << "t,phase";
+  for (int i = 1; i <= 6; ++i) out << ",q" << i;
+  for (int i = 1; i <= 6; ++i) out << ",qd" << i;
+  out << ",px,py,pz,rx,ry,rz,px_ref,py_ref,pz_ref,rx_ref,ry_ref,rz_ref,"
+         "force_true_N,force_sensor_N,force_ref_N,kp_x,kp_y,kp_rot,lateral_offset_mm,confidence,"
+         "lateral_error_mm,orientation_error_deg\n";
+  out.precision(7);
+  for (const LogRow& r : log) {
+    out << r.t << ',' << phaseName(r.phase);
+    for (int i = 0; i < 6; ++i) out << ',' << r.q[i];
+    for (int i = 0; i < 6; ++i) out << ',' << r.qd[i];
+    for (int i = 0; i < 3; ++i) out << ',' << r.p[i];
+    for (int i = 0; i < 3; ++i) out << ',' << r.rotvec[i];
+    for (int i = 0; i < 3; ++i) out << ',' << r.p_ref[i];
+    for (int i = 0; i < 3; ++i) out << ',' << r.rotvec_ref[i];
+    out << ',' << r.force_true_N << ',' << r.force_sensor_N << ',' << r.force_ref_N << ',' << r.kp_x << ',' << r.kp_y
+        << ',' << r.kp_rot << ',' << r.lateral_offset_mm << ',' << r.confidence << ',' << r.lateral_error_mm << ','
+        << r.orientation_error_deg << '\n';
+  }
+  if (!out) throw std::runtime_error(file.string() + ": write failed");
+}
+
+}  // namespace sonospine::scan

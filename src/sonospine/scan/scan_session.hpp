@@ -1,0 +1,115 @@
+#pragma once
+// The closed-loop scan: approach -> contact -> sweep -> retract, at the
+// control rate of the back-end (1 kHz on the twin), with the F/T stream at
+// its own rate and images at 10 fps. It records a log and the figures of the
+// summary.
+#include <functional>
+#include <optional>
+#include <string>
+#include <vector>
+
+#include "sonospine/control/controller.hpp"
+#include "sonospine/lfd/impedance_schedule.hpp"
+#include "sonospine/scan/scan_io.hpp"
+#include "sonospine/scan/scan_planner.hpp"
+
+namespace sonospine::scan {
+
+enum class Phase { Approach, Tare, Descend, Settle, Sweep, Release, Retract, Done };
+const char* phaseName(Phase p);
+
+struct ScanSessionConfig {
+  control::ActuationMode mode = control::ActuationMode::Torque;
+  control::TaskWeights weights{0.1, 1.0, 1.5, 5.0};
+  double force_max_N = 25.0;
+  double approach_time_s = 2.0;            ///< min-jerk move from the start pose to the hover pose
+  double hover_m = 0.01;                   ///< hover height above the skin before contact
+  double tare_time_s = 0.5;                ///< still in free space: the F/T offset is averaged
+  double descent_speed_m_per_s = 0.004;
+  double contact_threshold_N = 1.0;        ///< contact when the force exceeds this ...
+  int contact_samples = 3;                 ///< ... on this many consecutive samples
+  double force_ramp_N_per_s = 5.0;         ///< force reference ramp after contact
+  double settle_tolerance_N = 0.5;
+  double settle_time_s = 0.5;              ///< within tolerance this long before sweeping
+  double settle_timeout_s = 4.0;
+  std::optional<double> sweep_limit_s;     ///< shorten the sweep (tests); default the whole path
+  double release_time_s = 1.0;             ///< force ramp down to 0 before lifting
+  double retract_m = 0.05;
+  double retract_time_s = 1.5;
+  double force_filter_hz = 5.0;            ///< low-pass of the force sensor reading
+  double image_period_s = 0.1;             ///< 10 fps
+  double log_period_s = 0.01;
+  double lateral_filter_s = 0.3;           ///< time constant of the lateral correction
+  double min_confidence = 0.3;             ///< detections below this are ignored
+  control::ImpedanceGains base_gains{};    ///< posture and force gains; position/orientation from the schedule
+};
+
+/// What the imaging pipeline reports for one frame.
+struct FrameObservation {
+  bool detected = false;
+  double lateral_offset_m = 0.0;  ///< spinous process from the image centre, along x_E
+  double confidence = 0.0;
+};
+/// Called at the image rate during the sweep with the probe pose and the
+/// force; returns the detection (or nothing when no detector runs).
+using ImageCallback = std::function<std::optional<FrameObservation>(double t, const Eigen::Matrix3d& R_E,
+                                                                    const Eigen::Vector3d& p_E, double force_N)>;
+/// Progress: fraction of the sweep done, elapsed simulated time, phase.
+using ProgressCallback = std::function<void(double fraction, double t_s, Phase phase)>;
+
+struct LogRow {
+  double t = 0;
+  Phase phase = Phase::Approach;
+  robot::VecN q, qd;
+  Eigen::Vector3d p, p_ref;
+  Eigen::Vector3d rotvec, rotvec_ref;  ///< orientation of E and its reference as rotation vectors
+  double force_true_N = 0, force_sensor_N = 0, force_ref_N = 0;
+  double kp_x = 0, kp_y = 0, kp_rot = 0;
+  double lateral_offset_mm = 0, confidence = 0;
+  double lateral_error_mm = 0, orientation_error_deg = 0;
+};
+
+struct SafetyEvent {
+  double t = 0;
+  std::string cause;
+  std::string action;
+};
+
+struct ScanFigures {
+  double force_rms_error_N = 0, force_max_abs_error_N = 0, force_max_N = 0;
+  double sensor_rms_error_N = 0, sensor_max_abs_error_N = 0, sensor_max_N = 0;
+  double lateral_rms_mm = 0, orientation_rms_deg = 0;
+  double centering_offset_rms_mm = 0, detected_fraction = 0;
+  double real_time_factor = 0, control_step_us_median = 0, qp_us_median = 0, qp_us_p99 = 0;
+  double sweep_duration_s = 0, sweep_length_m = 0, simulated_s = 0;
+  int frames = 0;
+  int qp_failures = 0;
+  bool aborted = false;
+  std::vector<SafetyEvent> events;
+  bool has_truth = false;
+};
+
+struct ScanResult {
+  ScanFigures figures;
+  std::vector<LogRow> log;
+};
+
+class ScanSession {
+ public:
+  ScanSession(const robot::RobotModel& model, ScanIo& io, const ScanPlanner& planner,
+              const lfd::ImpedanceSchedule& schedule, const ScanSessionConfig& cfg);
+  ScanResult run(const ImageCallback& on_image = {}, const ProgressCallback& on_progress = {});
+
+ private:
+  const robot::RobotModel& model_;
+  ScanIo& io_;
+  const ScanPlanner& planner_;
+  const lfd::ImpedanceSchedule& schedule_;
+  ScanSessionConfig cfg_;
+};
+
+/// Control gains at scan progress d from the schedule (z_E rows keep the base gains).
+control::ImpedanceGains gainsAt(const lfd::ImpedanceSchedule& schedule, double progress,
+                                const control::ImpedanceGains& base);
+
+}  // namespace sonospine::scan
