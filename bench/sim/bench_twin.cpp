@@ -98,7 +98,7 @@ void BM_TissueContact(benchmark::State& state) {
 }
 BENCHMARK(BM_TissueContact);
 
-/// One depth image (default 212 x 120) of the back.
+/// One depth image (default 424 x 240) of the back.
 void BM_DepthCapture(benchmark::State& state) {
   const Anatomy anatomy(builtinSubject("subject-1"));
   const DepthCameraConfig cam;

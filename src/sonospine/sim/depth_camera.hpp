@@ -19,8 +19,8 @@ struct DepthCameraConfig {
   /// Camera axes in the world (columns: image x right, image y down, optical
   /// axis z forward). Default: looking straight down, image x along +y (the spine).
   Eigen::Matrix3d R = (Eigen::Matrix3d() << 0, 1, 0, 1, 0, 0, 0, 0, -1).finished();
-  int width = 212;
-  int height = 120;
+  int width = 424;   ///< a RealSense D435 depth mode (424 x 240)
+  int height = 240;
   double hfov_deg = 87.0;   ///< horizontal field of view (vertical from the aspect ratio)
   double min_range_m = 0.2;
   double max_range_m = 3.0;

@@ -73,6 +73,9 @@ double fatThicknessFromBmi_mm(double bmi);
 double stiffnessFromFat_N_per_mm(double fat_mm);
 
 /// Parses a subject from YAML text; `source` names it in error messages.
+/// Besides each key's range, the subject must be buildable: a fat layer too
+/// thick for the spine's curvature is rejected (with the largest thickness
+/// that works) when given, or reduced to it when derived from the BMI.
 Subject parseSubject(const std::string& yaml_text, const std::string& source);
 /// Reads a subject file; throws SubjectError.
 Subject loadSubject(const std::filesystem::path& file);

@@ -8,8 +8,10 @@
 // planner can rely on them:
 //   - the mean x of the T1 and S1 spinous-process tips is kMidlineX_m,
 //   - the midpoint in y of the T1 and L5 tips is kSpineCentreY_m,
-//   - the highest skin point on the spinous-process line (exhaled) is at
-//     z = kSkinTopZ_m, a little below the base.
+//   - the highest spinous-process tip lies fat_thickness below z = kSkinTopZ_m
+//     (so the top of the back, exhaled, is there), a little below the base.
+// With these, frame E reaches every point of the back from L5 to T1 with the
+// probe normal to the skin (tests/sim: WholeSpineIsReachable...).
 namespace sonospine::sim {
 
 inline constexpr double kMidlineX_m = 0.40;
