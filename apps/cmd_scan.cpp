@@ -11,14 +11,12 @@
 
 #include "commands.hpp"
 #include "sonospine/lfd/impedance_schedule.hpp"
-#include "sonospine/perception/back_surface.hpp"
 #include "sonospine/scan/scan_imaging.hpp"
 #include "sonospine/scan/scan_outputs.hpp"
 #include "sonospine/scan/scan_session.hpp"
 #include "sonospine/scan/twin_scan_io.hpp"
 #include "sonospine/sim/subject.hpp"
 #include "sonospine/sim/twin.hpp"
-#include "sonospine/sim/world.hpp"
 
 namespace sonospine::app {
 
@@ -91,19 +89,7 @@ int runScan(const ScanOptions& o) {
   sim::Twin twin(tc, anatomy);
 
   // Perception: one depth image of the back, the surface, the sweep path.
-  sim::DepthCameraConfig camera = twin.config().camera;
-  camera.width = 424;  // a RealSense depth mode (424 x 240)
-  camera.height = 240;
-  const sim::PointCloud cloud = twin.captureDepth(camera);
-  perception::BackSurfaceConfig bc;
-  bc.viewpoint = cloud.camera_position;
-  const perception::BackSurface surface = perception::BackSurface::fromCloud(cloud.points, bc);
-  const auto& vs = anatomy->vertebrae();
-  scan::ScanPathConfig pc;
-  pc.start_y_m = vs[static_cast<std::size_t>(sim::levelIndex("L5"))].skin_above_tip.y();
-  pc.end_y_m = vs[static_cast<std::size_t>(sim::levelIndex("T1"))].skin_above_tip.y();
-  pc.midline_guess_x_m = vs[static_cast<std::size_t>(sim::levelIndex("L5"))].skin_above_tip.x();
-  const scan::ScanPath path = scan::ScanPath::fromSurface(surface, pc);
+  const scan::ScanPath path = scan::planPathOnTwin(twin);
   scan::SweepConfig sc;
   sc.speed_m_per_s = o.speed_mm_s * 1e-3;
   sc.force_N = o.force_N > 0 ? o.force_N : scan::defaultForceN(subject.bmi, subject.phantom);
@@ -117,10 +103,7 @@ int runScan(const ScanOptions& o) {
   const lfd::ImpedanceSchedule schedule =
       o.impedance == "constant" ? lfd::ImpedanceSchedule::constant() : lfd::ImpedanceSchedule::load(o.impedance);
 
-  // Start 8 cm above the waist end of the path, probe down.
-  const scan::PathStation st0 = path.at(0.0);
-  const sim::IkResult ik = twin.placeProbeOnSkin(st0.point.x(), st0.point.y(), -0.08);
-  if (!ik.converged) throw std::runtime_error("cannot place the probe above the start of the scan (IK did not converge)");
+  scan::placeProbeAboveStart(twin, path, 0.08);  // 8 cm above the waist end, probe down
 
   const std::filesystem::path out(o.out);
   std::filesystem::create_directories(out);

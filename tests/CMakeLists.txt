@@ -1,4 +1,5 @@
 include(GoogleTest)
+find_package(Python3 COMPONENTS Interpreter)
 
 # sonospine_add_test(<name> SOURCES <files...> LIBS <targets...>)
 function(sonospine_add_test name)

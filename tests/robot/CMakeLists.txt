@@ -1,6 +1,5 @@
 sonospine_add_test(test_robot SOURCES test_robot_model.cpp test_description.cpp LIBS sonospine::robot)
 
-find_package(Python3 COMPONENTS Interpreter)
 if(Python3_FOUND)
   # The committed URDF/MJCF must be what the generator makes from params.json.
   add_test(NAME robot_description_up_to_date

@@ -1,5 +1,9 @@
 #include "sonospine/scan/twin_scan_io.hpp"
 
+#include <stdexcept>
+
+#include "sonospine/perception/back_surface.hpp"
+
 namespace sonospine::scan {
 
 std::optional<ForceSample> TwinScanIo::takeForceSample() {
@@ -30,6 +34,32 @@ std::optional<TruthSample> TwinScanIo::truth() const {
   t.skin_normal_out = twin_.contact().in_contact ? twin_.contact().normal
                                                  : twin_.surface().skin(p.x(), p.y(), twin_.time()).normal();
   return t;
+}
+
+ScanPath planPathOnTwin(sim::Twin& twin) {
+  const sim::Anatomy* anatomy = twin.anatomy();
+  if (anatomy == nullptr) throw std::runtime_error("scan path: the twin has no subject");
+  sim::DepthCameraConfig camera = twin.config().camera;
+  camera.width = 424;
+  camera.height = 240;
+  const sim::PointCloud cloud = twin.captureDepth(camera);
+  perception::BackSurfaceConfig bc;
+  bc.viewpoint = cloud.camera_position;
+  const perception::BackSurface surface = perception::BackSurface::fromCloud(cloud.points, bc);
+  const auto& vs = anatomy->vertebrae();
+  const auto& l5 = vs[static_cast<std::size_t>(sim::levelIndex("L5"))];
+  const auto& t1 = vs[static_cast<std::size_t>(sim::levelIndex("T1"))];
+  ScanPathConfig pc;
+  pc.start_y_m = l5.skin_above_tip.y();
+  pc.end_y_m = t1.skin_above_tip.y();
+  pc.midline_guess_x_m = l5.skin_above_tip.x();
+  return ScanPath::fromSurface(surface, pc);
+}
+
+void placeProbeAboveStart(sim::Twin& twin, const ScanPath& path, double height_m) {
+  const PathStation st = path.at(0.0);
+  const sim::IkResult ik = twin.placeProbeOnSkin(st.point.x(), st.point.y(), -height_m);
+  if (!ik.converged) throw std::runtime_error("cannot place the probe above the start of the scan (IK did not converge)");
 }
 
 }  // namespace sonospine::scan

@@ -2,6 +2,7 @@
 // ScanIo on the digital twin: 1 kHz physics steps, the simulated FT300 turned
 // into a gravity-compensated normal force, and the twin's ground truth.
 #include "sonospine/scan/scan_io.hpp"
+#include "sonospine/scan/scan_path.hpp"
 #include "sonospine/sim/twin.hpp"
 
 namespace sonospine::scan {
@@ -23,5 +24,14 @@ class TwinScanIo final : public ScanIo {
  private:
   sim::Twin& twin_;
 };
+
+/// Perception on the twin: one depth image of the back (a 424 x 240
+/// RealSense mode), the filtered surface, and the midline path from the L5 to
+/// the T1 spinous process.
+ScanPath planPathOnTwin(sim::Twin& twin);
+
+/// Resets the twin with frame E `height_m` above the start of the path,
+/// normal to the skin; throws when the arm cannot reach it.
+void placeProbeAboveStart(sim::Twin& twin, const ScanPath& path, double height_m = 0.08);
 
 }  // namespace sonospine::scan

@@ -68,7 +68,13 @@ Twin::Twin(const TwinConfig& config, std::shared_ptr<const TissueSurface> surfac
   const double dt = model_->opt.timestep;
   servo_period_steps_ = std::max(1, static_cast<int>(std::lround(1.0 / (config_.velocity.rate_hz * dt))));
   fillHeightfield();
+  applyJointFriction();
   reset(probeDownSeed());
+}
+
+void Twin::applyJointFriction() {
+  const double share = mode_ == ActuationMode::Torque ? config_.torque_mode_friction_fraction : 1.0;
+  for (int j = 0; j < model_->nv; ++j) model_->dof_frictionloss[j] = robot_.mj()->dof_frictionloss[j] * share;
 }
 
 Twin::~Twin() {
@@ -128,6 +134,7 @@ void Twin::reset(const robot::VecN& q, const robot::VecN& qd) {
 void Twin::setMode(ActuationMode mode) {
   if (mode == mode_) return;
   mode_ = mode;
+  applyJointFriction();
   pending_.clear();
   qd_latched_.setZero();
   for (int i = 0; i < robot::kDof; ++i) q_ref_[i] = data_->qpos[i];

@@ -52,6 +52,11 @@ struct TwinConfig {
   std::uint64_t seed = 1;
   ActuationMode mode = ActuationMode::Torque;
   VelocityServoConfig velocity;
+  /// Share of the description's joint friction (frictionloss) left in torque
+  /// mode: a torque-controlled drive compensates most of its own friction
+  /// (the xArm has no torque interface, so this mode is an idealisation).
+  /// Velocity mode keeps the full friction; the arm's servo overcomes it.
+  double torque_mode_friction_fraction = 0.1;
   FtSensorConfig ft;
   TissueContactConfig contact;
   DepthCameraConfig camera;
@@ -126,6 +131,7 @@ class Twin {
   Twin(const TwinConfig& config, std::shared_ptr<const TissueSurface> surface, std::shared_ptr<const Anatomy> anatomy);
   void fillHeightfield();
   void servoTorque(robot::VecN& tau);
+  void applyJointFriction();
 
   TwinConfig config_;
   std::shared_ptr<const TissueSurface> surface_;

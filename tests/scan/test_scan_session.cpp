@@ -1,0 +1,90 @@
+// A shortened closed-loop scan on the twin, end to end: the session goes
+// through its phases, holds the force, stays on the spinous line and normal
+// to the skin, and reports figures that agree with the twin's ground truth.
+#include <gtest/gtest.h>
+
+#include <filesystem>
+#include <set>
+
+#include "sonospine/scan/scan_imaging.hpp"
+#include "sonospine/scan/scan_session.hpp"
+#include "sonospine/scan/twin_scan_io.hpp"
+
+using namespace sonospine;
+
+namespace {
+
+struct ShortScan {
+  scan::ScanResult result;
+  std::size_t frames = 0;
+};
+
+ShortScan runShortScan(const std::string& subject, control::ActuationMode mode, double sweep_s, bool images) {
+  auto anatomy = std::make_shared<const sim::Anatomy>(sim::builtinSubject(subject));
+  sim::TwinConfig tc;
+  tc.seed = 7;
+  tc.mode = mode == control::ActuationMode::Torque ? sim::ActuationMode::Torque : sim::ActuationMode::Velocity;
+  sim::Twin twin(tc, anatomy);
+  const scan::ScanPath path = scan::planPathOnTwin(twin);
+  const scan::ScanPlanner planner(path, scan::SweepConfig{0.003, 10.0});
+  scan::placeProbeAboveStart(twin, path, 0.05);
+  scan::ScanSessionConfig cfg;
+  cfg.mode = mode;
+  cfg.sweep_limit_s = sweep_s;
+  cfg.approach_time_s = 1.0;
+  const lfd::ImpedanceSchedule schedule = lfd::ImpedanceSchedule::constant();
+  scan::TwinScanIo io(twin);
+  scan::ScanSession session(twin.robotModel(), io, planner, schedule, cfg);
+  ShortScan out;
+  if (images) {
+    const auto dir = std::filesystem::path(::testing::TempDir()) / ("scan_" + subject);
+    scan::ScanImagingConfig ic;
+    ic.detector = "classical";
+    scan::ScanImaging imaging(*anatomy, dir, ic);
+    out.result = session.run([&](double t, const Eigen::Matrix3d& R, const Eigen::Vector3d& p, double f) {
+      return imaging.onFrame(t, R, p, f);
+    });
+    out.frames = imaging.finish().frames;
+  } else {
+    out.result = session.run();
+  }
+  return out;
+}
+
+}  // namespace
+
+TEST(ScanSession, ShortTorqueModeScanHoldsForceAndPose) {
+  const ShortScan s = runShortScan("phantom", control::ActuationMode::Torque, 6.0, false);
+  const scan::ScanFigures& f = s.result.figures;
+  EXPECT_FALSE(f.aborted);
+  EXPECT_EQ(f.qp_failures, 0);
+  EXPECT_TRUE(f.has_truth);
+  EXPECT_LT(f.force_max_abs_error_N, 1.5);
+  EXPECT_LT(f.force_rms_error_N, 0.6);
+  EXPECT_LT(f.force_max_N, 25.0);
+  EXPECT_LT(f.orientation_rms_deg, 4.0);
+  EXPECT_LT(f.lateral_rms_mm, 6.0);
+  EXPECT_NEAR(f.sweep_length_m, 0.018, 1e-9);
+  // Every phase in order, ending with the probe lifted off.
+  std::vector<scan::Phase> seen;
+  for (const auto& r : s.result.log)
+    if (seen.empty() || seen.back() != r.phase) seen.push_back(r.phase);
+  const std::vector<scan::Phase> expected{scan::Phase::Approach, scan::Phase::Tare,    scan::Phase::Descend,
+                                          scan::Phase::Settle,   scan::Phase::Sweep,   scan::Phase::Release,
+                                          scan::Phase::Retract};
+  EXPECT_EQ(seen, expected);
+  EXPECT_NEAR(s.result.log.back().force_true_N, 0.0, 1e-9);
+}
+
+TEST(ScanSession, ShortVelocityModeScanWithImagesSteersOnTheSpine) {
+  const ShortScan s = runShortScan("subject-1", control::ActuationMode::Velocity, 4.0, true);
+  const scan::ScanFigures& f = s.result.figures;
+  EXPECT_FALSE(f.aborted);
+  EXPECT_LT(f.force_max_abs_error_N, 1.5);
+  EXPECT_LT(f.orientation_rms_deg, 4.0);
+  EXPECT_LT(f.lateral_rms_mm, 6.0);
+  EXPECT_EQ(f.frames, 41);  // 10 fps over 4 s, both ends included
+  EXPECT_EQ(s.frames, 41u);
+  // The sensor figures (filtered FT300) agree with the truth to within its noise.
+  EXPECT_NEAR(f.sensor_rms_error_N, f.force_rms_error_N, 0.5);
+}
