@@ -5,9 +5,10 @@
 //   t,px,py,vx,vy,wx,wy,wz,rx,ry,rz,fz
 // SI units: t time (s); px, py probe position along x_E, y_E relative to the
 // start of the demonstration (m); vx, vy its velocity (m/s); wx, wy, wz the
-// probe's angular velocity (rad/s); rx, ry, rz the orientation relative to the
-// start as exponential coordinates w*theta (rad, see orientation.hpp); fz the
-// normal contact force (N). The file format is described in docs/impedance.md.
+// probe's angular velocity (rad/s) and rx, ry, rz the orientation relative to the
+// start as exponential coordinates w*theta (rad, see orientation.hpp), both in
+// the probe frame at the start of the demonstration; fz the normal contact force
+// (N). The file format is described in docs/impedance.md.
 #include <Eigen/Core>
 #include <array>
 #include <filesystem>

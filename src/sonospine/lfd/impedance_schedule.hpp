@@ -71,7 +71,10 @@ struct ScheduleOptions {
   double velocity_informative_ratio = 2.0;    ///< see step 5
 };
 
-/// Gains at one progress value; position in (x_E, y_E), orientation in the frame of e_o.
+/// Gains at one progress value. Position gains act along (x_E, y_E); orientation
+/// gains are expressed in the frame the demonstrations' r and w are given in (the
+/// probe frame at the start of the scan): for an error e_o in the base frame I use
+/// R_0 K R_0^T, R_0 the probe orientation at the start of the scan in I.
 struct ImpedanceGains {
   Eigen::Matrix2d kp_position, kd_position;        ///< 1/s^2, 1/s
   Eigen::Matrix3d kp_orientation, kd_orientation;  ///< 1/s^2, 1/s
