@@ -13,6 +13,7 @@
 #include "sonospine/lfd/impedance_schedule.hpp"
 #include "sonospine/scan/scan_imaging.hpp"
 #include "sonospine/scan/scan_outputs.hpp"
+#include "sonospine/scan/scan_report.hpp"
 #include "sonospine/scan/scan_session.hpp"
 #include "sonospine/scan/twin_scan_io.hpp"
 #include "sonospine/sim/subject.hpp"
@@ -33,7 +34,7 @@ struct ScanOptions {
   std::string out;
   double sweep_s = 0.0;  // 0: the whole spine
   double speed_mm_s = 3.0;
-  std::string detector = "heatmap";
+  std::string detector = "auto";
   bool images = true;
 };
 
@@ -112,6 +113,9 @@ int runScan(const ScanOptions& o) {
   if (o.images) {
     scan::ScanImagingConfig ic;
     ic.detector = o.detector;
+    if (ic.detector == "auto") {  // the trained network when its model is there, else the classical detector
+      ic.detector = std::filesystem::exists(ic.detector_model) ? "heatmap" : "classical";
+    }
     ic.seed = o.seed;
     imaging = std::make_unique<scan::ScanImaging>(*anatomy, out, ic);
     on_image = [&](double t, const Eigen::Matrix3d& R, const Eigen::Vector3d& p, double f) { return imaging->onFrame(t, R, p, f); };
@@ -143,6 +147,7 @@ int runScan(const ScanOptions& o) {
   }
   scan::writeLogCsv(out / "log.csv", result.log);
   writePathCsv(out / "path.csv", path, *anatomy);
+  const std::filesystem::path report = scan::writeScanReport(out, summary, result.log);  // DIR/report.html
   std::cout << "subject " << subject.name << ", " << o.mode << " mode, " << sc.force_N << " N, sweep "
             << result.figures.sweep_length_m * 1e3 << " mm\n"
             << "force error rms " << summary["force"]["rms_error_N"] << " N, max " << summary["force"]["max_abs_error_N"]
@@ -151,6 +156,7 @@ int runScan(const ScanOptions& o) {
             << "\ncurvature: estimated " << summary["curvature"]["estimated_deg"] << " deg, true "
             << summary["curvature"]["true_deg"] << " deg\nwrote " << (out / "summary.json").string() << ", "
             << (out / "log.csv").string() << "\n";
+  std::cout << "report " << report.string() << "\n";
   return result.figures.aborted ? 1 : 0;
 }
 
@@ -169,7 +175,7 @@ void addScanCommand(CLI::App& app, CommandContext& ctx) {
   cmd->add_option("--sweep-seconds", o->sweep_s, "Stop the sweep after this long (0: the whole spine)");
   cmd->add_option("--speed", o->speed_mm_s, "Sweep speed (mm/s)")->check(CLI::Range(0.5, 20.0))->capture_default_str();
   cmd->add_option("--detector", o->detector, "Spinous-process detector steering the probe")
-      ->check(CLI::IsMember({"heatmap", "classical", "none"}))
+      ->check(CLI::IsMember({"auto", "heatmap", "classical", "none"}))
       ->capture_default_str();
   cmd->add_flag("!--no-images", o->images, "Skip the ultrasound frames (control only)");
   cmd->add_option("--out", o->out, "Output folder")->required();

@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # Installs missing dependencies, builds (Release) and runs the main job.
-# Usage: scripts/run-scan.sh [OUT_DIR]   (default out/default)
+# Usage: scripts/run-scan.sh [OUT_DIR [scan options...]]   (default out/default)
 set -euo pipefail
 cd "$(dirname "$0")/.."
 out=${1:-out/default}
@@ -8,6 +8,5 @@ scripts/install-deps.sh
 cmake --preset release
 cmake --build --preset release
 mkdir -p "$out"
-# Until the closed-loop scan lands, the most complete pipeline is the robot model.
-./build/release/apps/sonospine model --q 0,-0.5,-0.6,0,1.1,0 | tee "$out/model.json"
-echo "wrote $out/model.json"
+# A complete simulated scan of the default subject (subject-1), waist to neck.
+./build/release/apps/sonospine scan --out "$out" "${@:2}"
