@@ -17,3 +17,6 @@ target_link_libraries(sonospine PRIVATE sonospine::sim)
 # sonospine synth-us and detect: simulated B-mode frames, spinous-process detection.
 target_sources(sonospine PRIVATE cmd_synth_us.cpp cmd_detect.cpp)
 target_link_libraries(sonospine PRIVATE sonospine::ultrasound sonospine::detector opencv_imgcodecs)
+# sonospine demos: scripted expert demonstrations for sonospine learn.
+target_sources(sonospine PRIVATE cmd_demos.cpp)
+target_link_libraries(sonospine PRIVATE sonospine::demos)

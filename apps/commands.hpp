@@ -16,6 +16,7 @@ void addQpCommand(CLI::App& app, CommandContext& ctx);
 void addReconstructCommand(CLI::App& app, CommandContext& ctx);
 void addMeasureCommand(CLI::App& app, CommandContext& ctx);
 void addScanCommand(CLI::App& app, CommandContext& ctx);
+void addDemosCommand(CLI::App& app, CommandContext& ctx);
 void addFt300Command(CLI::App& app, CommandContext& ctx);
 void addXArmCommand(CLI::App& app, CommandContext& ctx);
 void addSynthUsCommand(CLI::App& app, CommandContext& ctx);

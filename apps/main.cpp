@@ -13,6 +13,7 @@ int main(int argc, char** argv) {
   sonospine::app::addReconstructCommand(app, ctx);
   sonospine::app::addMeasureCommand(app, ctx);
   sonospine::app::addScanCommand(app, ctx);
+  sonospine::app::addDemosCommand(app, ctx);
   sonospine::app::addFt300Command(app, ctx);
   sonospine::app::addXArmCommand(app, ctx);
   sonospine::app::addSynthUsCommand(app, ctx);
