@@ -12,6 +12,7 @@ PACKAGES=(
   libyaml-cpp-dev nlohmann-json3-dev libcli11-dev libspdlog-dev libfmt-dev
   libgtest-dev libgmock-dev libbenchmark-dev
   libmodbus-dev libopenigtlink-dev zlib1g-dev
+  chromium
 )
 
 if [[ "${1:-}" == "--print" ]]; then
