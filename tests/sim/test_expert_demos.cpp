@@ -1,0 +1,53 @@
+// The scripted expert: demos in the file contract, reproducible, and with the
+// variability profile the paper describes (larger over the spinous bumps,
+// smaller over thick adipose tissue).
+#include <gtest/gtest.h>
+
+#include "sonospine/sim/expert_demos.hpp"
+
+using namespace sonospine;
+
+namespace {
+double lateralSpread(const std::vector<lfd::Demonstration>& demos, int i) {
+  double m = 0, q = 0;
+  for (const auto& d : demos) m += d.p_m(i, 0);
+  m /= static_cast<double>(demos.size());
+  for (const auto& d : demos) q += (d.p_m(i, 0) - m) * (d.p_m(i, 0) - m);
+  return std::sqrt(q / static_cast<double>(demos.size()));
+}
+}  // namespace
+
+TEST(ExpertDemos, TwoHundredSamplesFromWaistToNeckReproducibly) {
+  const sim::Anatomy a(sim::builtinSubject("phantom"));
+  const auto d1 = sim::expertDemonstrations(a, 5, 3), d2 = sim::expertDemonstrations(a, 5, 3);
+  ASSERT_EQ(d1.size(), 5u);
+  for (std::size_t k = 0; k < d1.size(); ++k) {
+    ASSERT_EQ(d1[k].samples(), 200);
+    EXPECT_DOUBLE_EQ(d1[k].t_s[199], 199 * 0.05);
+    EXPECT_EQ(d1[k].p_m, d2[k].p_m);
+    EXPECT_NEAR(d1[k].p_m(0, 0), 0.0, 1e-12);
+    EXPECT_GT(d1[k].p_m(199, 1), 0.3);  // swept well up the spine along y_E
+    EXPECT_TRUE(d1[k].r_rad.allFinite());
+    EXPECT_NEAR(d1[k].fz_N.mean(), 10.0, 1.0);
+  }
+}
+
+TEST(ExpertDemos, VariabilityIsLargerOverBumpsAndSmallerOverThickFat) {
+  sim::Subject thin = sim::builtinSubject("subject-1");
+  const sim::Anatomy a(thin);
+  const sim::ExpertDemoConfig cfg;
+  const auto& v = a.vertebrae()[static_cast<std::size_t>(sim::levelIndex("T8"))];
+  const auto& w = a.vertebrae()[static_cast<std::size_t>(sim::levelIndex("T9"))];
+  const double on_bump = sim::expertVariability(a, v.skin_above_tip.y(), cfg);
+  const double between = sim::expertVariability(a, 0.5 * (v.skin_above_tip.y() + w.skin_above_tip.y()), cfg);
+  EXPECT_GT(on_bump, 1.5 * between);
+  sim::Subject thick = thin;
+  thick.fat_thickness_mm = thin.fat_thickness_mm * 1.3;
+  EXPECT_LT(sim::expertVariability(sim::Anatomy(thick), v.skin_above_tip.y(), cfg), on_bump);
+  // Measured over many demos: the lateral spread follows the profile.
+  const auto demos = sim::expertDemonstrations(a, 40, 5);
+  double spread = 0;
+  for (int i = 0; i < 200; ++i) spread = std::max(spread, lateralSpread(demos, i));
+  EXPECT_GT(spread, 1e-3);
+  EXPECT_LT(spread, 2e-2);  // includes the pace variation along the curved spine
+}
