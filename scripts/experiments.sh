@@ -3,8 +3,10 @@
 #   phantom at 7 N and 15 N with weights [0.1, 1, 1.5, 2];
 #   subject-1 .. subject-6 at 10 N with weights [0.1, 1, 1.5, 5];
 #   both actuation modes. Full sweeps, L5 to T1.
+#   torque mode also with the impedance learned from 5 expert demonstrations of the phantom.
 # Usage: scripts/experiments.sh [--images] [OUT_DIR]   (default out/experiments; --images adds the
-#        ultrasound frames, detector steering and curvature, about 10x slower)
+#        ultrasound frames, detector steering and curvature, about 10x slower). Runs whose
+#        summary.json exists are kept; delete OUT_DIR to start afresh.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 images="--no-images"
@@ -13,20 +15,32 @@ out=${1:-out/experiments}
 bin=${SONOSPINE_BIN:-build/release/apps/sonospine}
 [[ -x $bin ]] || { cmake --preset release && cmake --build --preset release --target sonospine; }
 mkdir -p "$out"
+# The learned impedance: 5 scripted expert demonstrations of the phantom -> GMM/GMR.
+if [[ ! -f $out/impedance.json ]]; then
+  $bin demos --subject phantom --n 5 --out "$out/demos"
+  $bin learn "$out/demos" --out "$out/impedance.json"
+fi
 runs=()
 for mode in torque velocity; do
-  for f in 7 15; do
-    runs+=("phantom|$f|0.1,1,1.5,2|$mode")
-  done
-  for i in 1 2 3 4 5 6; do
-    runs+=("subject-$i|10|0.1,1,1.5,5|$mode")
+  impedances=(constant)
+  [[ $mode == torque ]] && impedances+=(learned)
+  for imp in "${impedances[@]}"; do
+    for f in 7 15; do
+      runs+=("phantom|$f|0.1,1,1.5,2|$mode|$imp")
+    done
+    for i in 1 2 3 4 5 6; do
+      runs+=("subject-$i|10|0.1,1,1.5,5|$mode|$imp")
+    done
   done
 done
 for r in "${runs[@]}"; do
-  IFS='|' read -r subject force weights mode <<< "$r"
-  dir="$out/$subject-${force}N-$mode"
-  echo "== $subject $force N $mode"
-  $bin scan --subject "$subject" --force "$force" --weights "$weights" --mode "$mode" $images --out "$dir" 2>/dev/null \
-    | tail -n 4 || echo "   (scan reported a failure; see $dir/summary.json)"
+  IFS='|' read -r subject force weights mode imp <<< "$r"
+  dir="$out/$subject-${force}N-$mode-$imp"
+  [[ -f $dir/summary.json ]] && continue
+  imp_arg=constant
+  [[ $imp == learned ]] && imp_arg=$out/impedance.json
+  echo "== $subject $force N $mode $imp"
+  $bin scan --subject "$subject" --force "$force" --weights "$weights" --mode "$mode" --impedance "$imp_arg" $images \
+    --out "$dir" 2>/dev/null | tail -n 4 || echo "   (scan reported a failure; see $dir/summary.json)"
 done
 python3 scripts/experiments_table.py "$out" docs/experiments.md "scripts/experiments.sh $images $out"
