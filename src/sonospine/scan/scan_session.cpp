@@ -3,6 +3,8 @@
 #include <algorithm>
 #include <chrono>
 #include <cmath>
+#include <cstdio>
+#include <string>
 
 #include "sonospine/math/so3.hpp"
 
@@ -97,26 +99,76 @@ struct ErrorStats {
 }  // namespace
 
 ScanResult ScanSession::run(const ImageCallback& on_image, const ProgressCallback& on_progress) {
+  SessionHooks hooks;
+  hooks.on_image = on_image;
+  hooks.on_progress = on_progress;
+  return run(hooks);
+}
+
+namespace {
+
+/// The supervisor's settings for this scan: limits capped by the session's,
+/// the workspace box from the path unless given.
+control::SupervisorConfig supervisorConfig(const ScanSessionConfig& cfg, const ScanPath& path, const Vector3d& p_start,
+                                           double dt) {
+  control::SupervisorConfig s = cfg.safety;
+  s.force_limit_N = std::min(s.force_limit_N, cfg.force_max_N);
+  s.image_period_s = cfg.image_period_s;
+  s.joint_period_s = std::max(s.joint_period_s, dt);
+  s.retract_m = cfg.retract_m;
+  if ((s.workspace_min.array() > s.workspace_max.array()).any()) {
+    Vector3d lo = Vector3d::Constant(1e9), hi = Vector3d::Constant(-1e9);
+    for (const PathStation& st : path.stations()) {
+      lo = lo.cwiseMin(st.point);
+      hi = hi.cwiseMax(st.point);
+    }
+    lo -= Vector3d(cfg.workspace_margin_m, cfg.workspace_margin_m, cfg.workspace_below_m);
+    hi += Vector3d(cfg.workspace_margin_m, cfg.workspace_margin_m, cfg.workspace_above_m);
+    s.workspace_min = lo.cwiseMin(p_start - Vector3d::Constant(0.02));
+    s.workspace_max = hi.cwiseMax(p_start + Vector3d::Constant(0.02));
+  }
+  return s;
+}
+
+std::string describe(const control::RetractPlan& r) {
+  char buf[200];
+  if (r.ramp_s > 0.0) {
+    std::snprintf(buf, sizeof buf, "stop the sweep; force reference %.1f -> 0 N in %.2f s; lift %.0f mm along -z_E in %.1f s; hold",
+                  r.f0_N, r.ramp_s, r.lift_m * 1e3, r.lift_s);
+  } else {
+    std::snprintf(buf, sizeof buf, "stop; lift %.0f mm along -z_E in %.1f s; hold", r.lift_m * 1e3, r.lift_s);
+  }
+  return buf;
+}
+
+}  // namespace
+
+ScanResult ScanSession::run(const SessionHooks& hooks) {
   ScanResult result;
   ScanFigures& fig = result.figures;
   const double dt = io_.controlPeriod_s();
+  const bool torque_mode = cfg_.mode == control::ActuationMode::Torque;
+  stop_.store(false);
+
+  robot::RobotState state = io_.jointState();
+  robot::RobotWorkspace ws(model_);
+  robot::RobotTerms terms;
+  robot::updateRobotTerms(model_, state, ws, terms);
+
+  control::Supervisor sup(model_.limits(), supervisorConfig(cfg_, planner_.path(), terms.p_E, dt));
+  const double force_limit_N = sup.config().force_limit_N;
 
   control::ControllerConfig free_cfg;
   free_cfg.dt_s = dt;
   free_cfg.qp.contact = control::ContactType::None;
   free_cfg.qp.mode = cfg_.mode;
   free_cfg.qp.weights = cfg_.weights;
-  free_cfg.qp.force_max_N = cfg_.force_max_N;
+  free_cfg.qp.force_max_N = force_limit_N;
   control::ControllerConfig contact_cfg = free_cfg;
   contact_cfg.qp.contact = control::ContactType::NormalPoint;
   control::Controller free_ctl(model_, free_cfg);
   control::Controller contact_ctl(model_, contact_cfg);
   io_.setMode(cfg_.mode);
-
-  robot::RobotState state = io_.jointState();
-  robot::RobotWorkspace ws(model_);
-  robot::RobotTerms terms;
-  robot::updateRobotTerms(model_, state, ws, terms);
   free_ctl.reset(state);
 
   const control::TaskReferences hover = planner_.approachReference(cfg_.hover_m);
@@ -134,7 +186,7 @@ ScanResult ScanSession::run(const ImageCallback& on_image, const ProgressCallbac
   control::ImpedanceGains gains = gainsAt(schedule_, 0.0, cfg_.base_gains);
   gains.kp_posture.setZero();
 
-  // Force sensing: tared, low-pass filtered normal force.
+  // Force sensing: screened by the supervisor, tared, low-pass filtered normal force.
   double f_raw = 0.0, f_filt = 0.0, tare_sum = 0.0, tare_offset = 0.0;
   int tare_n = 0, above = 0;
   bool have_force = false;
@@ -155,17 +207,52 @@ ScanResult ScanSession::run(const ImageCallback& on_image, const ProgressCallbac
   const auto wall0 = Clock::now();
   const double t_start = io_.time();
 
+  // Safe stop after a fault.
+  bool aborting = false, stop_seen = false, plan_lift = false;
+  control::RetractPlan plan;
+  double applied_force_N = 0.0;  // what the arm applies: the QP's contact force (torque mode)
+  robot::VecN qd_hold = robot::VecN::Zero();
+
   auto enter = [&](Phase p) {
     phase = p;
     phase_t0 = io_.time();
+    if (hooks.on_phase) hooks.on_phase(p, phase_t0);
+  };
+  if (hooks.on_phase) hooks.on_phase(phase, phase_t0);
+
+  // Retract from the current pose: ramp the force to 0 when in contact (torque
+  // mode always: the ramp is open loop; velocity mode only with a usable
+  // F/T, the admittance needs it), then lift along -z_E.
+  auto startAbort = [&](double t) -> std::string {
+    aborting = true;
+    fig.aborted = true;
+    // Already lifting off: that retract is the safe action; keep it.
+    if (phase == Phase::Retract) return "continue the retract; hold";
+    const bool in_contact = ctl == &contact_ctl;
+    const double f0 = torque_mode ? std::min(f_ref, applied_force_N) : f_ref;
+    plan = sup.planRetract(t, terms.p_E, terms.R_E, f0, in_contact && (torque_mode || sup.forceTrusted()));
+    plan.lift_s = cfg_.safety.retract_time_s;
+    if (plan.ramp_s > 0.0) {
+      hold_p = terms.p_E;
+      hold_R = terms.R_E;
+      enter(Phase::Release);
+    } else {
+      ctl = &free_ctl;
+      free_ctl.reset(state);
+      plan_lift = true;
+      enter(Phase::Retract);
+    }
+    return describe(plan);
   };
 
   while (phase != Phase::Done) {
     const double t = io_.time();
-    state = io_.jointState();
+    state = sup.screenJointState(t, io_.jointState());
+    const bool contact_phase = phase == Phase::Settle || phase == Phase::Sweep || phase == Phase::Release;
 
+    sup.expectForce(true);
     if (auto s = io_.takeForceSample()) {
-      if (s->valid && std::isfinite(s->force_N)) {
+      if (sup.screenForceSample(t, s->arrival_s, s->force_N - tare_offset, s->valid, contact_phase ? f_ref : 0.0)) {
         f_raw = s->force_N;
         const double h = std::max(1e-4, s->arrival_s - last_sample_t);
         last_sample_t = s->arrival_s;
@@ -183,6 +270,20 @@ ScanResult ScanSession::run(const ImageCallback& on_image, const ProgressCallbac
       }
     }
     const double f_meas = f_filt - tare_offset;
+
+    // Watchdogs of this period.
+    sup.checkPeriod(t, terms.p_E);
+    sup.checkContact(t, f_meas, f_ref, phase == Phase::Sweep && !aborting);
+    if (torque_mode && ctl == &contact_ctl && !aborting) {
+      sup.checkForceConsistency(t, f_meas, applied_force_N, phase == Phase::Settle && settled_since >= 0,
+                                phase == Phase::Sweep);
+    }
+    if (!stop_seen && (stop_.load() || (hooks.stop_requested && hooks.stop_requested(t)))) {
+      stop_seen = true;
+      sup.operatorStop(t, stop_.load() ? "stop command" : "stop request");
+    }
+    std::string abort_action;
+    if (sup.faulted() && !aborting) abort_action = startAbort(t);
 
     // Phase logic and references.
     switch (phase) {
@@ -208,7 +309,7 @@ ScanResult ScanSession::run(const ImageCallback& on_image, const ProgressCallbac
           hold_p = terms.p_E;
           enter(Phase::Settle);
         } else if (t - phase_t0 > 10.0) {
-          result.figures.events.push_back({t, "no contact within 10 s of descent", "retract"});
+          result.figures.events.push_back({t - t_start, "no contact within 10 s of descent", "retract"});
           fig.aborted = true;
           enter(Phase::Retract);
           move = PoseMove{terms.p_E, terms.p_E + start.normal_out * cfg_.retract_m, terms.R_E, terms.R_E, t,
@@ -228,7 +329,7 @@ ScanResult ScanSession::run(const ImageCallback& on_image, const ProgressCallbac
           settled_since = -1.0;
         }
         if ((settled_since >= 0 && t - settled_since >= cfg_.settle_time_s) || t - phase_t0 > cfg_.settle_timeout_s) {
-          if (t - phase_t0 > cfg_.settle_timeout_s) result.figures.events.push_back({t, "force did not settle", "sweep anyway"});
+          if (t - phase_t0 > cfg_.settle_timeout_s) result.figures.events.push_back({t - t_start, "force did not settle", "sweep anyway"});
           sweep_t0 = t;
           next_image_t = t;
           enter(Phase::Sweep);
@@ -241,13 +342,16 @@ ScanResult ScanSession::run(const ImageCallback& on_image, const ProgressCallbac
         gains = gainsAt(schedule_, progress, cfg_.base_gains);
         gains.kp_posture.setZero();
         f_ref = f_d;
-        if (on_image && t >= next_image_t) {
+        if (hooks.on_image && t >= next_image_t) {
           next_image_t += cfg_.image_period_s;
           const auto w0 = Clock::now();
-          const std::optional<FrameObservation> obs = on_image(t, terms.R_E, terms.p_E, f_meas);
+          const std::optional<FrameObservation> obs = hooks.on_image(t, terms.R_E, terms.p_E, f_meas);
           image_wall_s += std::chrono::duration<double>(Clock::now() - w0).count();
-          ++fig.frames;
-          if (obs) {
+          const bool received = !obs || obs->received;
+          const bool usable = obs ? sup.screenImage(t, obs->received, obs->detected, obs->lateral_offset_m, obs->confidence)
+                                  : sup.screenImage(t, true, false, 0.0, 0.0);
+          if (received) ++fig.frames;
+          if (obs && usable) {
             last_conf = obs->confidence;
             if (obs->detected && obs->confidence >= cfg_.min_confidence) {
               ++frames_detected;
@@ -270,57 +374,88 @@ ScanResult ScanSession::run(const ImageCallback& on_image, const ProgressCallbac
         break;
       }
       case Phase::Release:
-        f_ref = std::max(0.0, f_d * (1.0 - (t - phase_t0) / cfg_.release_time_s));
+        if (aborting) {
+          // Open-loop force ramp: the reference only decreases, no feedback
+          // term may add force (torque mode), the admittance may only retract
+          // (velocity mode: the measured force is taken as at least the reference).
+          f_ref = plan.forceAt(t);
+          gains.kp_force = gains.ki_force = gains.kd_force_N_per_m_per_s = 0.0;
+        } else {
+          f_ref = std::max(0.0, f_d * (1.0 - (t - phase_t0) / cfg_.release_time_s));
+        }
         ref.p = hold_p;
         ref.pd.setZero();
         ref.R = hold_R;
+        ref.w.setZero();
         ref.force_N = f_ref;
-        if (t - phase_t0 >= cfg_.release_time_s) {
+        if (aborting ? t >= plan.liftStart() : t - phase_t0 >= cfg_.release_time_s) {
           ctl = &free_ctl;
           free_ctl.reset(state);
+          if (aborting) {
+            plan.t0 = t - plan.ramp_s;  // lift from here, now
+            plan.p0 = terms.p_E;
+            plan_lift = true;
+          }
           move = PoseMove{terms.p_E, terms.p_E - terms.R_E.col(2) * cfg_.retract_m, terms.R_E, terms.R_E, t,
                           cfg_.retract_time_s};
           enter(Phase::Retract);
         }
         break;
       case Phase::Retract:
-        ref = move.at(t, 0.0);
-        if (move.done(t) && t - phase_t0 > cfg_.retract_time_s + 0.3) enter(Phase::Done);
+        if (plan_lift) {
+          ref = control::TaskReferences{};
+          plan.liftAt(t, ref.p, ref.pd);
+          ref.R = plan.R0;
+          if (plan.done(t) && t - plan.liftStart() > plan.lift_s + 0.3) enter(Phase::Done);
+        } else {
+          ref = move.at(t, 0.0);
+          if (move.done(t) && t - phase_t0 > cfg_.retract_time_s + 0.3) enter(Phase::Done);
+        }
         break;
       case Phase::Done: break;
     }
     if (phase == Phase::Done) break;
+    if (aborting) sup.expectImages(false, t);
+    else sup.expectImages(phase == Phase::Sweep && static_cast<bool>(hooks.on_image), t);
     ref.q = state.q;  // posture: joint damping only
     if (phase != Phase::Sweep && phase != Phase::Settle && phase != Phase::Release) ref.force_N = 0.0;
-
-    // Safety (minimal; the supervisor extends it): hard force limit on the sensor.
-    if (have_force && f_meas > cfg_.force_max_N && phase != Phase::Retract) {
-      fig.events.push_back({t, "force " + std::to_string(f_meas) + " N above the limit", "retract"});
-      fig.aborted = true;
-      ctl = &free_ctl;
-      free_ctl.reset(state);
-      move = PoseMove{terms.p_E, terms.p_E - terms.R_E.col(2) * cfg_.retract_m, terms.R_E, terms.R_E, t,
-                      cfg_.retract_time_s};
-      enter(Phase::Retract);
-      ref = move.at(t, 0.0);
-      ref.q = state.q;
-    }
+    ref.force_N = sup.limitForceReference(t, ref.force_N, f_meas);
 
     // Control step.
     const auto c0 = Clock::now();
     const bool contact = ctl == &contact_ctl;
-    const control::ControlOutput& out = ctl->step({state, ref, gains, contact ? f_meas : 0.0, contact});
+    // During the abort ramp in velocity mode the admittance sees at least the
+    // reference, so it can only move the probe away from the patient.
+    const double f_ctl = !contact ? 0.0 : (aborting && !torque_mode ? std::max(f_meas, ref.force_N) : f_meas);
+    const control::ControlOutput& out = ctl->step({state, ref, gains, f_ctl, contact && !aborting});
     step_us.push_back(std::chrono::duration<float, std::micro>(Clock::now() - c0).count());
     qp_us.push_back(static_cast<float>(out.qp_time_us));
     terms = ctl->terms();
-    if (out.status != control::QpStatus::Optimal) {
-      if (fig.qp_failures++ == 0) fig.events.push_back({t, std::string("QP ") + control::toString(out.status), "hold"});
-    }
-    if (cfg_.mode == control::ActuationMode::Torque) {
-      io_.commandTorque(out.tau);
+    const control::QpStatus status = (hooks.qp_fault && hooks.qp_fault(t)) ? control::QpStatus::MaxIterations : out.status;
+    if (status != control::QpStatus::Optimal) ++fig.qp_failures;
+    const bool qp_ok = sup.checkQp(t, status);
+    applied_force_N = (qp_ok && contact) ? out.planned_force_N : (contact ? applied_force_N : 0.0);
+    if (sup.faulted() && !aborting) abort_action = startAbort(t);  // acts from the next period
+
+    // Actuators: only sanitised commands; a failed solve gets the QP-free command.
+    if (torque_mode) {
+      const robot::VecN hold = sup.holdTorque(terms.h, state.qd);
+      io_.commandTorque(sup.sanitizeTorque(t, qp_ok ? out.tau : hold, hold));
     } else if (out.velocity_command_due) {
-      io_.commandVelocity(out.qd_command);
+      robot::VecN qd_cmd = out.qd_command;
+      if (!qp_ok) {
+        if (aborting && phase == Phase::Retract) {
+          Vector3d p_lift, v_lift;
+          plan.liftAt(t, p_lift, v_lift);
+          qd_cmd = control::Supervisor::liftVelocity(terms.J, v_lift);
+        } else {
+          qd_cmd = qd_hold * std::exp(-free_cfg.velocity.command_period_s / 0.1);  // decay to a stop over ~0.1 s
+        }
+      }
+      qd_hold = sup.sanitizeVelocity(t, qd_cmd, state.q);
+      io_.commandVelocity(qd_hold);
     }
+    if (!abort_action.empty()) sup.describeAction(abort_action);
 
     // Figures on the truth, during the sweep.
     const std::optional<TruthSample> truth = io_.truth();
@@ -360,13 +495,21 @@ ScanResult ScanSession::run(const ImageCallback& on_image, const ProgressCallbac
       row.orientation_error_deg = ori_deg;
       result.log.push_back(row);
     }
-    if (on_progress && t >= next_progress_t) {
+    if (hooks.on_progress && t >= next_progress_t) {
       next_progress_t += 1.0;
       const double frac = phase == Phase::Sweep ? (t - sweep_t0) / sweep_T : (phase > Phase::Sweep ? 1.0 : 0.0);
-      on_progress(frac, t - t_start, phase);
+      hooks.on_progress(frac, t - t_start, phase);
     }
     io_.step();
   }
+
+  // Safety events (supervisor and session) in time order, on the scan clock.
+  for (const control::SupervisorEvent& e : sup.events()) {
+    const std::string cause = e.fault == control::Fault::None ? std::string("notice: ") + e.cause
+                                                               : std::string(control::toString(e.fault)) + ": " + e.cause;
+    fig.events.push_back({e.t - t_start, cause, e.action});
+  }
+  std::stable_sort(fig.events.begin(), fig.events.end(), [](const SafetyEvent& a, const SafetyEvent& b) { return a.t < b.t; });
 
   const double wall = std::chrono::duration<double>(Clock::now() - wall0).count();
   fig.simulated_s = io_.time() - t_start;
@@ -382,7 +525,7 @@ ScanResult ScanSession::run(const ImageCallback& on_image, const ProgressCallbac
   fig.orientation_rms_deg = orient_err.rms();
   fig.centering_offset_rms_mm = centre_err.rms();
   fig.detected_fraction = fig.frames ? static_cast<double>(frames_detected) / fig.frames : 0.0;
-  if (on_progress) on_progress(1.0, fig.simulated_s, Phase::Done);
+  if (hooks.on_progress) hooks.on_progress(1.0, fig.simulated_s, Phase::Done);
   return result;
 }
 

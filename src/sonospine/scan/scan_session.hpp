@@ -3,12 +3,14 @@
 // control rate of the back-end (1 kHz on the twin), with the F/T stream at
 // its own rate and images at 10 fps. It records a log and the figures of the
 // summary.
+#include <atomic>
 #include <functional>
 #include <optional>
 #include <string>
 #include <vector>
 
 #include "sonospine/control/controller.hpp"
+#include "sonospine/control/supervisor.hpp"
 #include "sonospine/lfd/impedance_schedule.hpp"
 #include "sonospine/scan/scan_io.hpp"
 #include "sonospine/scan/scan_planner.hpp"
@@ -36,6 +38,15 @@ struct ScanSessionConfig {
   double release_time_s = 1.0;             ///< force ramp down to 0 before lifting
   double retract_m = 0.05;
   double retract_time_s = 1.5;
+  /// The safety supervisor (docs/safety.md). Its force limit is capped by
+  /// force_max_N; its image period is image_period_s; an empty workspace
+  /// box is set from the path: the stations' bounding box widened by
+  /// workspace_margin_m sideways and along, from workspace_below_m under the
+  /// lowest skin point to workspace_above_m over the highest, plus the start pose.
+  control::SupervisorConfig safety{};
+  double workspace_margin_m = 0.08;
+  double workspace_below_m = 0.04;
+  double workspace_above_m = 0.15;
   double force_filter_hz = 5.0;            ///< low-pass of the force sensor reading
   double image_period_s = 0.1;             ///< 10 fps
   double log_period_s = 0.01;
@@ -46,6 +57,7 @@ struct ScanSessionConfig {
 
 /// What the imaging pipeline reports for one frame.
 struct FrameObservation {
+  bool received = true;           ///< false: the frame was dropped (no image this period)
   bool detected = false;
   double lateral_offset_m = 0.0;  ///< spinous process from the image centre, along x_E
   double confidence = 0.0;
@@ -56,6 +68,19 @@ using ImageCallback = std::function<std::optional<FrameObservation>(double t, co
                                                                     const Eigen::Vector3d& p_E, double force_N)>;
 /// Progress: fraction of the sweep done, elapsed simulated time, phase.
 using ProgressCallback = std::function<void(double fraction, double t_s, Phase phase)>;
+
+/// Everything a run can be given besides the world (all optional).
+struct SessionHooks {
+  ImageCallback on_image;
+  ProgressCallback on_progress;
+  /// Called on entering each phase (and with Approach at the start), with the ScanIo time.
+  std::function<void(Phase phase, double t)> on_phase;
+  /// Polled every control period: true stops the scan (operator stop).
+  std::function<bool(double t)> stop_requested;
+  /// Fault injection: true makes this period's solve count as failed (its
+  /// solution is discarded and the QP-free hold command is used).
+  std::function<bool(double t)> qp_fault;
+};
 
 struct LogRow {
   double t = 0;
@@ -99,6 +124,10 @@ class ScanSession {
   ScanSession(const robot::RobotModel& model, ScanIo& io, const ScanPlanner& planner,
               const lfd::ImpedanceSchedule& schedule, const ScanSessionConfig& cfg);
   ScanResult run(const ImageCallback& on_image = {}, const ProgressCallback& on_progress = {});
+  ScanResult run(const SessionHooks& hooks);
+  /// Operator stop from any thread (or a signal handler): the running scan
+  /// retracts and ends; a later run() starts cleared.
+  void requestStop() { stop_.store(true); }
 
  private:
   const robot::RobotModel& model_;
@@ -106,6 +135,7 @@ class ScanSession {
   const ScanPlanner& planner_;
   const lfd::ImpedanceSchedule& schedule_;
   ScanSessionConfig cfg_;
+  std::atomic<bool> stop_{false};
 };
 
 /// Control gains at scan progress d from the schedule (z_E rows keep the base gains).

@@ -28,11 +28,12 @@ std::optional<TruthSample> TwinScanIo::truth() const {
   Eigen::Matrix3d R;
   Eigen::Vector3d p;
   twin_.probePose(R, p);
-  if (const sim::Anatomy* a = twin_.anatomy()) t.spine_line_x_m = a->midline(p.y()).x();
+  const Eigen::Vector3d& o = twin_.surfaceOffset();  // a displaced patient (fault injection)
+  if (const sim::Anatomy* a = twin_.anatomy()) t.spine_line_x_m = a->midline(p.y() - o.y()).x() + o.x();
   // The skin normal under the probe face (force-weighted over the face in
   // contact): what "normal to the skin" means for an 80 x 15 mm probe.
   t.skin_normal_out = twin_.contact().in_contact ? twin_.contact().normal
-                                                 : twin_.surface().skin(p.x(), p.y(), twin_.time()).normal();
+                                                 : twin_.surface().skin(p.x() - o.x(), p.y() - o.y(), twin_.time()).normal();
   return t;
 }
 

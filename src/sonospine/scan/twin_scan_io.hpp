@@ -20,6 +20,11 @@ class TwinScanIo final : public ScanIo {
   void step() override { twin_.step(); }
   std::optional<TruthSample> truth() const override;
   sim::Twin& twin() { return twin_; }
+  /// Displaces the patient rigidly (fault injection: a shift, a cough; see
+  /// sim::Twin::setSurfaceOffset). The ground truth follows the displaced back.
+  void setPatientOffset(const Eigen::Vector3d& offset_m, const Eigen::Vector3d& rate_m_per_s) {
+    twin_.setSurfaceOffset(offset_m, rate_m_per_s);
+  }
 
  private:
   sim::Twin& twin_;

@@ -6,6 +6,7 @@
 #include <array>
 #include <cmath>
 #include <stdexcept>
+#include <vector>
 
 namespace sonospine::sim {
 
@@ -29,6 +30,35 @@ int requireId(const mjModel* m, int type, const char* name, const std::string& f
   if (id < 0) throw robot::ModelError(file + ": no object named '" + name + "'");
   return id;
 }
+
+/// The surface translated by a rigid offset moving at a constant rate (the
+/// patient displaced, see Twin::setSurfaceOffset).
+class ShiftedSurface final : public TissueSurface {
+ public:
+  ShiftedSurface(const TissueSurface& base, const Vector3d& offset, const Vector3d& rate)
+      : base_(base), o_(offset), v_(rate) {}
+  SkinSample skin(double x, double y, double t) const override { return shift(base_.skin(x - o_.x(), y - o_.y(), t)); }
+  double stiffness_N_per_m(double x, double y) const override { return base_.stiffness_N_per_m(x - o_.x(), y - o_.y()); }
+  double damping_s() const override { return base_.damping_s(); }
+  double maxSlope() const override { return base_.maxSlope(); }
+  double maxHeight() const override { return base_.maxHeight() + std::max(0.0, o_.z()); }
+  void sampleTissue(const Vector3d* points, int n, double t, TissuePoint* out) const override {
+    shifted_.resize(static_cast<std::size_t>(n));
+    for (int i = 0; i < n; ++i) shifted_[static_cast<std::size_t>(i)] = points[i] - Vector3d(o_.x(), o_.y(), 0.0);
+    base_.sampleTissue(shifted_.data(), n, t, out);
+    for (int i = 0; i < n; ++i) out[i].skin = shift(out[i].skin);
+  }
+
+ private:
+  SkinSample shift(SkinSample s) const {
+    s.z += o_.z();
+    s.dz_dt += v_.z() - s.dz_dx * v_.x() - s.dz_dy * v_.y();
+    return s;
+  }
+  const TissueSurface& base_;
+  Vector3d o_, v_;
+  mutable std::vector<Vector3d> shifted_;
+};
 
 }  // namespace
 
@@ -126,6 +156,8 @@ void Twin::reset(const robot::VecN& q, const robot::VecN& qd) {
   q_ref_ = q;
   step_count_ = 0;
   contact_ = ContactState{};
+  surface_offset_.setZero();
+  surface_offset_rate_.setZero();
   true_ft_.setZero();
   ft_.reset(streamSeed(config_.seed, 0));
   camera_rng_.seed(streamSeed(config_.seed, 1));
@@ -141,6 +173,11 @@ void Twin::setMode(ActuationMode mode) {
 }
 
 void Twin::setTorque(const robot::VecN& tau) { tau_cmd_ = tau; }
+
+void Twin::setSurfaceOffset(const Vector3d& offset_m, const Vector3d& rate_m_per_s) {
+  surface_offset_ = offset_m;
+  surface_offset_rate_ = rate_m_per_s;
+}
 
 void Twin::setJointVelocityCommand(const robot::VecN& qd) {
   const double vmax = config_.velocity.max_speed_rad_per_s;
@@ -177,7 +214,11 @@ void Twin::step() {
   std::array<double, 6> vel{};
   mj_objectVelocity(m, d, mjOBJ_SITE, probe_site_, vel.data(), 0);  // [angular; linear] in world axes
   const Vector3d w(vel[0], vel[1], vel[2]), v(vel[3], vel[4], vel[5]);
-  tissue_.compute(*surface_, d->time, R_E, p_E, v, w, contact_);
+  if (surface_offset_.isZero() && surface_offset_rate_.isZero()) {
+    tissue_.compute(*surface_, d->time, R_E, p_E, v, w, contact_);
+  } else {
+    tissue_.compute(ShiftedSurface(*surface_, surface_offset_, surface_offset_rate_), d->time, R_E, p_E, v, w, contact_);
+  }
   const Vector3d com = Eigen::Map<const Vector3d>(d->xipos + 3 * probe_body_);
   const Vector3d torque_com = contact_.torque_Nm + (p_E - com).cross(contact_.force_N);
   double* xf = d->xfrc_applied + 6 * probe_body_;

@@ -90,6 +90,13 @@ class Twin {
   void setTorque(const robot::VecN& tau);
   /// Joint-velocity command for `velocity` mode; takes effect after the latency at the next servo tick.
   void setJointVelocityCommand(const robot::VecN& qd);
+  /// Rigid displacement of the patient (fault injection: a shift, a cough):
+  /// from the next step the tissue contact sees the surface translated by
+  /// `offset_m` (world) and moving at `rate_m_per_s`, until set again. The
+  /// anatomy, depth camera and heightfield keep the resting surface; reset()
+  /// clears the offset.
+  void setSurfaceOffset(const Eigen::Vector3d& offset_m, const Eigen::Vector3d& rate_m_per_s = Eigen::Vector3d::Zero());
+  const Eigen::Vector3d& surfaceOffset() const { return surface_offset_; }
 
   // Outputs.
   robot::RobotState jointState() const;
@@ -155,6 +162,7 @@ class Twin {
   long step_count_ = 0;
   int servo_period_steps_ = 4;
   robot::VecN scratch_a_ = robot::VecN::Zero(), scratch_b_ = robot::VecN::Zero();
+  Eigen::Vector3d surface_offset_ = Eigen::Vector3d::Zero(), surface_offset_rate_ = Eigen::Vector3d::Zero();
 };
 
 }  // namespace sonospine::sim
