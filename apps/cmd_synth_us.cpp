@@ -81,7 +81,7 @@ void addSynthUsCommand(CLI::App& app, CommandContext& ctx) {
       std::ofstream csv(dir / "labels.csv");
       if (!csv) throw std::runtime_error((dir / "labels.csv").string() + ": cannot write");
       csv << "image,subject,visible,u,v,lateral_mm,depth_mm,level,tip_u,tip_v,tip_elevation_mm,tip_in_slice,"
-             "force_N,t_s,offset_mm,roll_deg,pitch_deg,coupling,p_x,p_y,p_z,q_w,q_x,q_y,q_z\n";
+             "force_N,t_s,offset_mm,roll_deg,pitch_deg,coupling,incidence_cos,prominence_mm,p_x,p_y,p_z,q_w,q_x,q_y,q_z\n";
 
       const sim::ScanSampling ranges;
       int visible = 0;
@@ -101,11 +101,12 @@ void addSynthUsCommand(CLI::App& app, CommandContext& ctx) {
         visible += gt.visible ? 1 : 0;
         char row[640];
         std::snprintf(row, sizeof row,
-                      "%s,%s,%d,%.3f,%.3f,%.4f,%.4f,%d,%.3f,%.3f,%.4f,%d,%.3f,%.4f,%.3f,%.3f,%.3f,%.4f,%.6f,%.6f,%.6f,"
+                      "%s,%s,%d,%.3f,%.3f,%.4f,%.4f,%d,%.3f,%.3f,%.4f,%d,%.3f,%.4f,%.3f,%.3f,%.3f,%.4f,%.4f,%.3f,%.6f,%.6f,%.6f,"
                       "%.6f,%.6f,%.6f,%.6f\n",
                       name, subject.name.c_str(), gt.visible ? 1 : 0, gt.u, gt.v, gt.lateral_mm, gt.depth_mm, gt.level,
                       gt.tip_u, gt.tip_v, gt.tip_elevation_mm, gt.tip_in_slice ? 1 : 0, force, t, 1e3 * smp.offset_m,
-                      smp.roll_rad * 180.0 / kPi, smp.pitch_rad * 180.0 / kPi, gt.coupling, pose.p_E.x(), pose.p_E.y(), pose.p_E.z(),
+                      smp.roll_rad * 180.0 / kPi, smp.pitch_rad * 180.0 / kPi, gt.coupling, gt.incidence_cos,
+                      std::isfinite(gt.prominence_mm) ? gt.prominence_mm : 99.0, pose.p_E.x(), pose.p_E.y(), pose.p_E.z(),
                       q.w(), q.x(), q.y(), q.z());
         csv << row;
       }

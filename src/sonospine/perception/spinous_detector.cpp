@@ -412,17 +412,18 @@ SpinousDetection ClassicalDetector::detect(const cv::Mat& image) {
     c = e + 1;
   }
 
-  // Score: strong echo, prominent over the bone beside it, near the centre, shallow.
+  // Score: a convex cap (summit inside the segment, both ends deeper), strong
+  // echo, prominent over the bone beside it, near the centre line, shallow.
   const double centre = (g.centre_column + 0.5) / f - 0.5;
   double best_score = -1e9;
   const Segment* best = nullptr;
+  const int near = static_cast<int>(std::lround(3.0 / mm)), far = static_cast<int>(std::lround(8.0 / mm));
   for (const Segment& s : segs) {
     const double width_mm = (s.c1 - s.c0 + 1) * mm;
     if (width_mm < o.min_width_mm || width_mm > o.max_width_mm) continue;
     // Prominence: how much deeper (or absent) the echoes are 3..8 mm beside the segment.
     double beside = 0.0;
     int counted = 0;
-    const int near = static_cast<int>(std::lround(3.0 / mm)), far = static_cast<int>(std::lround(8.0 / mm));
     for (int side : {-1, 1}) {
       const int edge = side < 0 ? s.c0 : s.c1;
       double shallowest = H;  // absent bone counts as the bottom of the image
@@ -438,8 +439,14 @@ SpinousDetection ClassicalDetector::detect(const cv::Mat& image) {
       ++counted;
     }
     const double prominence_mm = counted ? beside / counted : 0.0;
+    // Cap: the echo falls away on both sides of an interior summit.
+    const double drop0 = (row[static_cast<size_t>(s.c0)] - s.summit_row) * mm;
+    const double drop1 = (row[static_cast<size_t>(s.c1)] - s.summit_row) * mm;
+    const double cap = std::clamp(std::min(drop0, drop1) / o.cap_min_drop_mm, 0.0, 1.0) *
+                       std::clamp(std::max(drop0, drop1) / o.cap_max_drop_mm, 0.0, 1.0);
     const double lateral_mm = std::abs(s.summit_col - centre) * mm;
-    const double score = 0.012 * s.strength + 0.25 * prominence_mm - 0.04 * lateral_mm - 0.03 * s.summit_row * mm;
+    const double score = o.w_cap * cap + o.w_prominence * prominence_mm + o.w_strength * (s.strength - 100.0) -
+                         o.w_lateral * lateral_mm - o.w_depth * s.summit_row * mm;
     if (score > best_score) {
       best_score = score;
       best = &s;
@@ -468,7 +475,7 @@ SpinousDetection ClassicalDetector::detect(const cv::Mat& image) {
   const double v = peak + parabolaOffset(prof[static_cast<size_t>(peak - 1)], prof[static_cast<size_t>(peak)],
                                          prof[static_cast<size_t>(peak + 1)]);
   fillPosition(d, u0, v, g);
-  d.confidence = 1.0 / (1.0 + std::exp(-2.0 * (best_score - 1.5)));
+  d.confidence = 1.0 / (1.0 + std::exp(-o.confidence_gain * (best_score - o.score_offset)));
   d.detected = d.confidence >= o.threshold;
   return d;
 }

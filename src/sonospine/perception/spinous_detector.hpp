@@ -103,12 +103,18 @@ class HeatmapDetector final : public SpinousDetector {
 struct ClassicalDetectorOptions {
   ImageGeometry geometry;
   int downsample = 4;              ///< works on the frame reduced by this factor (area)
-  double min_depth_mm = 1.5;       ///< ignore the skin line above
-  double ridge_min_grey = 120.0;   ///< brightness of a bone echo
-  double contrast_min_grey = 70.0; ///< echo minus the mean 1.5..7 mm below it
-  double shadow_max_grey = 70.0;   ///< mean 1.5..7 mm below the echo
+  double min_depth_mm = 1.0;       ///< ignore the skin line above
+  double ridge_min_grey = 140.0;   ///< brightness of a bone echo
+  double contrast_min_grey = 100.0; ///< echo minus the mean 1.5..7 mm below it
+  double shadow_max_grey = 35.0;   ///< mean 1.5..7 mm below the echo
   double min_width_mm = 1.5;       ///< narrowest echo segment
   double max_width_mm = 16.0;      ///< widest echo segment taken for a spinous process
+  double cap_min_drop_mm = 0.5;    ///< a full cap: one end of the segment this much deeper than the summit ...
+  double cap_max_drop_mm = 1.5;    ///< ... and the other this much
+  // Segment score = w_cap cap + w_prominence prominence_mm + w_strength (contrast - 100)
+  //                 - w_lateral |lateral_mm| - w_depth depth_mm; confidence = logistic.
+  double w_cap = 1.0, w_prominence = 0.2, w_strength = 0.01, w_lateral = 0.01, w_depth = 0.03;
+  double confidence_gain = 2.0, score_offset = 2.5;
   double threshold = 0.5;          ///< on the confidence
 };
 

@@ -69,11 +69,6 @@ std::vector<float> gaussianKernel(double sigma_px) {
   return k;
 }
 
-double smoothstep01(double s) {
-  s = std::clamp(s, 0.0, 1.0);
-  return s * s * (3.0 - 2.0 * s);
-}
-
 }  // namespace
 
 UltrasoundSimulator::UltrasoundSimulator(const UltrasoundConfig& config) : config_(config) {
@@ -87,7 +82,7 @@ UltrasoundSimulator::UltrasoundSimulator(const UltrasoundConfig& config) : confi
   if (c.texture_rows < c.height_px || c.texture_cols < c.width_px) {
     throw std::invalid_argument("ultrasound: the speckle textures must be at least as large as the image");
   }
-  if (!(c.dynamic_range_dB > 0.0) || !(c.white_amplitude > 0.0) || !(c.gel_gap_mm + c.full_coupling_mm > 0.0)) {
+  if (!(c.dynamic_range_dB > 0.0) || !(c.white_amplitude > 0.0) || !(c.coupling_scale_mm > 0.0) || c.gel_gap_mm < 0.0) {
     throw std::invalid_argument("ultrasound: dynamic range, white level and coupling range must be positive");
   }
 
@@ -140,7 +135,13 @@ Eigen::Vector2d UltrasoundSimulator::pixelOf(double x_E_m, double z_E_m) const {
 }
 
 double UltrasoundSimulator::transmission(double e_mm) const {
-  return smoothstep01((e_mm + config_.gel_gap_mm) / (config_.gel_gap_mm + config_.full_coupling_mm));
+  // No coupling across an air gap; the gel film couples once it is pressed
+  // (quadratic onset over twice its thickness), and with growing contact
+  // pressure the transmission rises and saturates.
+  const double s = e_mm + config_.gel_gap_mm;
+  if (s <= 0.0) return 0.0;
+  const double onset = config_.gel_gap_mm > 0.0 ? std::min(1.0, s / (2.0 * config_.gel_gap_mm)) : 1.0;
+  return onset * onset * (1.0 - std::exp(-s / config_.coupling_scale_mm));
 }
 
 void UltrasoundSimulator::computeCoupling(const Anatomy& anatomy, const Matrix3d& R_E, const Vector3d& p_E, double t,
@@ -422,12 +423,16 @@ SpinousGroundTruth UltrasoundSimulator::groundTruth(const Anatomy& anatomy, cons
   std::vector<int> solid(static_cast<size_t>(W), -1);
   std::vector<double> cosi(static_cast<size_t>(W), 0.0);
   std::vector<double> any_bone(static_cast<size_t>(W), std::numeric_limits<double>::infinity());
+  std::vector<int> first_solid(static_cast<size_t>(W), -1);
   int best_col = -1;
   for (int col = 0; col < W; ++col) {
     const Vector3d o = p_E + R_E.col(0) * ((col - c.centre_column) * px_m);
     const RayHit hit = anatomy.raycastBone(o, dir, H * px_m, t);
     const size_t k = static_cast<size_t>(col);
-    if (hit.hit) any_bone[k] = hit.t / px_m;
+    if (hit.hit) {
+      any_bone[k] = hit.t / px_m;
+      first_solid[k] = hit.solid;
+    }
     if (!hit.hit || solids[static_cast<size_t>(hit.solid)].part != BonePart::SpinousProcess) continue;
     depth[k] = hit.t / px_m;
     solid[k] = hit.solid;
@@ -454,15 +459,17 @@ SpinousGroundTruth UltrasoundSimulator::groundTruth(const Anatomy& anatomy, cons
   gt.level = solids[static_cast<size_t>(solid[b])].level;
   gt.incidence_cos = cosi[b];
   gt.coupling = coupling[b];
-  // The spinous process must stand out: no other bone within the
-  // neighbourhood lies shallower (a cut through its base between the laminae
-  // is not what a sonographer calls the spinous process).
+  // The spinous process must stand out: any other bone within the
+  // neighbourhood lies deeper by visible_prominence_mm (a cut through its base
+  // between the laminae is not what a sonographer calls the spinous process).
   const int hood = static_cast<int>(std::lround(c.visible_neighbourhood_mm / c.pixel_mm));
   double neighbours = std::numeric_limits<double>::infinity();
   for (int col = std::max(0, best_col - hood); col <= std::min(W - 1, best_col + hood); ++col) {
+    if (first_solid[static_cast<size_t>(col)] == solid[b]) continue;
     neighbours = std::min(neighbours, any_bone[static_cast<size_t>(col)]);
   }
-  const bool prominent = v <= neighbours + c.visible_tolerance_mm / c.pixel_mm;
+  gt.prominence_mm = (neighbours - v) * c.pixel_mm;
+  const bool prominent = gt.prominence_mm >= c.visible_prominence_mm;
   const bool interior = best_col > 0 && best_col < W - 1;
   gt.visible = interior && prominent && v < H - 1 && gt.incidence_cos >= c.visible_min_cos &&
                gt.coupling >= c.visible_min_coupling;

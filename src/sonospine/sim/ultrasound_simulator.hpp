@@ -69,16 +69,18 @@ struct UltrasoundConfig {
   double psf_lateral_sigma_mm = 0.40;
   double echo_axial_sigma_mm = 0.22;  ///< thickness of interface echoes (pulse length)
 
-  // Coupling of the probe face (per column; e = local indentation for the force).
-  double gel_gap_mm = 1.0;        ///< gel still couples a gap up to this (e > -gel_gap)
-  double full_coupling_mm = 4.0;  ///< full coupling from this indentation on
+  // Coupling of the probe face, per column: with e the local indentation for
+  // the force (negative: a gap) and s = e + gel_gap, transmission =
+  // min(1, s / (2 gel_gap))^2 (1 - exp(-s / scale)), 0 for s <= 0.
+  double gel_gap_mm = 1.0;         ///< the gel film still couples a gap up to this
+  double coupling_scale_mm = 3.0;  ///< indentation over which the contact improves
 
   // Ground truth: the slice thickness and when a spinous process counts as visible.
   double slice_half_thickness_mm = 2.5;
-  double visible_min_cos = 0.5;       ///< incidence at the summit must be within 60 degrees
+  double visible_min_cos = 0.25;      ///< incidence at the summit within 75 degrees (the echo is still bright)
   double visible_min_coupling = 0.35;
-  double visible_neighbourhood_mm = 6.0;  ///< no other bone this close laterally may lie shallower ...
-  double visible_tolerance_mm = 0.5;      ///< ... by more than this
+  double visible_neighbourhood_mm = 6.0;  ///< other bone this close laterally must lie deeper ...
+  double visible_prominence_mm = 2.0;     ///< ... by at least this
 
   // Speckle textures (built once by the simulator).
   int texture_rows = 768;
@@ -117,9 +119,9 @@ struct UltrasoundFrame {
 /// `visible` and (u, v) describe the spinous process the image actually
 /// shows: the top-most point (summit) of the spinous-process bone cut by the
 /// image plane, when it is the first bone on its scan line, inside the field
-/// of view, faces the probe (|cos(incidence)| >= visible_min_cos), is the
-/// shallowest bone within visible_neighbourhood_mm beside it, and its column
-/// is coupled. Thoracic spinous processes are long and slanted, so the
+/// of view, faces the probe (|cos(incidence)| >= visible_min_cos), stands
+/// out (other bone within visible_neighbourhood_mm beside it lies at least
+/// visible_prominence_mm deeper) and its column is coupled. Thoracic spinous processes are long and slanted, so the
 /// plane cuts them over most of a segment; between lumbar processes the rays
 /// miss them and `visible` is false.
 ///
@@ -136,6 +138,7 @@ struct SpinousGroundTruth {
   int level = -1;                           ///< vertebra of the cut spinous process
   double incidence_cos = 0.0;
   double coupling = 0.0;
+  double prominence_mm = kNaN;              ///< how much deeper other bone beside it lies (inf: none)
 
   int tip_level = -1;
   double tip_u = kNaN, tip_v = kNaN;        ///< projection of the nearest tip (pixel)
