@@ -353,14 +353,18 @@ ScanResult ScanSession::run(const SessionHooks& hooks) {
           if (received) ++fig.frames;
           if (obs && usable) {
             last_conf = obs->confidence;
-            if (obs->detected && obs->confidence >= cfg_.min_confidence) {
+            // Where the detection would put the probe, relative to the surface midline.
+            const PathStation st = planner_.path().at(planner_.config().speed_m_per_s * ts);
+            const double current = (terms.p_E - st.point).dot(ref.R.col(0));
+            const double target = current + obs->lateral_offset_m;
+            // A spinous process farther than this from the midline of the back is a
+            // false detection (a lamina or transverse process), not a target.
+            const bool plausible = std::abs(target) <= cfg_.max_lateral_correction_m;
+            if (obs->detected && obs->confidence >= cfg_.min_confidence && plausible) {
               ++frames_detected;
               last_offset_mm = obs->lateral_offset_m * 1e3;
               centre_err.add(last_offset_mm);
               // Move the lateral reference so the spinous process comes to the centre.
-              const PathStation st = planner_.path().at(planner_.config().speed_m_per_s * ts);
-              const double current = (terms.p_E - st.point).dot(ref.R.col(0));
-              const double target = current + obs->lateral_offset_m;
               const double a = 1.0 - std::exp(-cfg_.image_period_s / cfg_.lateral_filter_s);
               lateral += a * (target - lateral);
             }

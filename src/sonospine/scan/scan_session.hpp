@@ -52,6 +52,7 @@ struct ScanSessionConfig {
   double log_period_s = 0.01;
   double lateral_filter_s = 0.3;           ///< time constant of the lateral correction
   double min_confidence = 0.3;             ///< detections below this are ignored
+  double max_lateral_correction_m = 0.015; ///< detections asking for more than this off the surface midline are ignored
   control::ImpedanceGains base_gains{};    ///< posture and force gains; position/orientation from the schedule
 };
 
