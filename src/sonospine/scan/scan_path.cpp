@@ -8,18 +8,6 @@
 
 namespace sonospine::scan {
 
-Eigen::Matrix3d probeOrientation(const Eigen::Vector3d& normal_out, const Eigen::Vector3d& tangent) {
-  const Eigen::Vector3d z = -normal_out.normalized();
-  Eigen::Vector3d y = tangent - tangent.dot(z) * z;
-  if (y.norm() < 1e-9) y = Eigen::Vector3d::UnitY() - z.y() * z;
-  y.normalize();
-  Eigen::Matrix3d R;
-  R.col(0) = y.cross(z);
-  R.col(1) = y;
-  R.col(2) = z;
-  return R;
-}
-
 namespace {
 
 /// Kernel-smoothed height of the cloud (Gaussian in x and y) at the points

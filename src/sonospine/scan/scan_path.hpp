@@ -46,8 +46,5 @@ class ScanPath {
   std::vector<PathStation> stations_;
 };
 
-/// Desired probe orientation at a station: z_E along the inward normal, y_E
-/// along the sweep tangent projected on the tangent plane, x_E = y_E x z_E.
-Eigen::Matrix3d probeOrientation(const Eigen::Vector3d& normal_out, const Eigen::Vector3d& tangent);
 
 }  // namespace sonospine::scan

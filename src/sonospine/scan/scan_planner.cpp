@@ -2,6 +2,8 @@
 
 #include <algorithm>
 
+#include "sonospine/sim/ik.hpp"
+
 namespace sonospine::scan {
 
 double defaultForceN(double bmi, bool phantom) {
@@ -21,7 +23,7 @@ control::TaskReferences ScanPlanner::sweepReference(double t_s, double lateral_o
   const double s = cfg_.speed_m_per_s * std::clamp(t_s, 0.0, sweepDuration_s());
   const PathStation st = path_.at(s);
   control::TaskReferences r;
-  r.R = probeOrientation(st.normal_out, st.tangent);
+  r.R = sim::probeOrientationOnSkin(st.normal_out, st.tangent);
   r.p = st.point + lateral_offset_m * r.R.col(0);
   const bool moving = t_s >= 0.0 && t_s < sweepDuration_s();
   r.pd = moving ? Eigen::Vector3d(cfg_.speed_m_per_s * st.tangent) : Eigen::Vector3d::Zero();
@@ -32,7 +34,7 @@ control::TaskReferences ScanPlanner::sweepReference(double t_s, double lateral_o
 control::TaskReferences ScanPlanner::approachReference(double hover_m) const {
   const PathStation st = path_.at(0.0);
   control::TaskReferences r;
-  r.R = probeOrientation(st.normal_out, st.tangent);
+  r.R = sim::probeOrientationOnSkin(st.normal_out, st.tangent);
   r.p = st.point + hover_m * st.normal_out;
   r.force_N = 0.0;
   return r;
