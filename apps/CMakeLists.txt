@@ -20,3 +20,6 @@ target_link_libraries(sonospine PRIVATE sonospine::ultrasound sonospine::detecto
 # sonospine demos: scripted expert demonstrations for sonospine learn.
 target_sources(sonospine PRIVATE cmd_demos.cpp)
 target_link_libraries(sonospine PRIVATE sonospine::demos)
+# sonospine bench: every stage timed in-process against a baseline (bench/README.md).
+target_sources(sonospine PRIVATE cmd_bench.cpp)
+target_link_libraries(sonospine PRIVATE sonospine::scan mujoco::mujoco)

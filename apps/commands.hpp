@@ -22,5 +22,6 @@ void addXArmCommand(CLI::App& app, CommandContext& ctx);
 void addSynthUsCommand(CLI::App& app, CommandContext& ctx);
 void addDetectCommand(CLI::App& app, CommandContext& ctx);
 void addSubjectsCommand(CLI::App& app, CommandContext& ctx);
+void addBenchCommand(CLI::App& app, CommandContext& ctx);
 
 }  // namespace sonospine::app

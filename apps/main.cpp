@@ -19,6 +19,7 @@ int main(int argc, char** argv) {
   sonospine::app::addSynthUsCommand(app, ctx);
   sonospine::app::addDetectCommand(app, ctx);
   sonospine::app::addSubjectsCommand(app, ctx);
+  sonospine::app::addBenchCommand(app, ctx);
   try {
     app.parse(argc, argv);
   } catch (const CLI::ParseError& e) {

@@ -416,6 +416,10 @@ function buildTables(d) {
     ["frames with a detection", fmt((get(sm, "centering.detected_fraction") ?? NaN) * 100, 1, "%")],
     ["curvature estimated (SPA)", fmt(get(sm, "curvature.estimated_deg"), 1, "deg")],
     ["curvature true (Cobb)", fmt(get(sm, "curvature.true_deg"), 1, "deg")],
+    // Further curvature figures the scan reports (e.g. a Cobb estimate), as they come.
+    ...Object.entries(sm.curvature || {})
+      .filter(([k, v]) => typeof v === "number" && !["estimated_deg", "true_deg", "spinous_process_angle_deg"].includes(k))
+      .map(([k, v]) => [`curvature ${k.replace(/_deg$/, "").replace(/_/g, " ")}`, fmt(v, 1, k.endsWith("_deg") ? "deg" : "")]),
     ["real-time factor", fmt(get(sm, "timing.real_time_factor"), 2)],
     ["control step median", fmt(get(sm, "timing.control_step_us_median"), 1, "\u00b5s")],
     ["QP solve median / p99", `${fmt(get(sm, "timing.qp_us_median"), 1)} / ${fmt(get(sm, "timing.qp_us_p99"), 1)} \u00b5s`],
@@ -441,7 +445,8 @@ function buildTables(d) {
   }
   const dec = d.decimation || {};
   document.getElementById("footer").textContent =
-    `Plotted ${dec.plotted_rows ?? "?"} of ${dec.log_rows ?? "?"} log rows (every ${dec.stride ?? "?"}th row of log.csv). ` +
+    `Plotted ${dec.plotted_rows ?? "?"} of the ${dec.log_rows ?? "?"} rows of log.csv` +
+    (dec.stride > 1 ? ` (one in ${dec.stride}, and the first row of each phase). ` : ". ") +
     "Drag across a plot to zoom, double-click to reset.";
 }
 

@@ -14,3 +14,8 @@ if(TARGET sonospine AND Python3_Interpreter_FOUND)
                    ${PROJECT_SOURCE_DIR}/report/dist/report_template.html)
   set_tests_properties(report_page_rejects_template PROPERTIES WILL_FAIL TRUE SKIP_RETURN_CODE 77 TIMEOUT 120)
 endif()
+if(TARGET sonospine AND Python3_Interpreter_FOUND)
+  # sonospine bench --quick --json: every figure present with median, p99 and a baseline (the shape, not the timings).
+  add_test(NAME cmd_bench COMMAND ${Python3_EXECUTABLE} ${CMAKE_CURRENT_SOURCE_DIR}/check_bench_json.py $<TARGET_FILE:sonospine>)
+  set_tests_properties(cmd_bench PROPERTIES TIMEOUT 300)
+endif()
