@@ -707,6 +707,7 @@ int runBench(const BenchOptions& o) {
                 {{"cpu", cpuName()},
                  {"threads", static_cast<int>(std::thread::hardware_concurrency())},
                  {"load_average_1min", load},
+                 {"opencv_threads", cv::getNumThreads()},
                  {"optimised", optimised},
                  {"compiler", __VERSION__}}},
                {"clock_overhead_ns", clock_ns},
