@@ -81,6 +81,8 @@ std::vector<Label> readLabels(const std::filesystem::path& dir) {
 }
 
 cv::Mat readGrey(const std::filesystem::path& file) {
+  std::error_code ec;
+  if (!std::filesystem::is_regular_file(file, ec)) throw std::runtime_error(file.string() + ": no such image file");
   cv::Mat img = cv::imread(file.string(), cv::IMREAD_GRAYSCALE);
   if (img.empty()) throw std::runtime_error(file.string() + ": cannot be read as an image");
   return img;

@@ -176,7 +176,8 @@ def main():
     ap.add_argument("--sigma", type=float, default=1.0, help="Gaussian of the target heatmap (output cells)")
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--seed", type=int, default=1)
-    ap.add_argument("--time-limit-min", type=float, default=12.0, help="stop early once this much time has passed")
+    ap.add_argument("--time-limit-min", type=float, default=12.0,
+                    help="stop after the epoch in which CPU time / threads passes this (minutes)")
     ap.add_argument("--command", default="", help="the command line that produced the data (recorded)")
     a = ap.parse_args()
 
@@ -241,10 +242,12 @@ def main():
         val = evaluate(net, x_va, l_va, hw)
         epochs_done = ep + 1
         history.append({"epoch": ep + 1, "loss": run / steps_per_epoch, "seconds": time.time() - t0, "val": val})
-        print(f"epoch {ep + 1}/{a.epochs}: loss {run / steps_per_epoch:.4f} ({time.time() - t0:.0f} s), val median "
+        print(f"epoch {ep + 1}/{a.epochs}: loss {run / steps_per_epoch:.4f} ({time.time() - t0:.0f} s, cpu "
+              f"{time.process_time():.0f} s so far), val median "
               f"{val['median_error_mm']} mm, p95 {val['p95_error_mm']} mm, detection {val['detection_rate']}, "
               f"false positives {val['false_positive_rate']} at threshold {val['threshold']:.2f}", flush=True)
-        if (time.time() - t_start) / 60.0 > a.time_limit_min and ep + 1 < a.epochs:
+        # The limit counts CPU time per thread (= wall time on otherwise idle cores).
+        if time.process_time() / a.threads / 60.0 > a.time_limit_min and ep + 1 < a.epochs:
             print("train_detector: time limit reached, stopping", flush=True)
             stopped_early = True
             break
@@ -285,6 +288,7 @@ def main():
             "seed": a.seed,
             "torch": torch.__version__,
             "seconds": round(time.time() - t_start, 1),
+            "cpu_seconds": round(time.process_time(), 1),
             "command": a.command,
             "history": history,
         },

@@ -41,7 +41,6 @@ void renderWith(benchmark::State& state, const sim::UltrasoundConfig& cfg) {
     sim::UltrasoundFrame f = us.render(s.anatomy, s.pose.R_E, s.pose.p_E, 0.0, 10.0, ws);
     benchmark::DoNotOptimize(f.image.data);
   }
-  state.counters["fps"] = benchmark::Counter(static_cast<double>(state.iterations()), benchmark::Counter::kIsRate);
 }
 
 void BM_RenderFrame(benchmark::State& state) { renderWith(state, {}); }
