@@ -28,6 +28,11 @@ target_compile_options(sonospine_warnings INTERFACE -Wall -Wextra -Wpedantic)
 if(SONOSPINE_SANITIZE)
   target_compile_options(sonospine_warnings INTERFACE -fsanitize=address,undefined -fno-omit-frame-pointer -fno-sanitize-recover=undefined)
   target_link_options(sonospine_warnings INTERFACE -fsanitize=address,undefined)
+  # Eigen switches to its own over-allocating aligned malloc when it sees
+  # __SANITIZE_ADDRESS__, but Debian's PCL was built with glibc's (already
+  # 16-byte aligned) malloc; memory allocated inside PCL and freed here must use
+  # the same scheme, so keep the glibc one.
+  target_compile_definitions(sonospine_warnings INTERFACE EIGEN_MALLOC_ALREADY_ALIGNED=1)
 endif()
 
 find_package(Eigen3 3.4 REQUIRED NO_MODULE)
