@@ -102,30 +102,40 @@ void Supervisor::notice(double t, Fault kind, const std::string& cause, const st
 // ---- joint state ---------------------------------------------------------
 
 const robot::RobotState& Supervisor::screenJointState(double t, const robot::RobotState& s) {
+  // Position change against the trapezoid of the velocities since `ref`.
+  auto consistent = [&](const robot::RobotState& ref, double t_ref) {
+    const double dt = t - t_ref;
+    if (dt <= 0.0) return true;
+    const robot::VecN predicted = ref.q + 0.5 * (ref.qd + s.qd) * dt;
+    return ((s.q - predicted).array().abs() <= cfg_.joint_consistency_rad).all();
+  };
   const char* why = nullptr;
   if (!s.q.allFinite() || !s.qd.allFinite()) {
     why = "joint state not finite";
+    raw_consistent_run_ = 0;
   } else if ((s.q.array() < lim_.q_min_rad.array() - cfg_.joint_implausible_margin_rad).any() ||
              (s.q.array() > lim_.q_max_rad.array() + cfg_.joint_implausible_margin_rad).any() ||
              (s.qd.array().abs() > 2.0 * lim_.qd_max_rad_per_s.array()).any()) {
     why = "joint state out of range";
-  } else if (have_joint_) {
-    const double dt = t - joint_good_t_;
-    if (dt > 0.0) {
-      const robot::VecN predicted = joint_good_.q + 0.5 * (joint_good_.qd + s.qd) * dt;
-      const double tol = cfg_.joint_consistency_rad * std::max(1.0, dt / cfg_.joint_period_s);
-      if (((s.q - predicted).array().abs() > tol).any()) why = "joint positions inconsistent with the joint velocities";
+    raw_consistent_run_ = 0;
+  } else {
+    // Consistent with the last good state, or (after a gap) the stream is
+    // self-consistent again for a few samples: resynchronised.
+    raw_consistent_run_ = (have_raw_ && consistent(joint_prev_raw_, joint_prev_raw_t_)) ? raw_consistent_run_ + 1 : 0;
+    if (have_joint_ && !consistent(joint_good_, joint_good_t_) && raw_consistent_run_ < cfg_.joint_resync_samples) {
+      why = "joint positions inconsistent with the joint velocities";
     }
+    have_raw_ = true;
   }
   if (why == nullptr) {
     // A still arm may report the same state again; a moving one cannot.
-    const bool frozen = have_joint_ && s.q == joint_prev_raw_.q && s.qd == joint_prev_raw_.qd &&
+    const bool frozen = have_joint_ && s.q == joint_good_.q && s.qd == joint_good_.qd &&
                         s.qd.cwiseAbs().maxCoeff() > cfg_.joint_frozen_min_speed_rad_per_s;
-    if (!frozen) joint_change_t_ = t;
+    if (!frozen || !have_joint_) joint_change_t_ = t;
     joint_prev_raw_ = s;
+    joint_prev_raw_t_ = t;
     joint_good_ = s;
     joint_good_t_ = t;
-    if (!have_joint_) joint_change_t_ = t;
     have_joint_ = true;
     if (stale(t - joint_change_t_, cfg_.stale_periods, cfg_.joint_period_s)) {
       raise(t, Fault::JointStream, "joint state frozen (unchanged for more than 3 periods while moving)");
@@ -133,7 +143,10 @@ const robot::RobotState& Supervisor::screenJointState(double t, const robot::Rob
     return joint_good_;
   }
   ++rejected_joint_;
-  joint_prev_raw_ = s;
+  if (s.q.allFinite() && s.qd.allFinite()) {
+    joint_prev_raw_ = s;
+    joint_prev_raw_t_ = t;
+  }
   if (!have_joint_) {
     raise(t, Fault::JointStream, std::string(why) + " (no valid joint state yet)");
     return joint_good_;
@@ -144,6 +157,10 @@ const robot::RobotState& Supervisor::screenJointState(double t, const robot::Rob
     notice(t, Fault::JointStream, why, "state rejected, last good one used");
   }
   return joint_good_;
+}
+
+bool Supervisor::jointStateValid(double t) const {
+  return have_joint_ && !stale(t - joint_good_t_, cfg_.stale_periods, cfg_.joint_period_s);
 }
 
 // ---- force ---------------------------------------------------------------
@@ -375,7 +392,9 @@ RetractPlan Supervisor::planRetract(double t, const Eigen::Vector3d& p_E, const 
   r.p0 = p_E;
   r.R0 = R_E;
   r.f0_N = in_contact && std::isfinite(applied) ? std::clamp(applied, 0.0, cfg_.force_limit_N) : 0.0;
-  r.ramp_s = in_contact ? std::max(0.05, r.f0_N / cfg_.retract_force_rate_N_per_s) : 0.0;
+  const bool overload = fault_ == Fault::ForceLimit || fault_ == Fault::ForceRate || fault_ == Fault::ForceAboveReference;
+  const double rate = overload ? cfg_.retract_overload_rate_N_per_s : cfg_.retract_force_rate_N_per_s;
+  r.ramp_s = in_contact ? std::max(0.01, r.f0_N / rate) : 0.0;
   r.lift_m = cfg_.retract_m;
   r.lift_s = cfg_.retract_time_s;
   return r;

@@ -55,11 +55,11 @@ struct SupervisorConfig {
   int force_limit_samples = 2;             ///< consecutive samples above it
   double force_implausible_N = 150.0;      ///< |F| beyond this is a sensor fault, not a force to obey
   double force_max_step_N = 30.0;          ///< a jump larger than this in one sample is a spike
-  double force_rate_limit_N_per_s = 150.0; ///< sensed rise faster than this ...
-  double force_rate_window_s = 0.04;       ///< ... over this window ...
-  double force_rate_above_ref_N = 3.0;     ///< ... while above the reference by this much
+  double force_rate_limit_N_per_s = 80.0;  ///< sensed rise faster than this ...
+  double force_rate_window_s = 0.03;       ///< ... over this window ...
+  double force_rate_above_ref_N = 2.5;     ///< ... while above the reference by this much
   double force_above_ref_N = 5.0;          ///< margin above the reference ...
-  double force_above_ref_time_s = 0.1;     ///< ... tolerated this long
+  double force_above_ref_time_s = 0.05;    ///< ... tolerated this long
   double reference_rate_N_per_s = 20.0;    ///< slew limit of the commanded force reference (rising)
   // F/T against the force the arm applies (torque mode: the QP's contact force).
   bool check_force_consistency = true;
@@ -74,6 +74,7 @@ struct SupervisorConfig {
   // Joint state screening and limits.
   double joint_consistency_rad = 5e-4;     ///< |dq - mean(qd) dt| per joint beyond this: inconsistent
   double joint_frozen_min_speed_rad_per_s = 1e-3;  ///< an identical state repeated while faster than this is stale
+  int joint_resync_samples = 3;            ///< after a gap, this many self-consistent states in a row are accepted
   double joint_implausible_margin_rad = 0.1;  ///< q beyond its limit by this much is a sensor fault
   double joint_limit_margin_rad = 0.05;    ///< fault when closer than this to a limit
   double joint_speed_fraction = 0.5;       ///< fault above this share of qd_max
@@ -88,7 +89,13 @@ struct SupervisorConfig {
   // Images.
   double image_max_offset_m = 0.04;        ///< a detection beyond half the image width is out of range
   // Retract.
-  double retract_force_rate_N_per_s = 40.0;  ///< force reference ramp down on a fault
+  double retract_force_rate_N_per_s = 40.0;  ///< force reference ramp down on a fault ...
+  double retract_overload_rate_N_per_s = 1000.0;  ///< ... and when the patient pushes (force limit, rate, above the reference)
+  // Velocity mode: the abort's admittance (retract only) is faster than the scan's.
+  double retract_admittance_m_per_s_per_N = 0.02;
+  double retract_max_speed_m_per_s = 0.25;
+  double retract_velocity_gain_per_s = 150.0;
+  double retract_float_max_s = 0.5;        ///< after the ramp the arm floats (no normal force) until the probe is off, at most this long
   double retract_m = 0.05;                 ///< lift along -z_E after the ramp
   double retract_time_s = 1.0;
   double hold_damping_Nm_s = 2.0;          ///< joint damping of the QP-free hold command
@@ -129,6 +136,9 @@ class Supervisor {
   /// Screens the joint state read at t; returns the state the controller may
   /// use (the last accepted one when this one is rejected).
   const robot::RobotState& screenJointState(double t, const robot::RobotState& s);
+  /// False while no state has been accepted for more than 3 periods: the
+  /// pose is unknown, so nothing may move the arm by position (hold only).
+  bool jointStateValid(double t) const;
   /// Screens one F/T sample (normal contact force, bias removed as far as
   /// known) against the current force reference. True when accepted.
   bool screenForceSample(double t, double arrival_s, double force_N, bool valid, double force_ref_N);
@@ -201,9 +211,10 @@ class Supervisor {
   std::vector<double> last_notice_t_;
 
   // Joint stream.
-  bool have_joint_ = false;
+  bool have_joint_ = false, have_raw_ = false;
   robot::RobotState joint_good_, joint_prev_raw_;
-  double joint_good_t_ = 0.0, joint_change_t_ = 0.0;
+  double joint_good_t_ = 0.0, joint_change_t_ = 0.0, joint_prev_raw_t_ = 0.0;
+  int raw_consistent_run_ = 0;
   long rejected_joint_ = 0;
   // Force stream.
   bool expect_force_ = false, have_force_ = false;

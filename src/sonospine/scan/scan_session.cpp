@@ -248,6 +248,7 @@ ScanResult ScanSession::run(const SessionHooks& hooks) {
   while (phase != Phase::Done) {
     const double t = io_.time();
     state = sup.screenJointState(t, io_.jointState());
+    const bool joint_ok = sup.jointStateValid(t);  // false: the pose is unknown, hold only
     const bool contact_phase = phase == Phase::Settle || phase == Phase::Sweep || phase == Phase::Release;
 
     sup.expectForce(true);
@@ -384,6 +385,10 @@ ScanResult ScanSession::run(const SessionHooks& hooks) {
           // (velocity mode: the measured force is taken as at least the reference).
           f_ref = plan.forceAt(t);
           gains.kp_force = gains.ki_force = gains.kd_force_N_per_m_per_s = 0.0;
+          gains.admittance_m_per_s_per_N = cfg_.safety.retract_admittance_m_per_s_per_N;
+          gains.admittance_i_m_per_s2_per_N = 0.0;
+          gains.admittance_max_speed_m_per_s = cfg_.safety.retract_max_speed_m_per_s;
+          gains.admittance_velocity_gain = cfg_.safety.retract_velocity_gain_per_s;
         } else {
           f_ref = std::max(0.0, f_d * (1.0 - (t - phase_t0) / cfg_.release_time_s));
         }
@@ -392,7 +397,11 @@ ScanResult ScanSession::run(const SessionHooks& hooks) {
         ref.R = hold_R;
         ref.w.setZero();
         ref.force_N = f_ref;
-        if (aborting ? t >= plan.liftStart() : t - phase_t0 >= cfg_.release_time_s) {
+        // The abort lifts once the ramp is done and the probe is off (the
+        // patient pushes it off a floating arm), or the F/T cannot tell.
+        if (aborting ? t >= plan.liftStart() && (!sup.forceTrusted() || sup.lastForce() < cfg_.contact_threshold_N ||
+                                                 t >= plan.liftStart() + cfg_.safety.retract_float_max_s)
+                     : t - phase_t0 >= cfg_.release_time_s) {
           ctl = &free_ctl;
           free_ctl.reset(state);
           if (aborting) {
@@ -407,8 +416,17 @@ ScanResult ScanSession::run(const SessionHooks& hooks) {
         break;
       case Phase::Retract:
         if (plan_lift) {
+          if (!joint_ok) plan.t0 += dt;  // the lift waits for a valid joint state
           ref = control::TaskReferences{};
           plan.liftAt(t, ref.p, ref.pd);
+          // Ratchet: when the probe is further out than the lift, the lift
+          // moves out to it, so the reference never pulls towards the patient.
+          const Vector3d out_dir = -plan.R0.col(2);
+          const double ahead = (terms.p_E - ref.p).dot(out_dir);
+          if (ahead > 0.0) {
+            plan.p0 += ahead * out_dir;
+            ref.p += ahead * out_dir;
+          }
           ref.R = plan.R0;
           if (plan.done(t) && t - plan.liftStart() > plan.lift_s + 0.3) enter(Phase::Done);
         } else {
@@ -430,7 +448,9 @@ ScanResult ScanSession::run(const SessionHooks& hooks) {
     const bool contact = ctl == &contact_ctl;
     // During the abort ramp in velocity mode the admittance sees at least the
     // reference, so it can only move the probe away from the patient.
-    const double f_ctl = !contact ? 0.0 : (aborting && !torque_mode ? std::max(f_meas, ref.force_N) : f_meas);
+    // (and the newest accepted sample, not only the filtered force: no lag).
+    const double f_ctl = !contact ? 0.0
+                                  : (aborting && !torque_mode ? std::max({f_meas, sup.lastForce(), ref.force_N}) : f_meas);
     const control::ControlOutput& out = ctl->step({state, ref, gains, f_ctl, contact && !aborting});
     step_us.push_back(std::chrono::duration<float, std::micro>(Clock::now() - c0).count());
     qp_us.push_back(static_cast<float>(out.qp_time_us));
@@ -441,13 +461,18 @@ ScanResult ScanSession::run(const SessionHooks& hooks) {
     applied_force_N = (qp_ok && contact) ? out.planned_force_N : (contact ? applied_force_N : 0.0);
     if (sup.faulted() && !aborting) abort_action = startAbort(t);  // acts from the next period
 
-    // Actuators: only sanitised commands; a failed solve gets the QP-free command.
+    // Actuators: only sanitised commands; a failed solve gets the QP-free
+    // command; without a valid joint state the arm only holds (torque mode:
+    // gravity compensation, no contact force, so the patient can push it
+    // off; velocity mode: stop, the arm's servo holds it).
     if (torque_mode) {
-      const robot::VecN hold = sup.holdTorque(terms.h, state.qd);
-      io_.commandTorque(sup.sanitizeTorque(t, qp_ok ? out.tau : hold, hold));
+      const robot::VecN hold = sup.holdTorque(terms.h, joint_ok ? state.qd : robot::VecN::Zero());
+      io_.commandTorque(sup.sanitizeTorque(t, qp_ok && joint_ok ? out.tau : hold, hold));
     } else if (out.velocity_command_due) {
       robot::VecN qd_cmd = out.qd_command;
-      if (!qp_ok) {
+      if (!joint_ok) {
+        qd_cmd.setZero();
+      } else if (!qp_ok) {
         if (aborting && phase == Phase::Retract) {
           Vector3d p_lift, v_lift;
           plan.liftAt(t, p_lift, v_lift);

@@ -134,7 +134,7 @@ class ScanSession {
   const robot::RobotModel& model_;
   ScanIo& io_;
   const ScanPlanner& planner_;
-  const lfd::ImpedanceSchedule& schedule_;
+  const lfd::ImpedanceSchedule schedule_;  // a copy: callers often pass a temporary
   ScanSessionConfig cfg_;
   std::atomic<bool> stop_{false};
 };
