@@ -167,6 +167,25 @@ TEST(UltrasoundSimulator, NoSpinousProcessBetweenLumbarVertebrae) {
   EXPECT_LT(peak, 235.0);
 }
 
+TEST(UltrasoundSimulator, FacePressedIntoBoneIsShadowFromTheSkinLine) {
+  // The twin's tissue model has no bone contact: a hard press on a thin
+  // subject can put the face inside a spinous process. Those scan lines are
+  // shadow from row 0, and the spinous process is at depth 0.
+  const ProbePose over = probePoseOnBack(anatomy(), tipY(kL3), 0.0, 0.0, 0.0, 10.0);
+  const Eigen::Vector3d tip = anatomy().vertebrae()[kL3].spinous_tip;
+  ProbePose p = over;
+  p.p_E = tip + 0.002 * over.R_E.col(2);  // 2 mm inside the bone
+  ASSERT_LT(anatomy().boneDistance(p.p_E).distance, 0.0);
+  const SpinousGroundTruth gt = simulator().groundTruth(anatomy(), p.R_E, p.p_E, 0.0, 10.0);
+  EXPECT_TRUE(gt.visible);
+  EXPECT_NEAR(gt.depth_mm, 0.0, 1e-9);
+  EXPECT_NEAR(gt.lateral_mm, 0.0, 1.5);
+  UltrasoundWorkspace ws(2);
+  const UltrasoundFrame f = simulator().render(anatomy(), p.R_E, p.p_E, 0.0, 10.0, ws);
+  EXPECT_LT(columnMean(f.image, 320, 24, 300), 10.0);
+  EXPECT_GT(columnMean(f.image, 20, 24, 300), 30.0);
+}
+
 /// Columns whose top 40 mm are dark (no coupling).
 int darkColumns(const cv::Mat& img) {
   int n = 0;

@@ -103,7 +103,7 @@ class HeatmapDetector final : public SpinousDetector {
 struct ClassicalDetectorOptions {
   ImageGeometry geometry;
   int downsample = 4;              ///< works on the frame reduced by this factor (area)
-  double min_depth_mm = 1.0;       ///< ignore the skin line above
+  double min_depth_mm = 0.0;       ///< ignore echoes above this depth
   double ridge_min_grey = 140.0;   ///< brightness of a bone echo
   double contrast_min_grey = 100.0; ///< echo minus the mean 1.5..7 mm below it
   double shadow_max_grey = 35.0;   ///< mean 1.5..7 mm below the echo

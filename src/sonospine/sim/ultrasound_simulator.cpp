@@ -69,6 +69,19 @@ std::vector<float> gaussianKernel(double sigma_px) {
   return k;
 }
 
+/// How far behind the face a scan line starts: the twin's tissue model can
+/// press the face into a bone (it has no bone contact); a bone surface behind
+/// the face then means the face is inside it, and the scan line is shadow
+/// from the skin line on.
+constexpr double kBehind_m = 0.03;
+
+/// First bone along the scan line from the face point o; depth clamped at 0.
+RayHit scanLine(const Anatomy& anatomy, const Vector3d& o, const Vector3d& dir, double depth_m, double t) {
+  RayHit hit = anatomy.raycastBone(o - kBehind_m * dir, dir, kBehind_m + depth_m, t);
+  if (hit.hit) hit.t = std::max(0.0, hit.t - kBehind_m);
+  return hit;
+}
+
 }  // namespace
 
 UltrasoundSimulator::UltrasoundSimulator(const UltrasoundConfig& config) : config_(config) {
@@ -220,7 +233,7 @@ UltrasoundFrame UltrasoundSimulator::render(const Anatomy& anatomy, const Matrix
   const int stride = c.columns_per_ray;
   for (int col = 0; col < W; col += stride) {
     const Vector3d o = p_E + R_E.col(0) * ((col - c.centre_column) * px_m);
-    const RayHit hit = anatomy.raycastBone(o, dir, depth_max_m, t);
+    const RayHit hit = scanLine(anatomy, o, dir, depth_max_m, t);
     const size_t k = static_cast<size_t>(col);
     if (hit.hit) {
       const double cosi = std::abs(hit.normal.dot(dir));
@@ -427,7 +440,7 @@ SpinousGroundTruth UltrasoundSimulator::groundTruth(const Anatomy& anatomy, cons
   int best_col = -1;
   for (int col = 0; col < W; ++col) {
     const Vector3d o = p_E + R_E.col(0) * ((col - c.centre_column) * px_m);
-    const RayHit hit = anatomy.raycastBone(o, dir, H * px_m, t);
+    const RayHit hit = scanLine(anatomy, o, dir, H * px_m, t);
     const size_t k = static_cast<size_t>(col);
     if (hit.hit) {
       any_bone[k] = hit.t / px_m;
@@ -440,9 +453,21 @@ SpinousGroundTruth UltrasoundSimulator::groundTruth(const Anatomy& anatomy, cons
     if (best_col < 0 || depth[k] < depth[static_cast<size_t>(best_col)]) best_col = col;
   }
   if (best_col < 0) return gt;
+  // A flat summit (the face pressed onto the bone) spans several columns: take the middle.
+  int run0 = best_col, run1 = best_col;
+  const double flat = depth[static_cast<size_t>(best_col)] + 0.25;
+  while (run0 > 0 && solid[static_cast<size_t>(run0 - 1)] == solid[static_cast<size_t>(best_col)] &&
+         depth[static_cast<size_t>(run0 - 1)] <= flat) {
+    --run0;
+  }
+  while (run1 < W - 1 && solid[static_cast<size_t>(run1 + 1)] == solid[static_cast<size_t>(best_col)] &&
+         depth[static_cast<size_t>(run1 + 1)] <= flat) {
+    ++run1;
+  }
+  best_col = (run0 + run1) / 2;
   const size_t b = static_cast<size_t>(best_col);
-  double u = best_col, v = depth[b];
-  if (best_col > 0 && best_col < W - 1 && solid[b - 1] == solid[b] && solid[b + 1] == solid[b]) {
+  double u = 0.5 * (run0 + run1), v = depth[b];
+  if (run0 == run1 && best_col > 0 && best_col < W - 1 && solid[b - 1] == solid[b] && solid[b + 1] == solid[b]) {
     const double ym = depth[b - 1], y0 = depth[b], yp = depth[b + 1];
     const double den = ym - 2.0 * y0 + yp;
     if (den > 1e-12) {
@@ -470,7 +495,7 @@ SpinousGroundTruth UltrasoundSimulator::groundTruth(const Anatomy& anatomy, cons
   }
   gt.prominence_mm = (neighbours - v) * c.pixel_mm;
   const bool prominent = gt.prominence_mm >= c.visible_prominence_mm;
-  const bool interior = best_col > 0 && best_col < W - 1;
+  const bool interior = run0 > 0 && run1 < W - 1;
   gt.visible = interior && prominent && v < H - 1 && gt.incidence_cos >= c.visible_min_cos &&
                gt.coupling >= c.visible_min_coupling;
   return gt;
