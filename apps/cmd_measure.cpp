@@ -1,58 +1,91 @@
-// sonospine measure: volume -> coronal projection PNG (with a scale bar) and a
-// JSON with its geometry and the spinous-process angle.
+// sonospine measure: volume -> coronal projection PNG (raw, and with the
+// measured lines, end tangents and angles drawn on it) and a JSON with its
+// geometry, the spinous-process angle(s) and the Cobb estimate.
 #include <cmath>
 #include <fstream>
 #include <iostream>
 #include <memory>
+#include <sstream>
+
 #include <nlohmann/json.hpp>
 
 #include "commands.hpp"
 #include "sonospine/imaging/coronal_projector.hpp"
-#include "sonospine/imaging/curve_measure.hpp"
 #include "sonospine/io/volume_file.hpp"
+#include "sonospine/scan/scan_imaging.hpp"
 
 namespace sonospine::app {
 
 namespace {
 nlohmann::json vec(const Eigen::Vector3d& v) { return {v.x(), v.y(), v.z()}; }
+nlohmann::json num(double v) { return std::isfinite(v) ? nlohmann::json(v) : nlohmann::json(nullptr); }
+
+/// The PNG beside `png` with `_raw` before the extension.
+std::filesystem::path rawPath(const std::filesystem::path& png) {
+  std::filesystem::path p = png;
+  p.replace_filename(png.stem().string() + "_raw" + png.extension().string());
+  return p;
+}
 }  // namespace
 
 void addMeasureCommand(CLI::App& app, CommandContext& ctx) {
   struct Opts {
-    std::string input, png, json, projection = "max";
-    std::vector<double> band{5.0, 25.0};
+    std::string input, png, json, projection = "bone", band = "auto";
     int depth_axis = 2;
+    double height_m = 1.70;
+    double process_length_mm = 0.0;
+    bool rows = false;
   };
   auto o = std::make_shared<Opts>();
-  CLI::App* cmd = app.add_subcommand("measure", "Coronal projection of a volume (PNG + JSON) and the spinous-process angle");
+  CLI::App* cmd = app.add_subcommand(
+      "measure", "Coronal projection of a volume (PNG + JSON), spinous-process angle(s) and the Cobb estimate");
   cmd->add_option("volume", o->input, "Volume (.nrrd, .mha, .mhd)")->required();
-  cmd->add_option("--out", o->png, "Coronal image, PNG")->required();
+  cmd->add_option("--out", o->png, "Coronal image with the measurement drawn on it, PNG (the raw projection goes to NAME_raw.png)")
+      ->required();
   cmd->add_option("--json", o->json, "Geometry and measurement JSON (default: --out with .json)");
-  cmd->add_option("--band", o->band, "Depth band below the skin, mm: START,END")->expected(2)->delimiter(',')->capture_default_str();
-  cmd->add_option("--projection", o->projection, "max or mean over the band")
+  cmd->add_option("--band", o->band, "Depth band below the skin, mm: START,END, or 'auto' (around the spinous-process tips)")
+      ->capture_default_str();
+  cmd->add_option("--projection", o->projection, "bone (the first bone surface within the band), or max or mean over the band")
       ->capture_default_str()
-      ->check(CLI::IsMember({"max", "mean"}));
+      ->check(CLI::IsMember({"bone", "max", "mean"}));
   cmd->add_option("--depth-axis", o->depth_axis, "Volume axis along the beam")->capture_default_str()->check(CLI::Range(0, 2));
+  cmd->add_option("--height", o->height_m, "Patient height (m): scales the spinous-process length of the Cobb estimate")
+      ->capture_default_str()
+      ->check(CLI::Range(1.0, 2.5));
+  cmd->add_option("--process-length", o->process_length_mm, "Tip-to-body-centre distance (mm); overrides --height")
+      ->check(CLI::Range(20.0, 120.0));
+  cmd->add_flag("--rows", o->rows, "Add the per-row profiles (lines, rotation) to the JSON, every 1 mm");
   cmd->callback([o, &ctx] {
     try {
-      if (!(o->band[0] >= 0.0 && o->band[1] >= o->band[0])) {
-        std::cerr << "error: --band: expected 0 <= START <= END, got " << o->band[0] << "," << o->band[1] << "\n";
-        ctx.exit_code = 2;
-        return;
+      scan::CurvatureOptions opt;
+      if (o->band != "auto") {
+        double a = 0.0, b = 0.0;
+        char comma = 0;
+        std::istringstream is(o->band);
+        if (!(is >> a >> comma >> b) || comma != ',' || !(is >> std::ws).eof() || !(a >= 0.0 && b >= a)) {
+          std::cerr << "error: --band: expected 'auto' or START,END with 0 <= START <= END, got " << o->band << "\n";
+          ctx.exit_code = 2;
+          return;
+        }
+        opt.auto_band = false;
+        opt.coronal.band_start_mm = a;
+        opt.coronal.band_end_mm = b;
       }
+      opt.first_bone = o->projection == "bone";
+      opt.coronal.projection = o->projection == "mean" ? imaging::Projection::Mean : imaging::Projection::Max;
+      opt.coronal.depth_axis = o->depth_axis;
+      opt.cobb.process_length_mm =
+          o->process_length_mm > 0.0 ? o->process_length_mm : opt.cobb.process_length_mm * o->height_m / 1.70;
       const imaging::Volume vol = io::readVolume(o->input);
-      imaging::CoronalConfig cfg;
-      cfg.band_start_mm = o->band[0];
-      cfg.band_end_mm = o->band[1];
-      cfg.projection = o->projection == "mean" ? imaging::Projection::Mean : imaging::Projection::Max;
-      cfg.depth_axis = o->depth_axis;
-      const imaging::CoronalImage cor = imaging::projectCoronal(vol, cfg);
-      imaging::writeCoronalPng(o->png, cor);
-      const imaging::CurveResult curve = imaging::measureCurve(cor);
+      const scan::CurvatureMeasurement m = scan::measureCurvature(vol, opt);
+      const std::filesystem::path raw = rawPath(o->png);
+      scan::writeCurvatureImages(m, o->png, raw);
+      const imaging::CoronalImage& cor = m.coronal;
 
       nlohmann::json j;
       j["volume"] = o->input;
       j["image"] = o->png;
+      j["image_raw"] = raw.string();
       j["geometry"] = {{"width_px", cor.image.width},
                        {"height_px", cor.image.height},
                        {"column_spacing_mm", cor.column_spacing_mm},
@@ -66,23 +99,36 @@ void addMeasureCommand(CLI::App& app, CommandContext& ctx) {
                                 "r*row_spacing_mm*row_direction (tracker frame, mm); the PNG is magnified by an "
                                 "integer factor and carries a scale bar"}};
       j["projection"] = {{"mode", o->projection},
+                         {"band", o->band == "auto" ? "auto" : "given"},
                          {"band_below_skin_mm", {cor.band_start_mm, cor.band_end_mm}},
                          {"pixels_with_data", cor.pixels_with_data}};
-      nlohmann::json c = {{"valid", curve.valid}, {"detected_fraction", curve.detected_fraction}};
-      if (curve.valid) {
-        c["spinous_process_angle_deg"] = curve.spa_deg;
-        c["row_max_tilt"] = curve.row_max_tilt;
-        c["row_min_tilt"] = curve.row_min_tilt;
+      nlohmann::json c = m.json;
+      c["valid"] = m.spinous.valid;
+      if (!m.spinous.valid) c["reason"] = m.spinous.reason;
+      if (m.spinous.valid) {
+        c["row_max_tilt"] = m.spinous.row_max_tilt;
+        c["row_min_tilt"] = m.spinous.row_min_tilt;
         nlohmann::json line = nlohmann::json::array();
-        const int step = std::max(1, static_cast<int>(std::lround(5.0 / cor.row_spacing_mm)));  // every 5 mm
-        for (int r = 0; r < cor.image.height; r += step)
-          if (!std::isnan(curve.line_col[static_cast<std::size_t>(r)]))
-            line.push_back({{"row", r},
-                            {"col", curve.line_col[static_cast<std::size_t>(r)]},
-                            {"tangent_deg", curve.tangent_deg[static_cast<std::size_t>(r)]}});
+        const int step = std::max(1, static_cast<int>(std::lround((o->rows ? 1.0 : 5.0) / cor.row_spacing_mm)));
+        const imaging::CurveResult& body = m.estimate.body;
+        for (int r = 0; r < cor.image.height; r += step) {
+          const auto ri = static_cast<std::size_t>(r);
+          if (std::isnan(m.spinous.line_col[ri])) continue;
+          nlohmann::json row = {{"row", r}, {"col", m.spinous.line_col[ri]}, {"tangent_deg", num(m.spinous.tangent_deg[ri])}};
+          if (o->rows) {
+            row["detected_col"] = num(m.spinous.detected_col[ri]);
+            row["rotation_deg"] = num(m.estimate.rotation_deg[ri]);
+            row["sagittal_deg"] = num(m.estimate.sagittal_deg[ri]);
+            row["plane_rms_mm"] = num(m.estimate.residual_mm[ri]);
+            row["plane_tilt_deg"] = num(m.estimate.plane_tilt_deg[ri]);
+            if (body.line_col.size() == m.spinous.line_col.size()) {
+              row["body_col"] = num(body.line_col[ri]);
+              row["body_tangent_deg"] = num(body.tangent_deg[ri]);
+            }
+          }
+          line.push_back(row);
+        }
         c["line"] = line;
-      } else {
-        c["reason"] = curve.reason;
       }
       j["curvature"] = c;
       std::filesystem::path jp = o->json;
@@ -95,8 +141,9 @@ void addMeasureCommand(CLI::App& app, CommandContext& ctx) {
         return;
       }
       j["json"] = jp.string();
-      j.erase("curvature");
-      j["spinous_process_angle_deg"] = curve.valid ? nlohmann::json(curve.spa_deg) : nlohmann::json(nullptr);
+      nlohmann::json brief = m.json;
+      brief.erase("curves");
+      j["curvature"] = brief;
       std::cout << j.dump(2) << "\n";
     } catch (const io::FileError& e) {
       std::cerr << "error: " << e.what() << "\n";

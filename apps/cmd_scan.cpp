@@ -2,6 +2,8 @@
 #include <unistd.h>
 
 #include <chrono>
+#include <cmath>
+#include <csignal>
 #include <cstdio>
 #include <filesystem>
 #include <fstream>
@@ -11,6 +13,7 @@
 
 #include "commands.hpp"
 #include "sonospine/lfd/impedance_schedule.hpp"
+#include "sonospine/scan/fault_injection.hpp"
 #include "sonospine/scan/scan_imaging.hpp"
 #include "sonospine/scan/scan_outputs.hpp"
 #include "sonospine/scan/scan_report.hpp"
@@ -36,6 +39,30 @@ struct ScanOptions {
   double speed_mm_s = 3.0;
   std::string detector = "auto";
   bool images = true;
+  std::vector<std::string> faults;  // --fault SPEC (docs/safety.md)
+};
+
+/// SIGINT is the operator stop: the scan retracts and ends (its files are
+/// written); a second SIGINT ends the process at once.
+volatile std::sig_atomic_t g_stop_requested = 0;
+extern "C" void onSigint(int) { g_stop_requested = 1; }
+
+class SigintAsStop {
+ public:
+  SigintAsStop() {
+    g_stop_requested = 0;
+    struct sigaction sa {};
+    sa.sa_handler = onSigint;
+    sigemptyset(&sa.sa_mask);
+    sa.sa_flags = SA_RESETHAND;
+    sigaction(SIGINT, &sa, &previous_);
+  }
+  ~SigintAsStop() { sigaction(SIGINT, &previous_, nullptr); }
+  SigintAsStop(const SigintAsStop&) = delete;
+  SigintAsStop& operator=(const SigintAsStop&) = delete;
+
+ private:
+  struct sigaction previous_ {};
 };
 
 /// A progress line: a bar on a terminal, plain lines (every 10 %) otherwise.
@@ -121,23 +148,48 @@ int runScan(const ScanOptions& o) {
     on_image = [&](double t, const Eigen::Matrix3d& R, const Eigen::Vector3d& p, double f) { return imaging->onFrame(t, R, p, f); };
   }
 
-  scan::TwinScanIo io(twin);
+  scan::TwinScanIo twin_io(twin);
+  std::vector<scan::FaultSpec> faults;
+  for (const std::string& spec : o.faults) faults.push_back(scan::parseFaultSpec(spec));
+  scan::FaultInjector injector(twin_io, faults, scan::FaultProfile{}, o.seed);
+  injector.setPatientMover([&](const Eigen::Vector3d& offset, const Eigen::Vector3d& rate) { twin_io.setPatientOffset(offset, rate); });
+  scan::ScanIo& io = faults.empty() ? static_cast<scan::ScanIo&>(twin_io) : injector;
   scan::ScanSession session(twin.robotModel(), io, planner, schedule, cfg);
   Progress progress;
-  const scan::ScanResult result = session.run(on_image, [&](double f, double t, scan::Phase p) { progress.update(f, t, p); });
+  scan::SessionHooks hooks;
+  hooks.on_image = on_image;
+  hooks.on_progress = [&](double f, double t, scan::Phase p) { progress.update(f, t, p); };
+  hooks.stop_requested = [](double) { return g_stop_requested != 0; };
+  if (!faults.empty()) hooks = injector.attach(hooks);
+  const scan::ScanResult result = [&] {
+    SigintAsStop sigint;
+    return session.run(hooks);
+  }();
   scan::ScanMetadata meta{subject.name, o.mode, sc.force_N, cfg.weights, o.impedance, o.seed};
   nlohmann::json summary = scan::summaryJson(result, meta);
   summary["curvature"]["true_deg"] = anatomy->trueCobb_deg();
+  if (!faults.empty()) {
+    nlohmann::json injected = nlohmann::json::array();
+    for (const scan::FaultSpec& f : faults) {
+      const double start = injector.startTime(f);  // on the twin's clock, which is the scan clock (log.csv t)
+      injected.push_back({{"spec", f.text},
+                          {"kind", scan::faultKindName(f.kind)},
+                          {"start_s", std::isnan(start) ? nlohmann::json() : nlohmann::json(start)},
+                          {"duration_s", f.duration_s}});
+    }
+    summary["safety"]["injected_faults"] = injected;
+    summary["safety"]["commands_non_finite"] = injector.nonFiniteCommands();  // what reached the actuators
+  }
   if (imaging) {
     std::cerr << "reconstructing the volume from " << result.figures.frames << " frames ...\n";
     const scan::ImagingOutputs im = imaging->finish();
-    summary["curvature"]["estimated_deg"] = im.spa_deg ? nlohmann::json(*im.spa_deg) : nlohmann::json();
-    summary["curvature"]["spinous_process_angle_deg"] = im.spa_deg ? nlohmann::json(*im.spa_deg) : nlohmann::json();
-    if (!im.spa_deg) summary["curvature"]["note"] = im.curve_note;
+    summary["curvature"].update(im.curvature);
     summary["imaging"] = {{"detector", imaging->detectorName()},
                           {"sequence", im.sequence.filename().string()},
                           {"volume", im.volume.filename().string()},
                           {"coronal", im.coronal.filename().string()},
+                          {"coronal_raw", im.coronal_raw.filename().string()},
+                          {"curvature", im.curvature_json.filename().string()},
                           {"reconstruction_s", im.reconstruction_s}};
   }
   {
@@ -179,6 +231,18 @@ void addScanCommand(CLI::App& app, CommandContext& ctx) {
       ->capture_default_str();
   cmd->add_flag("!--no-images", o->images, "Skip the ultrasound frames (control only)");
   cmd->add_option("--out", o->out, "Output folder")->required();
+  cmd->add_option("--fault", o->faults,
+                  "Inject a fault, repeatable: KIND@T[+D], T s after the sweep starts (KIND@scan:T from the scan start), "
+                  "lasting D s; kinds ft-dropout, ft-stale, ft-spike, ft-bias, ft-nan, image-dropout, joint-noise, "
+                  "patient-shift, cough, qp-fail, stop (docs/safety.md)")
+      ->check([](const std::string& spec) {
+        try {
+          scan::parseFaultSpec(spec);
+          return std::string();
+        } catch (const std::invalid_argument& e) {
+          return std::string(e.what());
+        }
+      });
   cmd->callback([o, &ctx] {
     try {
       ctx.exit_code = runScan(*o);

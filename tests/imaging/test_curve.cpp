@@ -61,7 +61,8 @@ TEST(CurveMeasure, OutliersAreRejected) {
   const CurveResult res = measureCurve(c);
   ASSERT_TRUE(res.valid);
   EXPECT_LT(res.spa_deg, 1.0);
-  EXPECT_TRUE(std::isnan(res.detected_col[302]));
+  // The tracked path stays on the line (column 100) through the bright rows.
+  EXPECT_NEAR(res.detected_col[302], 100.0, 1.5);
 }
 
 TEST(CurveMeasure, NoLineIsInvalidNotACrash) {

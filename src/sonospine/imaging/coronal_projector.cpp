@@ -92,29 +92,130 @@ CoronalImage projectCoronal(const Volume& vol, const CoronalConfig& cfg) {
   return out;
 }
 
-void writeCoronalPng(const std::filesystem::path& path, const CoronalImage& coronal, const CoronalPngOptions& options) {
-  const Image8& im = coronal.image;
-  if (im.empty()) throw std::runtime_error(path.string() + ": empty coronal image");
-  cv::Mat src(im.height, im.width, CV_8UC1, const_cast<std::uint8_t*>(im.pixels.data()));
-  int scale = options.upscale;
-  if (scale <= 0) scale = std::max(1, (400 + im.width - 1) / im.width);
-  cv::Mat img;
-  cv::resize(src, img, cv::Size(im.width * scale, im.height * scale), 0, 0, cv::INTER_NEAREST);
-  if (options.scale_bar && coronal.column_spacing_mm > 0.0) {
-    const double px_per_mm = scale / coronal.column_spacing_mm;
-    double bar_mm = 5.0;
-    for (double cand : {10.0, 20.0, 50.0, 100.0})
-      if (cand * px_per_mm <= img.cols / 3.0) bar_mm = cand;
-    const int len = static_cast<int>(std::lround(bar_mm * px_per_mm));
-    const int x0 = 10, y0 = img.rows - 12;
-    if (len > 0 && y0 > 20 && x0 + len < img.cols) {
-      cv::line(img, {x0, y0}, {x0 + len, y0}, cv::Scalar(0), 5);
-      cv::line(img, {x0, y0}, {x0 + len, y0}, cv::Scalar(255), 2);
-      const std::string label = std::to_string(static_cast<int>(bar_mm)) + " mm";
-      cv::putText(img, label, {x0, y0 - 8}, cv::FONT_HERSHEY_SIMPLEX, 0.5, cv::Scalar(0), 3, cv::LINE_AA);
-      cv::putText(img, label, {x0, y0 - 8}, cv::FONT_HERSHEY_SIMPLEX, 0.5, cv::Scalar(255), 1, cv::LINE_AA);
+BoneSurface boneSurface(const Volume& vol, const CoronalImage& cor, const BoneSurfaceConfig& cfg) {
+  if (vol.voxels.empty() || vol.voxels.size() != vol.voxelCount())
+    throw std::invalid_argument("bone surface: empty volume or voxel buffer size mismatch");
+  if (cor.image.empty()) throw std::invalid_argument("bone surface: empty coronal image");
+  int d = 0;
+  for (int k = 1; k < 3; ++k)
+    if (std::abs(vol.directions.col(k).dot(cor.depth_direction)) > std::abs(vol.directions.col(d).dot(cor.depth_direction)))
+      d = k;
+  const double align = vol.directions.col(d).dot(cor.depth_direction);
+  if (std::abs(align) < 0.999) throw std::invalid_argument("bone surface: the coronal depth is not along a volume axis");
+  const int step = align > 0 ? 1 : -1;
+  const int nd = vol.size[static_cast<std::size_t>(d)];
+  const double sd = vol.spacing_mm[d];
+  const int w = cor.image.width, h = cor.image.height;
+  BoneSurface out;
+  out.width = w;
+  out.height = h;
+  out.depth_mm.assign(static_cast<std::size_t>(w) * static_cast<std::size_t>(h), std::numeric_limits<float>::quiet_NaN());
+  out.echo.assign(out.depth_mm.size(), 0);
+  const Eigen::Vector3d i00 = vol.pointToIndex(cor.pixelToPoint(0, 0));
+  const Eigen::Vector3d dc = vol.pointToIndex(cor.pixelToPoint(1, 0)) - i00;
+  const Eigen::Vector3d dr = vol.pointToIndex(cor.pixelToPoint(0, 1)) - i00;
+  const int k0 = step > 0 ? 0 : nd - 1;
+  const int shadow_n = std::max(2, static_cast<int>(std::lround(cfg.shadow_length_mm / sd)));
+  const int echo_n = std::max(1, static_cast<int>(std::lround(cfg.echo_search_mm / sd)));
+  const int skin_gap = std::max(1, static_cast<int>(std::lround(cfg.min_below_skin_mm / sd)));
+  const double shadow_sum_max = cfg.shadow_max_level * shadow_n;
+  std::vector<std::uint8_t> col(static_cast<std::size_t>(nd));
+  for (int r = 0; r < h; ++r) {
+    for (int c = 0; c < w; ++c) {
+      const Eigen::Vector3d idx = i00 + c * dc + r * dr;
+      int ia[3];
+      bool inside = true;
+      for (int k = 0; k < 3; ++k) {
+        ia[k] = static_cast<int>(std::lround(idx[k]));
+        if (k != d && (ia[k] < 0 || ia[k] >= vol.size[static_cast<std::size_t>(k)])) inside = false;
+      }
+      if (!inside) continue;
+      int skin = -1;
+      for (int k = 0; k < nd; ++k) {
+        ia[d] = k0 + step * k;
+        col[static_cast<std::size_t>(k)] = vol.at(ia[0], ia[1], ia[2]);
+        if (skin < 0 && col[static_cast<std::size_t>(k)] != 0) skin = k;
+      }
+      if (skin < 0) continue;
+      // First shadow onset below the skin with a bright echo just above it.
+      int sum = 0, zeros = 0;
+      const int first = skin + skin_gap;
+      for (int k = first; k < std::min(nd, first + shadow_n); ++k) {
+        sum += col[static_cast<std::size_t>(k)];
+        zeros += col[static_cast<std::size_t>(k)] == 0;
+      }
+      for (int k = first; k + shadow_n <= nd; ++k) {
+        if (k > first) {  // slide the window [k, k + shadow_n)
+          const std::uint8_t gone = col[static_cast<std::size_t>(k - 1)], come = col[static_cast<std::size_t>(k + shadow_n - 1)];
+          sum += come - gone;
+          zeros += (come == 0) - (gone == 0);
+        }
+        if (zeros > 0 || sum > shadow_sum_max) continue;
+        int best = -1;
+        for (int q = std::max(skin + skin_gap, k - echo_n); q < k; ++q)
+          if (best < 0 || col[static_cast<std::size_t>(q)] > col[static_cast<std::size_t>(best)]) best = q;
+        if (best < 0 || col[static_cast<std::size_t>(best)] < cfg.min_echo) continue;
+        double pos = best;
+        if (best > 0 && best + 1 < nd) {
+          const double a = col[static_cast<std::size_t>(best - 1)], b = col[static_cast<std::size_t>(best)],
+                       e = col[static_cast<std::size_t>(best + 1)];
+          const double den = a - 2 * b + e;
+          if (den < 0.0) pos += std::clamp(0.5 * (a - e) / den, -0.5, 0.5);
+        }
+        const std::size_t p = static_cast<std::size_t>(r) * static_cast<std::size_t>(w) + static_cast<std::size_t>(c);
+        out.depth_mm[p] = static_cast<float>(pos * sd);
+        out.echo[p] = col[static_cast<std::size_t>(best)];
+        break;
+      }
     }
   }
+  return out;
+}
+
+CoronalImage projectFirstBone(const Volume& vol, const CoronalConfig& cfg, const BoneSurfaceConfig& bone_cfg,
+                              BoneSurface* surface) {
+  CoronalConfig mean_cfg = cfg;
+  mean_cfg.projection = Projection::Mean;
+  CoronalImage out = projectCoronal(vol, mean_cfg);
+  BoneSurface bone = boneSurface(vol, out, bone_cfg);
+  for (std::size_t p = 0; p < out.image.pixels.size(); ++p) {
+    const double rel = static_cast<double>(bone.depth_mm[p]) - static_cast<double>(out.skin_depth_mm[p]);
+    if (!(rel >= cfg.band_start_mm && rel <= cfg.band_end_mm)) continue;
+    if (out.image.pixels[p] == 0) ++out.pixels_with_data;
+    out.image.pixels[p] = std::max<std::uint8_t>(1, bone.echo[p]);
+  }
+  if (surface) *surface = std::move(bone);
+  return out;
+}
+
+namespace {
+
+/// The magnification of the PNG: options.upscale, or the smallest that makes it >= 400 px wide.
+int pngScale(const Image8& im, const CoronalPngOptions& options) {
+  return options.upscale > 0 ? options.upscale : std::max(1, (400 + im.width - 1) / im.width);
+}
+
+/// The labelled scale bar in the bottom left (white on a dark outline).
+void drawScaleBar(cv::Mat& img, const CoronalImage& coronal, int scale) {
+  if (!(coronal.column_spacing_mm > 0.0)) return;
+  const double px_per_mm = scale / coronal.column_spacing_mm;
+  double bar_mm = 5.0;
+  for (double cand : {10.0, 20.0, 50.0, 100.0})
+    if (cand * px_per_mm <= img.cols / 3.0) bar_mm = cand;
+  const int len = static_cast<int>(std::lround(bar_mm * px_per_mm));
+  const int x0 = 10, y0 = img.rows - 12;
+  if (len > 0 && y0 > 20 && x0 + len < img.cols) {
+    const cv::Scalar dark = img.channels() == 3 ? cv::Scalar(0, 0, 0) : cv::Scalar(0);
+    const cv::Scalar light = img.channels() == 3 ? cv::Scalar(255, 255, 255) : cv::Scalar(255);
+    cv::line(img, {x0, y0}, {x0 + len, y0}, dark, 5);
+    cv::line(img, {x0, y0}, {x0 + len, y0}, light, 2);
+    const std::string label = std::to_string(static_cast<int>(bar_mm)) + " mm";
+    cv::putText(img, label, {x0, y0 - 8}, cv::FONT_HERSHEY_SIMPLEX, 0.5, dark, 3, cv::LINE_AA);
+    cv::putText(img, label, {x0, y0 - 8}, cv::FONT_HERSHEY_SIMPLEX, 0.5, light, 1, cv::LINE_AA);
+  }
+}
+
+void writePng(const std::filesystem::path& path, const cv::Mat& img) {
   bool ok = false;
   try {
     ok = cv::imwrite(path.string(), img);
@@ -122,6 +223,63 @@ void writeCoronalPng(const std::filesystem::path& path, const CoronalImage& coro
     throw std::runtime_error(path.string() + ": cannot write PNG: " + e.what());
   }
   if (!ok) throw std::runtime_error(path.string() + ": cannot write PNG");
+}
+
+cv::Mat magnified(const Image8& im, int scale) {
+  cv::Mat src(im.height, im.width, CV_8UC1, const_cast<std::uint8_t*>(im.pixels.data()));
+  cv::Mat img;
+  cv::resize(src, img, cv::Size(im.width * scale, im.height * scale), 0, 0, cv::INTER_NEAREST);
+  return img;
+}
+
+}  // namespace
+
+void writeCoronalPng(const std::filesystem::path& path, const CoronalImage& coronal, const CoronalPngOptions& options) {
+  const Image8& im = coronal.image;
+  if (im.empty()) throw std::runtime_error(path.string() + ": empty coronal image");
+  const int scale = pngScale(im, options);
+  cv::Mat img = magnified(im, scale);
+  if (options.scale_bar) drawScaleBar(img, coronal, scale);
+  writePng(path, img);
+}
+
+void writeCoronalPng(const std::filesystem::path& path, const CoronalImage& coronal, const CoronalOverlay& overlay,
+                     const CoronalPngOptions& options) {
+  const Image8& im = coronal.image;
+  if (im.empty()) throw std::runtime_error(path.string() + ": empty coronal image");
+  const int scale = pngScale(im, options);
+  cv::Mat img;
+  cv::cvtColor(magnified(im, scale), img, cv::COLOR_GRAY2BGR);
+  // Continuous pixel coordinates to the magnified image (pixel centres at integers).
+  const auto toPng = [&](const Eigen::Vector2d& p) {
+    return cv::Point(static_cast<int>(std::lround((p.x() + 0.5) * scale)), static_cast<int>(std::lround((p.y() + 0.5) * scale)));
+  };
+  const auto finite = [](const Eigen::Vector2d& p) { return std::isfinite(p.x()) && std::isfinite(p.y()) && std::abs(p.x()) < 1e6 && std::abs(p.y()) < 1e6; };
+  const auto bgr = [](const std::array<std::uint8_t, 3>& c) { return cv::Scalar(c[2], c[1], c[0]); };
+  for (const OverlayPolyline& pl : overlay.lines) {
+    const int th = std::clamp(pl.thickness, 1, 20);
+    std::vector<cv::Point> run;
+    const auto flush = [&] {
+      if (run.size() >= 2) cv::polylines(img, run, false, bgr(pl.rgb), th, cv::LINE_AA);
+      run.clear();
+    };
+    for (const Eigen::Vector2d& p : pl.points) {
+      if (!finite(p)) {
+        flush();
+        continue;
+      }
+      run.push_back(toPng(p));
+    }
+    flush();
+  }
+  for (const OverlayLabel& lb : overlay.labels) {
+    if (!finite(lb.at) || lb.text.empty()) continue;
+    const cv::Point at = toPng(lb.at);
+    cv::putText(img, lb.text, at, cv::FONT_HERSHEY_SIMPLEX, 0.5, cv::Scalar(0, 0, 0), 3, cv::LINE_AA);
+    cv::putText(img, lb.text, at, cv::FONT_HERSHEY_SIMPLEX, 0.5, bgr(lb.rgb), 1, cv::LINE_AA);
+  }
+  if (options.scale_bar) drawScaleBar(img, coronal, scale);
+  writePng(path, img);
 }
 
 }  // namespace sonospine::imaging

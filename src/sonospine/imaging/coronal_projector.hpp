@@ -1,7 +1,10 @@
 #pragma once
 // Coronal image by volume projection over a depth band that follows the skin
 // (volume projection imaging, VPI, as in Scolioscan; DESIGN.md section 8).
+#include <array>
+#include <cstdint>
 #include <filesystem>
+#include <string>
 #include <vector>
 
 #include <Eigen/Core>
@@ -59,6 +62,46 @@ struct CoronalImage {
 /// Throws std::invalid_argument on a bad configuration (band, axis).
 CoronalImage projectCoronal(const Volume& volume, const CoronalConfig& config = {});
 
+struct BoneSurfaceConfig {
+  /// A bone echo is followed by an acoustic shadow: `shadow_length_mm` of
+  /// voxels (all with data) whose mean grey is below `shadow_max_level`.
+  double shadow_length_mm = 4.0;
+  double shadow_max_level = 12.0;
+  /// The surface is the brightest voxel within this distance above the shadow
+  /// onset, and it must be at least `min_echo` bright.
+  double echo_search_mm = 2.5;
+  int min_echo = 90;
+  /// Echoes closer than this to the skin are not bone (the skin line).
+  double min_below_skin_mm = 0.5;
+};
+
+/// Depth of the first bone surface in every coronal pixel's voxel column,
+/// mm along the coronal image's depth direction from the volume's first depth
+/// layer (as CoronalImage::skin_depth_mm); NaN where the column shows no bone.
+/// `echo` is the grey level of the surface voxel (0 where there is no bone).
+struct BoneSurface {
+  int width = 0;
+  int height = 0;
+  std::vector<float> depth_mm;
+  std::vector<std::uint8_t> echo;
+  float at(int col, int row) const { return depth_mm[static_cast<std::size_t>(row) * static_cast<std::size_t>(width) + static_cast<std::size_t>(col)]; }
+  bool empty() const { return depth_mm.empty(); }
+};
+
+/// The bone surface on the coronal image's grid (`coronal` from projectCoronal() of `volume`).
+/// Throws std::invalid_argument when the geometry does not match the volume.
+BoneSurface boneSurface(const Volume& volume, const CoronalImage& coronal, const BoneSurfaceConfig& config = {});
+
+/// Coronal image of the first bone within the band: where a voxel column's
+/// first bone surface lies `band_start_mm` .. `band_end_mm` below the skin,
+/// the pixel is that surface's echo; elsewhere it is the mean of the band
+/// (tissue). Unlike a maximum over the band, neither the skin echo nor deeper
+/// bone (laminae, transverse processes) can outshine the spinous processes
+/// when the band starts at the skin. `config.projection` is not used; the
+/// bone surface found on the way is returned through `surface` when given.
+CoronalImage projectFirstBone(const Volume& volume, const CoronalConfig& config, const BoneSurfaceConfig& bone = {},
+                              BoneSurface* surface = nullptr);
+
 struct CoronalPngOptions {
   bool scale_bar = true;
   /// Integer pixel magnification; 0 = the smallest that makes the image >= 400 px wide.
@@ -68,5 +111,30 @@ struct CoronalPngOptions {
 /// Writes the coronal image as an 8-bit PNG with a labelled scale bar
 /// (bottom left). Throws std::runtime_error when the file cannot be written.
 void writeCoronalPng(const std::filesystem::path& path, const CoronalImage& coronal, const CoronalPngOptions& options = {});
+
+/// Drawing over the coronal PNG, in coronal-image pixel coordinates
+/// (x = column, y = row, continuous; pixel centres at integers). Colours RGB.
+struct OverlayPolyline {
+  std::vector<Eigen::Vector2d> points;  ///< a non-finite point breaks the line
+  std::array<std::uint8_t, 3> rgb{255, 255, 0};
+  int thickness = 2;  ///< in PNG pixels
+};
+struct OverlayLabel {
+  Eigen::Vector2d at = Eigen::Vector2d::Zero();  ///< left end of the text's baseline
+  std::string text;
+  std::array<std::uint8_t, 3> rgb{255, 255, 255};
+};
+struct CoronalOverlay {
+  std::vector<OverlayPolyline> lines;
+  std::vector<OverlayLabel> labels;
+  bool empty() const { return lines.empty() && labels.empty(); }
+};
+
+/// The coronal PNG with an overlay, in colour (the grey image, then the
+/// lines, the labels with a dark outline, the scale bar). Non-finite points
+/// and labels are skipped; anything outside the image is clipped. Throws
+/// std::runtime_error when the image is empty or the file cannot be written.
+void writeCoronalPng(const std::filesystem::path& path, const CoronalImage& coronal, const CoronalOverlay& overlay,
+                     const CoronalPngOptions& options = {});
 
 }  // namespace sonospine::imaging

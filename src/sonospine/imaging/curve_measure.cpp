@@ -2,152 +2,497 @@
 
 #include <algorithm>
 #include <cmath>
+#include <cstdio>
 #include <limits>
 #include <numbers>
+
+#include <opencv2/core.hpp>
+#include <opencv2/imgproc.hpp>
 
 namespace sonospine::imaging {
 
 namespace {
 
 constexpr double kNaN = std::numeric_limits<double>::quiet_NaN();
+constexpr double kDeg = 180.0 / std::numbers::pi;
 
-std::vector<double> gaussianKernel(double sigma_px) {
-  const int r = std::max(1, static_cast<int>(std::ceil(3.0 * sigma_px)));
-  std::vector<double> k(2 * r + 1);
-  for (int i = -r; i <= r; ++i) k[i + r] = std::exp(-0.5 * (i * i) / (sigma_px * sigma_px));
-  return k;
+/// Normalised Gaussian blur of the pixels with data (value 0 = no data):
+/// blur(I * M) / blur(M), so empty pixels do not darken their neighbours.
+cv::Mat maskedBlur(const cv::Mat& img, const cv::Mat& mask, double sigma_x, double sigma_y) {
+  cv::Mat num, den;
+  cv::multiply(img, mask, num);
+  const auto ksize = [](double s) { return 2 * std::max(1, static_cast<int>(std::ceil(3.0 * s))) + 1; };
+  const cv::Size k(ksize(sigma_x), ksize(sigma_y));
+  cv::GaussianBlur(num, num, k, sigma_x, sigma_y, cv::BORDER_CONSTANT);
+  cv::GaussianBlur(mask, den, k, sigma_x, sigma_y, cv::BORDER_CONSTANT);
+  cv::Mat out;
+  cv::divide(num, cv::max(den, 1e-6), out);
+  return out;
 }
 
-/// Normalised convolution of values with weights (NaN = missing).
-std::vector<double> smoothMissing(const std::vector<double>& v, double sigma_px, double min_weight) {
-  const std::vector<double> k = gaussianKernel(sigma_px);
-  const int r = static_cast<int>(k.size() / 2);
-  double ksum = 0.0;
-  for (double x : k) ksum += x;
-  const int n = static_cast<int>(v.size());
-  std::vector<double> out(v.size(), kNaN);
-  for (int i = 0; i < n; ++i) {
-    double s = 0.0, w = 0.0;
-    for (int j = -r; j <= r; ++j) {
-      const int q = i + j;
-      if (q < 0 || q >= n || std::isnan(v[q])) continue;
-      s += k[j + r] * v[q];
-      w += k[j + r];
-    }
-    if (w >= min_weight * ksum) out[i] = s / w;
-  }
+/// Row-wise box mean of the pixels with data over +-half pixels.
+cv::Mat maskedRowMean(const cv::Mat& img, const cv::Mat& mask, int half) {
+  cv::Mat num, den;
+  cv::multiply(img, mask, num);
+  const cv::Size k(2 * half + 1, 1);
+  cv::boxFilter(num, num, -1, k, {-1, -1}, false, cv::BORDER_CONSTANT);
+  cv::boxFilter(mask, den, -1, k, {-1, -1}, false, cv::BORDER_CONSTANT);
+  cv::Mat out;
+  cv::divide(num, cv::max(den, 1e-6), out);
   return out;
+}
+
+/// Weighted local polynomial fit of x(t) around t = 0: value and slope.
+/// Quadratic when asked for and the points allow it, else linear; false when neither.
+bool localFit(const std::vector<double>& t, const std::vector<double>& x, const std::vector<double>& w, bool quadratic,
+              double& value, double& slope) {
+  double s[5] = {0, 0, 0, 0, 0}, b[3] = {0, 0, 0};
+  for (std::size_t i = 0; i < t.size(); ++i) {
+    double p = w[i];
+    for (int k = 0; k < 5; ++k) {
+      s[k] += p;
+      if (k < 3) b[k] += p * x[i];
+      p *= t[i];
+    }
+  }
+  if (s[0] <= 0.0) return false;
+  // Quadratic: [s0 s1 s2; s1 s2 s3; s2 s3 s4] [a b c] = [b0 b1 b2].
+  const double m00 = s[0], m01 = s[1], m02 = s[2], m11 = s[2], m12 = s[3], m22 = s[4];
+  const double c00 = m11 * m22 - m12 * m12, c01 = m02 * m12 - m01 * m22, c02 = m01 * m12 - m02 * m11;
+  const double det = m00 * c00 + m01 * c01 + m02 * c02;
+  // Relative conditioning: the spread of t must be wide enough for a parabola.
+  const double var = s[2] / s[0] - (s[1] / s[0]) * (s[1] / s[0]);
+  if (quadratic && var > 0.0 && std::abs(det) > 1e-9 * s[0] * s[0] * s[0] * var * var * var) {
+    const double c11 = m00 * m22 - m02 * m02, c12 = m01 * m02 - m00 * m12;
+    value = (c00 * b[0] + c01 * b[1] + c02 * b[2]) / det;
+    slope = (c01 * b[0] + c11 * b[1] + c12 * b[2]) / det;
+    return std::isfinite(value) && std::isfinite(slope);
+  }
+  const double dl = s[0] * s[2] - s[1] * s[1];
+  if (!(std::abs(dl) > 1e-12 * s[0] * s[0])) return false;
+  value = (s[2] * b[0] - s[1] * b[1]) / dl;
+  slope = (s[0] * b[1] - s[1] * b[0]) / dl;
+  return std::isfinite(value) && std::isfinite(slope);
+}
+
+/// Turning points of the tangent profile over rows [first, last] (valid
+/// tangents in between), with hysteresis; the first and last rows are turning points.
+std::vector<int> turningRows(const std::vector<double>& tan, int first, int last, double hysteresis) {
+  std::vector<int> turns{first};
+  int extreme = first, dir = 0;
+  for (int r = first + 1; r <= last; ++r) {
+    const double v = tan[static_cast<std::size_t>(r)];
+    if (std::isnan(v)) continue;
+    if (dir == 0) {
+      // Follow the running extreme from the start until the profile leaves it by the hysteresis.
+      const double base = tan[static_cast<std::size_t>(turns.back())];
+      if (std::abs(v - base) > hysteresis) {
+        dir = v > base ? 1 : -1;
+        extreme = r;
+      }
+      continue;
+    }
+    const double e = tan[static_cast<std::size_t>(extreme)];
+    if ((dir > 0 && v >= e) || (dir < 0 && v <= e)) {
+      extreme = r;
+    } else if (std::abs(v - e) > hysteresis) {
+      turns.push_back(extreme);
+      dir = -dir;
+      extreme = r;
+    }
+  }
+  // The tail after the last extreme never reversed by more than the
+  // hysteresis: it belongs to the last curve, which ends at the extreme.
+  if (dir != 0) turns.push_back(extreme);
+  else turns.push_back(last);
+  return turns;
+}
+
+void classify(CurveResult& res, const CurveConfig& cfg) {
+  res.primary = res.secondary = -1;
+  const int n = static_cast<int>(res.curves.size());
+  if (n == 0) return;
+  int m = 0;
+  for (int i = 1; i < n; ++i)
+    if (res.curves[static_cast<std::size_t>(i)].angle_deg > res.curves[static_cast<std::size_t>(m)].angle_deg) m = i;
+  const double am = res.curves[static_cast<std::size_t>(m)].angle_deg;
+  int nb = -1;
+  for (int j : {m - 1, m + 1}) {
+    if (j < 0 || j >= n) continue;
+    if (nb < 0 || res.curves[static_cast<std::size_t>(j)].angle_deg > res.curves[static_cast<std::size_t>(nb)].angle_deg) nb = j;
+  }
+  if (nb >= 0) {
+    const double an = res.curves[static_cast<std::size_t>(nb)].angle_deg;
+    if (an >= cfg.double_curve_ratio * am && an >= cfg.min_structural_deg) {
+      res.primary = std::min(m, nb);
+      res.secondary = std::max(m, nb);
+      return;
+    }
+  }
+  res.primary = m;
 }
 
 }  // namespace
 
-CurveResult measureCurve(const CoronalImage& cor, const CurveConfig& cfg) {
+CurveResult analyseLine(const std::vector<double>& detected_col, double sc, double sr, const CurveConfig& cfg) {
   CurveResult res;
-  const Image8& im = cor.image;
-  const int w = im.width, h = im.height;
-  res.line_col.assign(h, kNaN);
-  res.tangent_deg.assign(h, kNaN);
-  res.detected_col.assign(h, kNaN);
-  if (im.empty() || !(cor.column_spacing_mm > 0.0) || !(cor.row_spacing_mm > 0.0)) {
-    res.reason = "empty coronal image";
+  const int h = static_cast<int>(detected_col.size());
+  res.detected_col = detected_col;
+  res.line_col.assign(static_cast<std::size_t>(h), kNaN);
+  res.tangent_deg.assign(static_cast<std::size_t>(h), kNaN);
+  if (!(sc > 0.0) || !(sr > 0.0) || !(cfg.smoothing_mm > 0.0)) {
+    res.reason = "invalid pixel spacing or smoothing";
     return res;
   }
-  // 1. Peak of each row's smoothed lateral profile.
-  const std::vector<double> lk = gaussianKernel(cfg.lateral_sigma_mm / cor.column_spacing_mm);
-  const int lr = static_cast<int>(lk.size() / 2);
-  std::vector<double> peak(h, kNaN);
-  std::vector<double> prof(w);
-  for (int r = 0; r < h; ++r) {
-    double best = -1.0;
-    int best_c = -1;
-    for (int c = 0; c < w; ++c) {
-      double s = 0.0, sw = 0.0;
-      for (int j = -lr; j <= lr; ++j) {
-        const int q = c + j;
-        if (q < 0 || q >= w) continue;
-        s += lk[j + lr] * im.at(q, r);
-        sw += lk[j + lr];
-      }
-      prof[c] = s / sw;
-      if (prof[c] > best) {
-        best = prof[c];
-        best_c = c;
-      }
-    }
-    if (best_c < 0 || best < cfg.min_peak) continue;
-    // Sub-pixel refinement by a parabola through the peak and its neighbours.
-    double cc = best_c;
-    if (best_c > 0 && best_c < w - 1) {
-      const double a = prof[best_c - 1], b = prof[best_c], c2 = prof[best_c + 1];
-      const double den = a - 2 * b + c2;
-      if (den < 0.0) cc += 0.5 * (a - c2) / den;
-    }
-    peak[r] = cc;
-  }
-  // 2. Running median along the rows, outliers dropped.
-  const int mw = std::max(1, static_cast<int>(std::lround(cfg.median_window_mm / cor.row_spacing_mm / 2)));
-  const double max_dev_px = cfg.max_deviation_mm / cor.column_spacing_mm;
-  std::size_t accepted = 0;
-  std::vector<double> window;
-  for (int r = 0; r < h; ++r) {
-    if (std::isnan(peak[r])) continue;
-    window.clear();
-    for (int q = std::max(0, r - mw); q <= std::min(h - 1, r + mw); ++q)
-      if (!std::isnan(peak[q])) window.push_back(peak[q]);
-    std::nth_element(window.begin(), window.begin() + window.size() / 2, window.end());
-    const double med = window[window.size() / 2];
-    if (std::abs(peak[r] - med) <= max_dev_px) {
-      res.detected_col[r] = peak[r];
-      ++accepted;
-    }
-  }
-  // Fraction over the rows that hold data at all.
-  int rows_with_data = 0;
-  for (int r = 0; r < h; ++r) {
-    bool any = false;
-    for (int c = 0; c < w && !any; ++c) any = im.at(c, r) != 0;
-    rows_with_data += any;
-  }
-  res.detected_fraction = rows_with_data > 0 ? static_cast<double>(accepted) / rows_with_data : 0.0;
-  if (accepted < 3 || res.detected_fraction < cfg.min_detected_fraction) {
-    res.reason = "spinous-process line found in " + std::to_string(accepted) + " of " + std::to_string(rows_with_data) +
-                 " rows with data (need " + std::to_string(cfg.min_detected_fraction) + ")";
-    return res;
-  }
-  // 3. Smooth along the spine, 4. tangents.
-  const double sig_px = cfg.smoothing_mm / cor.row_spacing_mm;
-  res.line_col = smoothMissing(res.detected_col, sig_px, 0.3);
-  int first = -1, last = -1;
+  int first = -1, last = -1, count = 0;
   for (int r = 0; r < h; ++r)
-    if (!std::isnan(res.line_col[r])) {
+    if (std::isfinite(detected_col[static_cast<std::size_t>(r)])) {
       if (first < 0) first = r;
       last = r;
+      ++count;
     }
-  const int margin = static_cast<int>(std::ceil(sig_px));
-  double tmax = -1e9, tmin = 1e9;
-  for (int r = 1; r + 1 < h; ++r) {
-    if (std::isnan(res.line_col[r - 1]) || std::isnan(res.line_col[r + 1])) continue;
-    const double dx_mm = (res.line_col[r + 1] - res.line_col[r - 1]) * cor.column_spacing_mm;
-    const double dy_mm = 2.0 * cor.row_spacing_mm;
-    const double t = std::atan2(dx_mm, dy_mm) * 180.0 / std::numbers::pi;
-    res.tangent_deg[r] = t;
-    if (r < first + margin || r > last - margin) continue;
-    if (t > tmax) {
-      tmax = t;
-      res.row_max_tilt = r;
-    }
-    if (t < tmin) {
-      tmin = t;
-      res.row_min_tilt = r;
-    }
-  }
-  if (res.row_max_tilt < 0) {
-    res.reason = "the spinous-process line is too short for tangents (shorter than twice the smoothing)";
+  if (count < 3) {
+    res.reason = "fewer than three points on the line";
     return res;
   }
-  res.spa_deg = tmax - tmin;
+  // Local quadratic regression with Gaussian weights (t and x in mm).
+  const int reach = static_cast<int>(std::ceil(3.0 * cfg.smoothing_mm / sr));
+  std::vector<double> t, x, w;
+  for (int r = first; r <= last; ++r) {
+    t.clear();
+    x.clear();
+    w.clear();
+    double wsum_left = 0.0, wsum_right = 0.0;
+    for (int j = std::max(first, r - reach); j <= std::min(last, r + reach); ++j) {
+      const double v = detected_col[static_cast<std::size_t>(j)];
+      if (!std::isfinite(v)) continue;
+      const double tj = (j - r) * sr;
+      const double wj = std::exp(-0.5 * tj * tj / (cfg.smoothing_mm * cfg.smoothing_mm));
+      t.push_back(tj);
+      x.push_back(v * sc);
+      w.push_back(wj);
+      (tj < 0 ? wsum_left : wsum_right) += wj;
+    }
+    // Enough support: at least a tenth of the kernel's full weight.
+    const double wsum = wsum_left + wsum_right;
+    if (t.size() < 3 || wsum < 0.25 * cfg.smoothing_mm / sr) continue;
+    // A parabola where the row has support on both sides; near an end of the
+    // line (one-sided support) a straight line, which does not extrapolate a curvature.
+    const bool two_sided = std::min(wsum_left, wsum_right) >= 0.2 * wsum;
+    double a = 0.0, b = 0.0;
+    if (!localFit(t, x, w, two_sided, a, b)) continue;
+    res.line_col[static_cast<std::size_t>(r)] = a / sc;
+    res.tangent_deg[static_cast<std::size_t>(r)] = std::atan(b) * kDeg;
+  }
+  int f = -1, l = -1;
+  for (int r = 0; r < h; ++r)
+    if (std::isfinite(res.tangent_deg[static_cast<std::size_t>(r)])) {
+      if (f < 0) f = r;
+      l = r;
+    }
+  if (f < 0 || l - f < 2) {
+    res.reason = "the line is too short for tangents";
+    return res;
+  }
+  // Curves between turning points of the tangent profile.
+  const std::vector<int> turns = turningRows(res.tangent_deg, f, l, cfg.hysteresis_deg);
+  for (std::size_t k = 0; k + 1 < turns.size(); ++k) {
+    CurveSegment c;
+    c.upper_row = turns[k];
+    c.lower_row = turns[k + 1];
+    c.upper_tangent_deg = res.tangent_deg[static_cast<std::size_t>(c.upper_row)];
+    c.lower_tangent_deg = res.tangent_deg[static_cast<std::size_t>(c.lower_row)];
+    c.angle_deg = std::abs(c.lower_tangent_deg - c.upper_tangent_deg);
+    c.convex_to_positive_columns = c.lower_tangent_deg > c.upper_tangent_deg;
+    // Apex: farthest from the chord between the ends (mm).
+    const double x0 = res.line_col[static_cast<std::size_t>(c.upper_row)] * sc, y0 = c.upper_row * sr;
+    const double x1 = res.line_col[static_cast<std::size_t>(c.lower_row)] * sc, y1 = c.lower_row * sr;
+    const double len = std::hypot(x1 - x0, y1 - y0);
+    double best = -1.0;
+    c.apex_row = (c.upper_row + c.lower_row) / 2;
+    for (int r = c.upper_row; r <= c.lower_row && len > 0.0; ++r) {
+      const double xr = res.line_col[static_cast<std::size_t>(r)];
+      if (!std::isfinite(xr)) continue;
+      const double d = std::abs((x1 - x0) * (y0 - r * sr) - (x0 - xr * sc) * (y1 - y0)) / len;
+      if (d > best) {
+        best = d;
+        c.apex_row = r;
+      }
+    }
+    res.curves.push_back(c);
+  }
+  classify(res, cfg);
+  if (res.primary < 0) {
+    res.reason = "no curve found on the line";
+    return res;
+  }
+  const CurveSegment& p = res.curves[static_cast<std::size_t>(res.primary)];
+  res.spa_deg = p.angle_deg;
+  const bool upper_max = p.upper_tangent_deg >= p.lower_tangent_deg;
+  res.row_max_tilt = upper_max ? p.upper_row : p.lower_row;
+  res.row_min_tilt = upper_max ? p.lower_row : p.upper_row;
   res.valid = true;
   return res;
+}
+
+CurveResult measureCurve(const CoronalImage& cor, const CurveConfig& cfg) {
+  const Image8& im = cor.image;
+  const int w = im.width, h = im.height;
+  const auto invalid = [&](const std::string& why) {
+    CurveResult r;
+    r.line_col.assign(static_cast<std::size_t>(std::max(h, 0)), kNaN);
+    r.tangent_deg = r.line_col;
+    r.detected_col = r.line_col;
+    r.reason = why;
+    return r;
+  };
+  if (im.empty() || w <= 0 || h <= 0 || im.pixels.size() != static_cast<std::size_t>(w) * static_cast<std::size_t>(h))
+    return invalid("empty coronal image");
+  if (!(cor.column_spacing_mm > 0.0) || !(cor.row_spacing_mm > 0.0)) return invalid("coronal image without pixel spacing");
+  const double sc = cor.column_spacing_mm, sr = cor.row_spacing_mm;
+
+  // 1. Smoothed image, local background and contrast (pixels with data only).
+  cv::Mat img(h, w, CV_8UC1, const_cast<std::uint8_t*>(im.pixels.data()));
+  cv::Mat f, mask;
+  img.convertTo(f, CV_32F);
+  cv::Mat m8 = img > 0;
+  m8.convertTo(mask, CV_32F, 1.0 / 255.0);
+  const cv::Mat smooth = maskedBlur(f, mask, cfg.lateral_sigma_mm / sc, cfg.lateral_sigma_mm / sr);
+  const int bg_half = std::max(1, static_cast<int>(std::lround(cfg.background_halfwidth_mm / sc)));
+  const cv::Mat bg = maskedRowMean(smooth, mask, bg_half);
+  cv::Mat contrast = smooth - bg;
+  contrast.setTo(0.0f, m8 == 0);
+
+  // Rows with data and the middle of each row's data (where the probe was centred).
+  std::vector<double> centre(static_cast<std::size_t>(h), kNaN);
+  int rows_with_data = 0;
+  for (int r = 0; r < h; ++r) {
+    int lo = -1, hi = -1;
+    for (int c = 0; c < w; ++c)
+      if (im.at(c, r) != 0) {
+        if (lo < 0) lo = c;
+        hi = c;
+      }
+    if (lo >= 0) {
+      centre[static_cast<std::size_t>(r)] = 0.5 * (lo + hi);
+      ++rows_with_data;
+    }
+  }
+  if (rows_with_data == 0) return invalid("the coronal image holds no data");
+
+  // 2. Dynamic programming: the path (one column per row, bounded slope)
+  //    maximising contrast minus step and off-centre costs.
+  const int kmax = std::max(1, static_cast<int>(std::floor(cfg.max_slope * sr / sc + 1e-9)));
+  std::vector<float> V(static_cast<std::size_t>(w)), Vn(static_cast<std::size_t>(w));
+  std::vector<int> from(static_cast<std::size_t>(w) * static_cast<std::size_t>(h), -1);
+  const auto score = [&](int c, int r) {
+    const float* cr = contrast.ptr<float>(r);
+    double s = std::clamp(static_cast<double>(cr[c]), -40.0, 80.0);
+    const double cen = centre[static_cast<std::size_t>(r)];
+    if (std::isfinite(cen)) {
+      const double off = std::abs(c - cen) * sc - cfg.centre_free_mm;
+      if (off > 0.0) s -= cfg.centre_cost_per_mm * off;
+    }
+    return s;
+  };
+  for (int c = 0; c < w; ++c) V[static_cast<std::size_t>(c)] = static_cast<float>(score(c, 0));
+  for (int r = 1; r < h; ++r) {
+    for (int c = 0; c < w; ++c) {
+      float best = -std::numeric_limits<float>::infinity();
+      int arg = c;
+      for (int d = -kmax; d <= kmax; ++d) {
+        const int q = c + d;
+        if (q < 0 || q >= w) continue;
+        const float v = V[static_cast<std::size_t>(q)] - static_cast<float>(cfg.step_cost_per_mm * std::abs(d) * sc);
+        if (v > best) {
+          best = v;
+          arg = q;
+        }
+      }
+      Vn[static_cast<std::size_t>(c)] = best + static_cast<float>(score(c, r));
+      from[static_cast<std::size_t>(r) * static_cast<std::size_t>(w) + static_cast<std::size_t>(c)] = arg;
+    }
+    std::swap(V, Vn);
+  }
+  std::vector<int> path(static_cast<std::size_t>(h), 0);
+  path[static_cast<std::size_t>(h - 1)] =
+      static_cast<int>(std::max_element(V.begin(), V.end()) - V.begin());
+  for (int r = h - 1; r > 0; --r)
+    path[static_cast<std::size_t>(r - 1)] =
+        from[static_cast<std::size_t>(r) * static_cast<std::size_t>(w) + static_cast<std::size_t>(path[static_cast<std::size_t>(r)])];
+
+  // 3. Detections: path rows with enough contrast, refined to the local
+  //    maximum of the smoothed image (sub-pixel parabola).
+  std::vector<double> peak(static_cast<std::size_t>(h), kNaN);
+  const int search = std::max(1, static_cast<int>(std::lround(2.0 / sc)));
+  for (int r = 0; r < h; ++r) {
+    const int p = path[static_cast<std::size_t>(r)];
+    const float* cr = contrast.ptr<float>(r);
+    const float* sm = smooth.ptr<float>(r);
+    int best = p;
+    for (int c = std::max(0, p - search); c <= std::min(w - 1, p + search); ++c)
+      if (cr[c] > cr[best]) best = c;
+    if (cr[best] < cfg.min_contrast || im.at(best, r) == 0) continue;
+    double cc = best;
+    if (best > 0 && best < w - 1) {
+      const double a = sm[best - 1], b = sm[best], c2 = sm[best + 1];
+      const double den = a - 2 * b + c2;
+      if (den < 0.0) cc += std::clamp(0.5 * (a - c2) / den, -0.5, 0.5);
+    }
+    peak[static_cast<std::size_t>(r)] = cc;
+  }
+  // 4. Outliers: farther than max_deviation from the running median.
+  const int mw = std::max(1, static_cast<int>(std::lround(cfg.median_window_mm / sr / 2)));
+  const double max_dev_px = cfg.max_deviation_mm / sc;
+  std::vector<double> accepted(static_cast<std::size_t>(h), kNaN), window;
+  int n_acc = 0;
+  double contrast_sum = 0.0;
+  for (int r = 0; r < h; ++r) {
+    if (std::isnan(peak[static_cast<std::size_t>(r)])) continue;
+    window.clear();
+    for (int q = std::max(0, r - mw); q <= std::min(h - 1, r + mw); ++q)
+      if (!std::isnan(peak[static_cast<std::size_t>(q)])) window.push_back(peak[static_cast<std::size_t>(q)]);
+    std::nth_element(window.begin(), window.begin() + static_cast<std::ptrdiff_t>(window.size() / 2), window.end());
+    const double med = window[window.size() / 2];
+    if (std::abs(peak[static_cast<std::size_t>(r)] - med) <= max_dev_px) {
+      accepted[static_cast<std::size_t>(r)] = peak[static_cast<std::size_t>(r)];
+      ++n_acc;
+      const int c = static_cast<int>(std::lround(peak[static_cast<std::size_t>(r)]));
+      contrast_sum += contrast.ptr<float>(r)[std::clamp(c, 0, w - 1)];
+    }
+  }
+  // Runs of detections shorter than min_run_mm are specks, not bone.
+  const int min_run = std::max(1, static_cast<int>(std::lround(cfg.min_run_mm / sr)));
+  for (int r = 0; r < h;) {
+    if (std::isnan(accepted[static_cast<std::size_t>(r)])) {
+      ++r;
+      continue;
+    }
+    int e = r;
+    while (e + 1 < h && !std::isnan(accepted[static_cast<std::size_t>(e + 1)])) ++e;
+    if (e - r + 1 < min_run)
+      for (int q = r; q <= e; ++q) {
+        accepted[static_cast<std::size_t>(q)] = kNaN;
+        --n_acc;
+        contrast_sum -= contrast.ptr<float>(q)[std::clamp(static_cast<int>(std::lround(peak[static_cast<std::size_t>(q)])), 0, w - 1)];
+      }
+    r = e + 1;
+  }
+  const double fraction = static_cast<double>(n_acc) / rows_with_data;
+  if (n_acc < 3 || fraction < cfg.min_detected_fraction) {
+    CurveResult r = invalid("spinous-process line found in " + std::to_string(n_acc) + " of " +
+                            std::to_string(rows_with_data) + " rows with data (need a fraction of " +
+                            std::to_string(cfg.min_detected_fraction) + ")");
+    r.detected_col = accepted;
+    r.detected_fraction = fraction;
+    return r;
+  }
+  CurveResult res = analyseLine(accepted, sc, sr, cfg);
+  // Second pass without the detections far from the smoothed line.
+  if (res.valid && cfg.refit_deviation_mm > 0.0) {
+    std::vector<double> kept = accepted;
+    int dropped = 0;
+    for (int r = 0; r < h; ++r) {
+      const double v = kept[static_cast<std::size_t>(r)], l = res.line_col[static_cast<std::size_t>(r)];
+      if (std::isfinite(v) && (!std::isfinite(l) || std::abs(v - l) * sc > cfg.refit_deviation_mm)) {
+        kept[static_cast<std::size_t>(r)] = kNaN;
+        ++dropped;
+      }
+    }
+    if (dropped > 0 && n_acc - dropped >= 3) {
+      CurveResult again = analyseLine(kept, sc, sr, cfg);
+      if (again.valid) res = std::move(again);
+    }
+  }
+  res.detected_fraction = fraction;
+  res.line_contrast = contrast_sum / n_acc;
+  return res;
+}
+
+int curveContaining(const CurveResult& res, int row) {
+  for (std::size_t i = 0; i < res.curves.size(); ++i)
+    if (res.curves[i].upper_row <= row && row <= res.curves[i].lower_row) return static_cast<int>(i);
+  return -1;
+}
+
+namespace {
+
+void addLine(CoronalOverlay& ov, const CurveResult& res, std::array<std::uint8_t, 3> rgb, int thickness) {
+  OverlayPolyline pl;
+  pl.rgb = rgb;
+  pl.thickness = thickness;
+  for (std::size_t r = 0; r < res.line_col.size(); ++r)
+    pl.points.emplace_back(res.line_col[r], static_cast<double>(r));  // NaN breaks the line
+  ov.lines.push_back(std::move(pl));
+}
+
+/// Tangent segments (+-half_mm along the tangent) at both ends of a curve.
+void addTangents(CoronalOverlay& ov, const CoronalImage& cor, const CurveResult& res, const CurveSegment& c,
+                 std::array<std::uint8_t, 3> rgb, double half_mm) {
+  for (int row : {c.upper_row, c.lower_row}) {
+    if (row < 0 || row >= static_cast<int>(res.line_col.size())) continue;
+    const double col = res.line_col[static_cast<std::size_t>(row)], t = res.tangent_deg[static_cast<std::size_t>(row)] / kDeg;
+    if (!std::isfinite(col) || !std::isfinite(t)) continue;
+    const Eigen::Vector2d d(std::sin(t) * half_mm / cor.column_spacing_mm, std::cos(t) * half_mm / cor.row_spacing_mm);
+    OverlayPolyline pl;
+    pl.rgb = rgb;
+    pl.thickness = 1;
+    pl.points = {Eigen::Vector2d(col, row) - d, Eigen::Vector2d(col, row) + d};
+    ov.lines.push_back(std::move(pl));
+  }
+}
+
+std::string degText(double v) {
+  char b[32];
+  std::snprintf(b, sizeof b, "%.1f deg", v);
+  return b;
+}
+
+}  // namespace
+
+CoronalOverlay curveOverlay(const CoronalImage& cor, const CurveResult& spinous, const CurveResult* body) {
+  CoronalOverlay ov;
+  if (cor.image.empty() || !(cor.column_spacing_mm > 0.0) || !(cor.row_spacing_mm > 0.0)) return ov;
+  constexpr std::array<std::uint8_t, 3> kSpinous{255, 210, 0}, kBody{0, 230, 120};
+  const double tangent_half_mm = 30.0;
+  const bool sp_ok = spinous.valid && spinous.line_col.size() == static_cast<std::size_t>(cor.image.height);
+  const bool body_ok = body && body->valid && body->line_col.size() == static_cast<std::size_t>(cor.image.height);
+  if (sp_ok) addLine(ov, spinous, kSpinous, 2);
+  if (body_ok) addLine(ov, *body, kBody, 2);
+  // The reported curves: those of the body line when there is one (the SPA
+  // of the same curve is the spinous-line curve holding its apex), else the
+  // spinous line's own.
+  const CurveResult* ref = body_ok ? body : (sp_ok ? &spinous : nullptr);
+  if (!ref) return ov;
+  const bool two = ref->double_curve();
+  int n = 0;
+  for (int idx : {ref->primary, ref->secondary}) {
+    if (idx < 0 || idx >= static_cast<int>(ref->curves.size())) continue;
+    const CurveSegment& c = ref->curves[static_cast<std::size_t>(idx)];
+    const CurveSegment* sc = nullptr;
+    if (sp_ok) {
+      const int k = body_ok ? curveContaining(spinous, c.apex_row) : idx;
+      if (k >= 0) sc = &spinous.curves[static_cast<std::size_t>(k)];
+    }
+    if (sc) addTangents(ov, cor, spinous, *sc, kSpinous, tangent_half_mm);
+    if (body_ok) addTangents(ov, cor, *body, c, kBody, tangent_half_mm);
+    // Labels beside the apex, on the side away from the bulge.
+    const double apex_col = ref->line_col[static_cast<std::size_t>(c.apex_row)];
+    if (!std::isfinite(apex_col)) continue;
+    const double side = c.convex_to_positive_columns ? -1.0 : 1.0;
+    const double off_px = 22.0 / cor.column_spacing_mm;
+    // Text grows to the right: on the negative side start farther out.
+    const double x = side > 0 ? apex_col + off_px : std::max(1.0, apex_col - 2.6 * off_px);
+    const std::string name = two ? (n == 0 ? "thoracic " : "lumbar ") : "";
+    double y = c.apex_row;
+    if (sc) {
+      ov.labels.push_back({Eigen::Vector2d(x, y), name + "SPA " + degText(sc->angle_deg), kSpinous});
+      y += 14.0 / cor.row_spacing_mm;
+    }
+    if (body_ok) ov.labels.push_back({Eigen::Vector2d(x, y), name + "Cobb est. " + degText(c.angle_deg), kBody});
+    ++n;
+  }
+  return ov;
 }
 
 }  // namespace sonospine::imaging

@@ -2,6 +2,7 @@
 
 #include <chrono>
 #include <cstring>
+#include <fstream>
 
 #include "sonospine/imaging/volume_reconstructor.hpp"
 #include "sonospine/io/volume_file.hpp"
@@ -45,14 +46,102 @@ std::optional<FrameObservation> ScanImaging::onFrame(double t, const Eigen::Matr
   return o;
 }
 
+namespace {
+
+nlohmann::json optional(bool ok, double v) { return ok ? nlohmann::json(v) : nlohmann::json(nullptr); }
+
+}  // namespace
+
+CurvatureMeasurement measureCurvature(const imaging::Volume& volume, const CurvatureOptions& o) {
+  CurvatureMeasurement m;
+  imaging::CoronalConfig cc = o.coronal;
+  m.coronal = imaging::projectCoronal(volume, cc);
+  m.bone = imaging::boneSurface(volume, m.coronal, o.bone);  // the grid does not depend on the band
+  if (o.auto_band) {
+    const auto [a, b] = o.first_bone ? imaging::spinousBand(m.bone, m.coronal, 1e3, 10.0, 0.0)
+                                     : imaging::spinousBand(m.bone, m.coronal, 3.0, 12.0, 2.0);
+    cc.band_start_mm = a;
+    cc.band_end_mm = b;
+  }
+  if (o.first_bone) m.coronal = imaging::projectFirstBone(volume, cc, o.bone);
+  else if (o.auto_band) m.coronal = imaging::projectCoronal(volume, cc);
+  m.spinous = imaging::measureCurve(m.coronal, o.curve);
+  m.estimate = imaging::estimateCobb(m.coronal, m.bone, m.spinous, o.cobb);
+
+  nlohmann::json& j = m.json;
+  j = nlohmann::json::object();
+  const imaging::CurveResult& sp = m.spinous;
+  const imaging::CurveResult& body = m.estimate.body;
+  if (m.estimate.valid) {
+    m.primary = body.primary;
+    m.secondary = body.secondary;
+    if (sp.valid) {
+      m.spinous_primary = imaging::curveContaining(sp, body.curves[static_cast<std::size_t>(m.primary)].apex_row);
+      if (m.secondary >= 0)
+        m.spinous_secondary = imaging::curveContaining(sp, body.curves[static_cast<std::size_t>(m.secondary)].apex_row);
+    }
+  } else if (sp.valid) {  // no estimate: the spinous line's own curves
+    m.spinous_primary = sp.primary;
+    m.spinous_secondary = sp.secondary;
+  }
+  const auto spa = [&](int k) { return k >= 0 ? sp.curves[static_cast<std::size_t>(k)].angle_deg : 0.0; };
+  const auto est = [&](int k) { return k >= 0 ? body.curves[static_cast<std::size_t>(k)].angle_deg : 0.0; };
+  const bool two = m.estimate.valid ? m.secondary >= 0 : m.spinous_secondary >= 0;
+  j["curve_type"] = (m.estimate.valid || sp.valid) ? nlohmann::json(two ? "double" : "single") : nlohmann::json(nullptr);
+  j["spinous_process_angle_deg"] = optional(m.spinous_primary >= 0, spa(m.spinous_primary));
+  j["estimated_deg"] = optional(m.primary >= 0, est(m.primary));
+  j["secondary_spinous_process_angle_deg"] = optional(two && m.spinous_secondary >= 0, spa(m.spinous_secondary));
+  j["secondary_estimated_deg"] = optional(two && m.secondary >= 0, est(m.secondary));
+  j["max_axial_rotation_deg"] = optional(m.estimate.valid, m.estimate.max_abs_rotation_deg);
+  j["band_below_skin_mm"] = {m.coronal.band_start_mm, m.coronal.band_end_mm};
+  j["detected_fraction"] = sp.detected_fraction;
+  j["line_contrast"] = optional(sp.valid, sp.line_contrast);
+  j["process_length_mm"] = o.cobb.process_length_mm;
+  nlohmann::json curves = nlohmann::json::array();
+  const imaging::CurveResult& ref = m.estimate.valid ? body : sp;
+  if (m.estimate.valid || sp.valid) {
+    for (std::size_t k = 0; k < ref.curves.size(); ++k) {
+      const imaging::CurveSegment& c = ref.curves[k];
+      const int ik = static_cast<int>(k);
+      const int sk = m.estimate.valid ? (sp.valid ? imaging::curveContaining(sp, c.apex_row) : -1) : ik;
+      const int prim = m.estimate.valid ? m.primary : m.spinous_primary;
+      const int sec = m.estimate.valid ? m.secondary : m.spinous_secondary;
+      const std::string role = ik == prim ? (two ? "thoracic" : "primary") : ik == sec ? "lumbar" : "compensatory";
+      curves.push_back({{"role", role},
+                        {"upper_row", c.upper_row},
+                        {"lower_row", c.lower_row},
+                        {"apex_row", c.apex_row},
+                        {"bulges_to", c.convex_to_positive_columns ? "+columns" : "-columns"},  // posterior view: + = the patient's right
+                        {"estimated_deg", optional(m.estimate.valid, c.angle_deg)},
+                        {"spinous_process_angle_deg", optional(sk >= 0, sk >= 0 ? sp.curves[static_cast<std::size_t>(sk)].angle_deg : 0.0)}});
+    }
+  }
+  j["curves"] = curves;
+  if (!sp.valid) j["note"] = "spinous-process line: " + sp.reason;
+  else if (!m.estimate.valid) j["note"] = "Cobb estimate: " + m.estimate.reason;
+  return m;
+}
+
+void writeCurvatureImages(const CurvatureMeasurement& m, const std::filesystem::path& overlay_png,
+                          const std::filesystem::path& raw_png) {
+  imaging::writeCoronalPng(raw_png, m.coronal);
+  const imaging::CoronalOverlay ov =
+      imaging::curveOverlay(m.coronal, m.spinous, m.estimate.valid ? &m.estimate.body : nullptr);
+  imaging::writeCoronalPng(overlay_png, m.coronal, ov);
+}
+
 ImagingOutputs ScanImaging::finish() {
   ImagingOutputs out;
   out.frames = writer_->frameCount();
   out.sequence = writer_->path();
   writer_->close();
   out.true_cobb_deg = anatomy_.trueCobb_deg();
+  out.true_secondary_cobb_deg = anatomy_.trueSecondaryCobb_deg();
+  out.curvature["true_deg"] = out.true_cobb_deg;
+  if (anatomy_.subject().spine.curve == sim::CurveType::Double) out.curvature["secondary_true_deg"] = out.true_secondary_cobb_deg;
   if (out.frames < 2) {
     out.curve_note = "fewer than two frames";
+    out.curvature["note"] = out.curve_note;
     return out;
   }
   const auto t0 = std::chrono::steady_clock::now();
@@ -60,14 +149,22 @@ ImagingOutputs ScanImaging::finish() {
   const imaging::ReconstructionResult rec = imaging::reconstructVolume(seq.frames, imaging::ReconstructionConfig{});
   out.volume = out_ / "volume.nrrd";
   io::writeVolume(out.volume, rec.volume);
-  const imaging::CoronalImage coronal = imaging::projectCoronal(rec.volume);
+  CurvatureOptions co;
+  // The process length scales with the patient's height (known, as in the clinic).
+  co.cobb.process_length_mm *= anatomy_.subject().height_m / 1.70;
+  const CurvatureMeasurement m = measureCurvature(rec.volume, co);
   out.coronal = out_ / "coronal.png";
-  imaging::writeCoronalPng(out.coronal, coronal);
-  const imaging::CurveResult curve = imaging::measureCurve(coronal);
-  if (curve.valid) {
-    out.spa_deg = curve.spa_deg;
-  } else {
-    out.curve_note = curve.reason;
+  out.coronal_raw = out_ / "coronal_raw.png";
+  writeCurvatureImages(m, out.coronal, out.coronal_raw);
+  out.curvature.update(m.json);
+  if (m.json["spinous_process_angle_deg"].is_number()) out.spa_deg = m.json["spinous_process_angle_deg"].get<double>();
+  if (m.json["estimated_deg"].is_number()) out.estimated_deg = m.json["estimated_deg"].get<double>();
+  if (m.json.contains("note")) out.curve_note = m.json["note"].get<std::string>();
+  out.curvature_json = out_ / "curvature.json";
+  {
+    std::ofstream f(out.curvature_json);
+    f << out.curvature.dump(2) << "\n";
+    if (!f) throw std::runtime_error(out.curvature_json.string() + ": write failed");
   }
   out.reconstruction_s = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
   return out;

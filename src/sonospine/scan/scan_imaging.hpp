@@ -9,6 +9,9 @@
 #include <optional>
 #include <string>
 
+#include <nlohmann/json.hpp>
+
+#include "sonospine/imaging/cobb_estimate.hpp"
 #include "sonospine/imaging/curve_measure.hpp"
 #include "sonospine/io/sequence_file.hpp"
 #include "sonospine/perception/spinous_detector.hpp"
@@ -23,12 +26,56 @@ struct ScanImagingConfig {
   std::uint64_t seed = 1;
 };
 
+/// How a volume is turned into the curvature figures (docs/imaging.md "Curvature").
+struct CurvatureOptions {
+  imaging::CoronalConfig coronal;  ///< projection (its band is replaced when auto_band)
+  /// The coronal image shows the first bone within the band
+  /// (imaging::projectFirstBone); false: coronal.projection over the band.
+  bool first_bone = true;
+  /// The band follows the spinous-process tips (imaging::spinousBand): from the
+  /// skin to 10 mm below the tips for the first-bone image, from 3 mm above
+  /// to 12 mm below them otherwise; false: coronal.band_start_mm .. band_end_mm.
+  bool auto_band = true;
+  imaging::BoneSurfaceConfig bone;
+  imaging::CurveConfig curve;
+  imaging::CobbEstimateConfig cobb;
+};
+
+/// Everything measured on one volume.
+struct CurvatureMeasurement {
+  imaging::CoronalImage coronal;
+  imaging::BoneSurface bone;
+  imaging::CurveResult spinous;     ///< the spinous-process line and its curves
+  imaging::CobbEstimate estimate;   ///< rotation and the vertebral-body line
+  /// The reported curves: indices into estimate.body.curves (the estimate's
+  /// primary and, for a double curve, secondary curve) and the spinous-line
+  /// curve holding each one's apex (-1: none).
+  int primary = -1, secondary = -1;
+  int spinous_primary = -1, spinous_secondary = -1;
+  /// The curvature keys of summary.json: spinous_process_angle_deg,
+  /// estimated_deg, curve_type, secondary_* (double curves), rotation, band,
+  /// line contrast, the curves' rows, and a note when something is missing.
+  nlohmann::json json;
+};
+
+/// Coronal projection, bone surface, spinous-process line and Cobb estimate of a volume.
+CurvatureMeasurement measureCurvature(const imaging::Volume& volume, const CurvatureOptions& options = {});
+
+/// Writes `raw_png` (the projection with its scale bar) and `overlay_png`
+/// (the same with the lines, end tangents and angles drawn on it).
+void writeCurvatureImages(const CurvatureMeasurement& m, const std::filesystem::path& overlay_png,
+                          const std::filesystem::path& raw_png);
+
 struct ImagingOutputs {
   std::size_t frames = 0;
-  std::optional<double> spa_deg;        ///< spinous-process angle from the coronal image
+  std::optional<double> spa_deg;        ///< spinous-process angle from the coronal image (primary curve)
+  std::optional<double> estimated_deg;  ///< Cobb estimate of the vertebral bodies (primary curve)
   std::string curve_note;               ///< why no angle, if none
   double true_cobb_deg = 0.0;
-  std::filesystem::path sequence, volume, coronal;
+  double true_secondary_cobb_deg = 0.0;  ///< double curves, else 0
+  /// The curvature keys for summary.json (CurvatureMeasurement::json plus true_deg and secondary_true_deg).
+  nlohmann::json curvature = nlohmann::json::object();
+  std::filesystem::path sequence, volume, coronal, coronal_raw, curvature_json;
   double reconstruction_s = 0.0;
 };
 
@@ -39,7 +86,10 @@ class ScanImaging {
   /// The session's image callback.
   std::optional<FrameObservation> onFrame(double t, const Eigen::Matrix3d& R_E, const Eigen::Vector3d& p_E,
                                           double force_N);
-  /// Closes the sequence, reconstructs DIR/volume.nrrd, writes DIR/coronal.png and measures the curve.
+  /// Closes the sequence, reconstructs DIR/volume.nrrd, measures the curvature
+  /// (measureCurvature; the process length scaled with the subject's height)
+  /// and writes DIR/coronal.png (with the overlay), DIR/coronal_raw.png and
+  /// DIR/curvature.json (`curvature` of the outputs).
   ImagingOutputs finish();
   const std::string& detectorName() const { return detector_name_; }
 
