@@ -2,15 +2,16 @@
 # The paper's experiments on the twin, as one reproducible table in docs/experiments.md:
 #   phantom at 7 N and 15 N with weights [0.1, 1, 1.5, 2];
 #   subject-1 .. subject-6 at 10 N with weights [0.1, 1, 1.5, 5];
-#   both actuation modes. Full sweeps, L5 to T1.
+#   models/subjects/examples/heavy-lumbar.yaml (outside the built-ins' ranges) at its default force;
+#   both actuation modes. Full sweeps, L5 to T1, with the ultrasound frames and detector steering.
 #   torque mode also with the impedance learned from 5 expert demonstrations of the phantom.
-# Usage: scripts/experiments.sh [--images] [OUT_DIR]   (default out/experiments; --images adds the
-#        ultrasound frames, detector steering and curvature, about 10x slower). Runs whose
-#        summary.json exists are kept; delete OUT_DIR to start afresh.
+# Usage: scripts/experiments.sh [--no-images] [OUT_DIR]   (default out/experiments; --no-images:
+#        control only, the probe follows the surface midline). Runs whose summary.json exists
+#        are kept; delete OUT_DIR to start afresh.
 set -euo pipefail
 cd "$(dirname "$0")/.."
-images="--no-images"
-if [[ "${1:-}" == "--images" ]]; then images=""; shift; fi
+images=""
+if [[ "${1:-}" == "--no-images" ]]; then images="--no-images"; shift; fi
 out=${1:-out/experiments}
 bin=${SONOSPINE_BIN:-build/release/apps/sonospine}
 [[ -x $bin ]] || { cmake --preset release && cmake --build --preset release --target sonospine; }
@@ -26,21 +27,23 @@ for mode in torque velocity; do
   [[ $mode == torque ]] && impedances+=(learned)
   for imp in "${impedances[@]}"; do
     for f in 7 15; do
-      runs+=("phantom|$f|0.1,1,1.5,2|$mode|$imp")
+      runs+=("phantom|--subject phantom --force $f|$f|0.1,1,1.5,2|$mode|$imp")
     done
     for i in 1 2 3 4 5 6; do
-      runs+=("subject-$i|10|0.1,1,1.5,5|$mode|$imp")
+      runs+=("subject-$i|--subject subject-$i --force 10|10|0.1,1,1.5,5|$mode|$imp")
     done
+    runs+=("heavy-lumbar|--subject-file models/subjects/examples/heavy-lumbar.yaml|default|0.1,1,1.5,5|$mode|$imp")
   done
 done
 for r in "${runs[@]}"; do
-  IFS='|' read -r subject force weights mode imp <<< "$r"
-  dir="$out/$subject-${force}N-$mode-$imp"
+  IFS='|' read -r name subject_args force weights mode imp <<< "$r"
+  dir="$out/$name-${force}N-$mode-$imp"
   [[ -f $dir/summary.json ]] && continue
   imp_arg=constant
   [[ $imp == learned ]] && imp_arg=$out/impedance.json
-  echo "== $subject $force N $mode $imp"
-  $bin scan --subject "$subject" --force "$force" --weights "$weights" --mode "$mode" --impedance "$imp_arg" $images \
+  echo "== $name $force N $mode $imp"
+  # shellcheck disable=SC2086
+  $bin scan $subject_args --weights "$weights" --mode "$mode" --impedance "$imp_arg" $images \
     --out "$dir" 2>/dev/null | tail -n 4 || echo "   (scan reported a failure; see $dir/summary.json)"
 done
 python3 scripts/experiments_table.py "$out" docs/experiments.md "scripts/experiments.sh $images $out"

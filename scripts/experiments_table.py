@@ -10,8 +10,7 @@ COLS = [("force.rms_error_N", "F rms err (N)"), ("force.max_abs_error_N", "F max
         ("force.max_N", "F max (N)"), ("force_sensor.rms_error_N", "sensor rms err (N)"),
         ("force_sensor.max_abs_error_N", "sensor max err (N)"), ("pose.lateral_rms_mm", "lateral rms (mm)"),
         ("pose.orientation_rms_deg", "orient. rms (deg)"), ("centering.offset_rms_mm", "centring rms (mm)"),
-        ("centering.detected_fraction", "detected"), ("curvature.estimated_deg", "curve est. (deg)"),
-        ("curvature.true_deg", "Cobb true (deg)"), ("timing.real_time_factor", "RTF"),
+        ("centering.detected_fraction", "detected"), ("timing.real_time_factor", "RTF"),
         ("timing.control_step_us_median", "step (us)"), ("timing.qp_us_median", "QP (us)"),
         ("safety.aborted", "aborted"), ("frames", "frames")]
 
@@ -34,6 +33,26 @@ def fmt(v):
     return str(v)
 
 
+def side_by_side(rows, head):
+    """Constant vs learned impedance, torque mode, per subject and force."""
+    keys = ["F rms err (N)", "F max err (N)", "lateral rms (mm)", "orient. rms (deg)"]
+    idx = [head.index(k) for k in keys]
+    by = {}
+    for r in rows:
+        if r[1] == "torque":
+            by.setdefault((r[0], r[3]), {})[r[2]] = r
+    pairs = [(k, v) for k, v in sorted(by.items()) if "constant" in v and "learned" in v]
+    if not pairs:
+        return []
+    out = ["", "### Constant vs learned impedance (torque mode)", "",
+           "Each cell: constant / learned gains (the learned schedule from 5 expert demonstrations of the phantom).", "",
+           "| subject | force (N) | " + " | ".join(keys) + " |", "|" + "---|" * (2 + len(keys))]
+    for (subject, force), v in pairs:
+        cells = [f"{v['constant'][i]} / {v['learned'][i]}" for i in idx]
+        out.append(f"| {subject} | {force} | " + " | ".join(cells) + " |")
+    return out
+
+
 def main(out_dir, doc, command):
     rows = []
     for name in sorted(os.listdir(out_dir)):
@@ -53,6 +72,7 @@ def main(out_dir, doc, command):
              "contact force over the sweep, sensor figures on the low-pass-filtered FT300 reading).", "",
              "| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     lines += ["| " + " | ".join(r) + " |" for r in rows]
+    lines += side_by_side(rows, head)
     lines.append(END)
     block = "\n".join(lines) + "\n"
     text = open(doc).read() if os.path.exists(doc) else "# Experiments\n\n"

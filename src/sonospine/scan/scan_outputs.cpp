@@ -42,6 +42,8 @@ nlohmann::json summaryJson(const ScanResult& r, const ScanMetadata& m) {
   for (const auto& e : f.events) events.push_back({{"t_s", e.t}, {"cause", e.cause}, {"action", e.action}});
   j["safety"] = {{"aborted", f.aborted}, {"events", events}, {"qp_failures", f.qp_failures}};
   j["sweep"] = {{"length_m", f.sweep_length_m}, {"duration_s", f.sweep_duration_s}};
+  j["contact"] = {{"stiffness_N_per_mm", numberOrNull(f.contact_stiffness_N_per_mm, f.contact_stiffness_N_per_mm > 0)},
+                  {"admittance_m_per_s_per_N", numberOrNull(f.admittance_m_per_s_per_N, m.mode == "velocity")}};
   j["frames"] = f.frames;
   return j;
 }

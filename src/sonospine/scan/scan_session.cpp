@@ -35,6 +35,36 @@ control::ImpedanceGains gainsAt(const lfd::ImpedanceSchedule& schedule, double p
   return out;
 }
 
+namespace {
+
+/// Least-squares slope of force against indentation, accumulated sample by sample.
+class StiffnessFit {
+ public:
+  void add(double depth_m, double force_N) {
+    ++n_;
+    sx_ += depth_m;
+    sy_ += force_N;
+    sxx_ += depth_m * depth_m;
+    sxy_ += depth_m * force_N;
+    f_lo_ = std::min(f_lo_, force_N);
+    f_hi_ = std::max(f_hi_, force_N);
+  }
+  /// N/m; 0 until the samples span min_span_N of force with a positive slope.
+  double slope(double min_span_N) const {
+    if (n_ < 10 || f_hi_ - f_lo_ < min_span_N) return 0.0;
+    const double var = sxx_ - sx_ * sx_ / n_;
+    if (!(var > 0.0)) return 0.0;
+    const double k = (sxy_ - sx_ * sy_ / n_) / var;
+    return k > 0.0 && std::isfinite(k) ? k : 0.0;
+  }
+
+ private:
+  double n_ = 0, sx_ = 0, sy_ = 0, sxx_ = 0, sxy_ = 0;
+  double f_lo_ = 1e300, f_hi_ = -1e300;
+};
+
+}  // namespace
+
 ScanSession::ScanSession(const robot::RobotModel& model, ScanIo& io, const ScanPlanner& planner,
                          const lfd::ImpedanceSchedule& schedule, const ScanSessionConfig& cfg)
     : model_(model), io_(io), planner_(planner), schedule_(schedule), cfg_(cfg) {}
@@ -183,7 +213,9 @@ ScanResult ScanSession::run(const SessionHooks& hooks) {
   double phase_t0 = io_.time();
   control::Controller* ctl = &free_ctl;
   control::TaskReferences ref = move.at(io_.time(), 0.0);
-  control::ImpedanceGains gains = gainsAt(schedule_, 0.0, cfg_.base_gains);
+  control::ImpedanceGains base_gains = cfg_.base_gains;  // the admittance is rescheduled at contact
+  StiffnessFit stiffness;
+  control::ImpedanceGains gains = gainsAt(schedule_, 0.0, base_gains);
   gains.kp_posture.setZero();
 
   // Force sensing: screened by the supervisor, tared, low-pass filtered normal force.
@@ -320,6 +352,20 @@ ScanResult ScanSession::run(const SessionHooks& hooks) {
       }
       case Phase::Settle:
         f_ref = std::min(f_d, ramp_from + cfg_.force_ramp_N_per_s * (t - phase_t0));
+        if (have_force && sup.forceTrusted()) {
+          stiffness.add((hold_p - terms.p_E).dot(start.normal_out), f_meas);
+          const double k_N_per_m = stiffness.slope(cfg_.stiffness_min_span_N);
+          if (k_N_per_m > 0.0) {
+            fig.contact_stiffness_N_per_mm = 1e-3 * k_N_per_m;
+            if (!torque_mode && cfg_.admittance_loop_gain_per_s > 0.0) {
+              base_gains.admittance_m_per_s_per_N =
+                  std::clamp(cfg_.admittance_loop_gain_per_s / k_N_per_m, cfg_.admittance_min_m_per_s_per_N,
+                             cfg_.admittance_max_m_per_s_per_N);
+              gains.admittance_m_per_s_per_N = base_gains.admittance_m_per_s_per_N;
+            }
+          }
+        }
+        fig.admittance_m_per_s_per_N = base_gains.admittance_m_per_s_per_N;
         ref = planner_.sweepReference(0.0, 0.0);
         ref.p = hold_p;
         ref.pd.setZero();
@@ -340,7 +386,7 @@ ScanResult ScanSession::run(const SessionHooks& hooks) {
         const double ts = t - sweep_t0;
         const double progress = std::clamp(ts / sweep_T, 0.0, 1.0);
         ref = planner_.sweepReference(ts, lateral);
-        gains = gainsAt(schedule_, progress, cfg_.base_gains);
+        gains = gainsAt(schedule_, progress, base_gains);
         gains.kp_posture.setZero();
         f_ref = f_d;
         if (hooks.on_image && t >= next_image_t) {

@@ -54,6 +54,15 @@ struct ScanSessionConfig {
   double min_confidence = 0.3;             ///< detections below this are ignored
   double max_lateral_correction_m = 0.015; ///< detections asking for more than this off the surface midline are ignored
   control::ImpedanceGains base_gains{};    ///< posture and force gains; position/orientation from the schedule
+  /// Velocity mode: the admittance gain is scheduled by the tissue stiffness k
+  /// measured while the force ramps up after contact (slope of force against
+  /// indentation), so the force loop has the same bandwidth on a stiff phantom
+  /// and on soft tissue: admittance = this / k, clamped to the range below
+  /// (0: keep base_gains.admittance_m_per_s_per_N).
+  double admittance_loop_gain_per_s = 8.0;
+  double admittance_min_m_per_s_per_N = 0.002;
+  double admittance_max_m_per_s_per_N = 0.015;
+  double stiffness_min_span_N = 2.0;       ///< force range of the ramp needed for a stiffness estimate
 };
 
 /// What the imaging pipeline reports for one frame.
@@ -108,6 +117,8 @@ struct ScanFigures {
   double centering_offset_rms_mm = 0, detected_fraction = 0;
   double real_time_factor = 0, control_step_us_median = 0, qp_us_median = 0, qp_us_p99 = 0;
   double sweep_duration_s = 0, sweep_length_m = 0, simulated_s = 0;
+  double contact_stiffness_N_per_mm = 0;  ///< measured during the force ramp (0: not measured)
+  double admittance_m_per_s_per_N = 0;    ///< velocity mode: the admittance gain used in the sweep
   int frames = 0;
   int qp_failures = 0;
   bool aborted = false;
