@@ -60,7 +60,7 @@ struct ScanSessionConfig {
   /// and on soft tissue: admittance = this / k, clamped to the range below
   /// (0: keep base_gains.admittance_m_per_s_per_N).
   double admittance_loop_gain_per_s = 8.0;
-  double admittance_min_m_per_s_per_N = 0.002;
+  double admittance_min_m_per_s_per_N = 0.003;
   double admittance_max_m_per_s_per_N = 0.015;
   double stiffness_min_span_N = 2.0;       ///< force range of the ramp needed for a stiffness estimate
 };
