@@ -7,7 +7,7 @@ target_sources(sonospine PRIVATE cmd_qp.cpp)
 target_link_libraries(sonospine PRIVATE sonospine::qp)
 # sonospine scan: the closed-loop scan on the twin.
 target_sources(sonospine PRIVATE cmd_scan.cpp)
-target_link_libraries(sonospine PRIVATE sonospine::scan)
+target_link_libraries(sonospine PRIVATE sonospine::scan sonospine::stream)
 # sonospine ft300 and xarm: hardware bring-up against the real devices (or tools/emulators).
 target_sources(sonospine PRIVATE cmd_ft300.cpp cmd_xarm.cpp)
 target_link_libraries(sonospine PRIVATE sonospine::hardware)

@@ -4,6 +4,7 @@
 #include <chrono>
 #include <cmath>
 #include <csignal>
+#include <cstdlib>
 #include <cstdio>
 #include <filesystem>
 #include <fstream>
@@ -13,6 +14,10 @@
 
 #include "commands.hpp"
 #include "sonospine/lfd/impedance_schedule.hpp"
+#include "sonospine/robot/ft300.hpp"
+#include "sonospine/robot/xarm_client.hpp"
+#include "sonospine/scan/cloud_input.hpp"
+#include "sonospine/scan/hardware_scan_io.hpp"
 #include "sonospine/scan/fault_injection.hpp"
 #include "sonospine/scan/scan_imaging.hpp"
 #include "sonospine/scan/scan_outputs.hpp"
@@ -21,6 +26,7 @@
 #include "sonospine/scan/twin_scan_io.hpp"
 #include "sonospine/sim/subject.hpp"
 #include "sonospine/sim/twin.hpp"
+#include "sonospine/stream/igtl_server.hpp"
 
 namespace sonospine::app {
 
@@ -40,7 +46,89 @@ struct ScanOptions {
   std::string detector = "auto";
   bool images = true;
   std::vector<std::string> faults;  // --fault SPEC (docs/safety.md)
+  // Hardware (docs/hardware.md): the surface from a recorded cloud, the real arm and sensor.
+  std::string cloud;             // --cloud back.pcd|back.ply (camera frame, m)
+  std::string camera_pose;       // --camera-pose x,y,z,qw,qx,qy,qz | FILE (4x4 or JSON)
+  std::vector<double> path_range;  // --path-range Y_START,Y_END,X_GUESS (m, base frame)
+  std::string robot;             // --robot xarm://HOST[:PORT]
+  std::string ft;                // --ft /dev/ttyUSB0
+  int igtl_port = -1;            // --igtl-port 18944: live IMAGE + TRANSFORM (OpenIGTLink)
 };
+
+/// --igtl-port: the server, and a frame callback that publishes each B-mode frame (never blocks).
+std::unique_ptr<stream::IgtlServer> startIgtl(const ScanOptions& o) {
+  if (o.igtl_port < 0) return nullptr;
+  stream::IgtlServerConfig c;
+  c.port = o.igtl_port;
+  auto s = std::make_unique<stream::IgtlServer>(c);
+  s->start();
+  std::cerr << "OpenIGTLink: serving IMAGE and TRANSFORM on port " << s->port() << "\n";
+  return s;
+}
+
+void publishFrame(stream::IgtlServer& server, const imaging::TrackedFrame& f) {
+  stream::IgtlFrame out;
+  out.t_s = f.timestamp_s;
+  out.width = f.image.width;
+  out.height = f.image.height;
+  out.pixels = f.image.pixels;
+  out.spacing_x_mm = out.spacing_y_mm = imaging::kPixelSpacing_mm;
+  const Eigen::Matrix3d R = f.probe_to_tracker.topLeftCorner<3, 3>();
+  const Eigen::Vector3d p = f.probe_to_tracker.topRightCorner<3, 1>() * 1e-3;
+  out.image_to_reference = stream::imageToReference(R, p, out.width, out.height, imaging::kPixelSpacing_mm,
+                                                    imaging::kPixelSpacing_mm, imaging::kCentreColumn);
+  out.probe_to_reference = stream::probeToReference(R, p);
+  server.publish(std::move(out));
+}
+
+/// The sweep path from --cloud (with --camera-pose) instead of the twin's camera.
+scan::ScanPath planFromCloudFile(const ScanOptions& o, const scan::ScanPathConfig& range) {
+  const scan::CameraPose pose = scan::parseCameraPose(o.camera_pose);
+  const std::vector<Eigen::Vector3d> pts = scan::loadCloud(o.cloud);
+  std::cerr << "cloud " << o.cloud << ": " << pts.size() << " points\n";
+  return scan::planPathFromCloud(scan::toBase(pts, pose), pose.t, range);
+}
+
+scan::ScanPathConfig pathRangeOption(const ScanOptions& o) {
+  if (o.path_range.size() != 3) {
+    throw std::invalid_argument("--path-range Y_START,Y_END,X_GUESS (m, robot base frame) is needed without a simulated subject");
+  }
+  scan::ScanPathConfig pc;
+  pc.start_y_m = o.path_range[0];
+  pc.end_y_m = o.path_range[1];
+  pc.midline_guess_x_m = o.path_range[2];
+  return pc;
+}
+
+/// xarm://HOST[:PORT][?report=PORT] -> the client's settings (command port default 502, real-time report port 30000).
+robot::XArmConfig parseRobotUrl(const std::string& url) {
+  const std::string scheme = "xarm://";
+  if (url.rfind(scheme, 0) != 0 || url.size() == scheme.size()) {
+    throw std::invalid_argument("--robot '" + url + "': expected xarm://HOST[:PORT]");
+  }
+  robot::XArmConfig c;
+  std::string rest = url.substr(scheme.size());
+  if (const auto q = rest.find("?report="); q != std::string::npos) {  // the report port (default 30000), e.g. for the emulator
+    const std::string port = rest.substr(q + 8);
+    char* end = nullptr;
+    const long v = std::strtol(port.c_str(), &end, 10);
+    if (port.empty() || *end != '\0' || v < 1 || v > 65535) throw std::invalid_argument("--robot '" + url + "': bad report port '" + port + "'");
+    c.report_port = static_cast<std::uint16_t>(v);
+    rest = rest.substr(0, q);
+  }
+  if (const auto colon = rest.rfind(':'); colon != std::string::npos) {
+    const std::string port = rest.substr(colon + 1);
+    char* end = nullptr;
+    const long v = std::strtol(port.c_str(), &end, 10);
+    if (port.empty() || *end != '\0' || v < 1 || v > 65535) throw std::invalid_argument("--robot '" + url + "': bad port '" + port + "'");
+    c.command_port = static_cast<std::uint16_t>(v);
+    rest = rest.substr(0, colon);
+  }
+  c.host = rest;
+  return c;
+}
+
+
 
 /// SIGINT is the operator stop: the scan retracts and ends (its files are
 /// written); a second SIGINT ends the process at once.
@@ -108,7 +196,78 @@ void writePathCsv(const std::filesystem::path& file, const scan::ScanPath& path,
   if (!f) throw std::runtime_error(file.string() + ": write failed");
 }
 
+/// sonospine scan --robot: the same ScanSession on the real arm (velocity mode).
+int runHardwareScan(const ScanOptions& o) {
+  if (o.mode != "velocity") throw std::invalid_argument("--robot needs --mode velocity (the xArm streams joint velocities, mode 4)");
+  if (o.ft.empty()) throw std::invalid_argument("--robot needs --ft DEVICE (the FT300's serial port, e.g. /dev/ttyUSB0): no scan without force feedback");
+  if (o.cloud.empty() || o.camera_pose.empty()) {
+    throw std::invalid_argument("--robot needs --cloud FILE and --camera-pose (the patient surface comes from a recorded cloud)");
+  }
+  if (!o.faults.empty()) throw std::invalid_argument("--fault is for the twin only");
+  const scan::ScanPath path = planFromCloudFile(o, pathRangeOption(o));
+  scan::SweepConfig sc;
+  sc.speed_m_per_s = o.speed_mm_s * 1e-3;
+  sc.force_N = o.force_N > 0 ? o.force_N : 10.0;
+  const scan::ScanPlanner planner(path, sc);
+  scan::ScanSessionConfig cfg;
+  cfg.mode = control::ActuationMode::Velocity;
+  if (!o.weights.empty()) cfg.weights = {o.weights[0], o.weights[1], o.weights[2], o.weights[3]};
+  if (o.sweep_s > 0) cfg.sweep_limit_s = o.sweep_s;
+  const lfd::ImpedanceSchedule schedule =
+      o.impedance == "constant" ? lfd::ImpedanceSchedule::constant() : lfd::ImpedanceSchedule::load(o.impedance);
+  const robot::RobotModel model = robot::RobotModel::load(robot::defaultRobotModelPath());
+
+  robot::Ft300Config fc;
+  fc.port = o.ft;
+  robot::Ft300 ft(fc);
+  ft.open();
+  ft.startStream();
+  robot::XArmClient arm(parseRobotUrl(o.robot));
+  arm.connect();
+  std::cerr << "xArm " << arm.version() << "; FT300 " << ft.info().serial << "\n";
+
+  const std::filesystem::path out(o.out);
+  std::filesystem::create_directories(out);
+  scan::HardwareScanIo io(model, arm, ft);
+  io.start();
+  scan::ScanSession session(model, io, planner, schedule, cfg);
+  Progress progress;
+  scan::SessionHooks hooks;
+  hooks.on_progress = [&](double f, double t, scan::Phase p) { progress.update(f, t, p); };
+  hooks.stop_requested = [](double) { return g_stop_requested != 0; };
+  const scan::ScanResult result = [&] {
+    SigintAsStop sigint;
+    return session.run(hooks);
+  }();
+  io.finish();
+  ft.stopStream();
+  scan::ScanMetadata meta{"hardware", "velocity", sc.force_N, cfg.weights, o.impedance, 0};
+  nlohmann::json summary = scan::summaryJson(result, meta);
+  const scan::HardwareScanIoCounters n = io.counters();
+  summary["hardware"] = {{"robot", o.robot},
+                         {"ft", o.ft},
+                         {"cloud", o.cloud},
+                         {"failure", io.failure()},
+                         {"control_steps", n.steps},
+                         {"fresh_reports", n.fresh_reports},
+                         {"missed_reports", n.missed_reports},
+                         {"velocity_commands", n.commands_sent},
+                         {"skipped_commands", n.skipped_commands},
+                         {"force_samples", n.force_samples}};
+  {
+    std::ofstream f(out / "summary.json");
+    f << summary.dump(2) << "\n";
+    if (!f) throw std::runtime_error((out / "summary.json").string() + ": write failed");
+  }
+  scan::writeLogCsv(out / "log.csv", result.log);
+  std::cout << "hardware scan: " << n.commands_sent << " velocity commands, " << result.figures.events.size()
+            << " safety events" << (io.failure().empty() ? "" : "; link: " + io.failure()) << "\nwrote "
+            << (out / "summary.json").string() << ", " << (out / "log.csv").string() << "\n";
+  return result.figures.aborted ? 1 : 0;
+}
+
 int runScan(const ScanOptions& o) {
+  if (!o.robot.empty()) return runHardwareScan(o);
   const sim::Subject subject = o.subject_file.empty() ? sim::builtinSubject(o.subject) : sim::loadSubject(o.subject_file);
   auto anatomy = std::make_shared<const sim::Anatomy>(subject);
   sim::TwinConfig tc;
@@ -117,7 +276,9 @@ int runScan(const ScanOptions& o) {
   sim::Twin twin(tc, anatomy);
 
   // Perception: one depth image of the back, the surface, the sweep path.
-  const scan::ScanPath path = scan::planPathOnTwin(twin);
+  const scan::ScanPath path = o.cloud.empty() ? scan::planPathOnTwin(twin)
+                                               : planFromCloudFile(o, o.path_range.empty() ? scan::pathRangeFromAnatomy(*anatomy)
+                                                                                            : pathRangeOption(o));
   scan::SweepConfig sc;
   sc.speed_m_per_s = o.speed_mm_s * 1e-3;
   sc.force_N = o.force_N > 0 ? o.force_N : scan::defaultForceN(subject.bmi, subject.phantom);
@@ -136,6 +297,8 @@ int runScan(const ScanOptions& o) {
   const std::filesystem::path out(o.out);
   std::filesystem::create_directories(out);
   std::unique_ptr<scan::ScanImaging> imaging;
+  const std::unique_ptr<stream::IgtlServer> igtl = startIgtl(o);
+  if (igtl && !o.images) throw std::invalid_argument("--igtl-port streams the B-mode frames: drop --no-images");
   scan::ImageCallback on_image;
   if (o.images) {
     scan::ScanImagingConfig ic;
@@ -146,6 +309,13 @@ int runScan(const ScanOptions& o) {
     ic.seed = o.seed;
     imaging = std::make_unique<scan::ScanImaging>(*anatomy, out, ic);
     on_image = [&](double t, const Eigen::Matrix3d& R, const Eigen::Vector3d& p, double f) { return imaging->onFrame(t, R, p, f); };
+    if (igtl) {
+      on_image = [&](double t, const Eigen::Matrix3d& R, const Eigen::Vector3d& p, double f) {
+        auto obs = imaging->onFrame(t, R, p, f);
+        publishFrame(*igtl, imaging->lastFrame());
+        return obs;
+      };
+    }
   }
 
   scan::TwinScanIo twin_io(twin);
@@ -243,6 +413,23 @@ void addScanCommand(CLI::App& app, CommandContext& ctx) {
           return std::string(e.what());
         }
       });
+  // Hardware and recorded clouds (docs/hardware.md).
+  auto* cloud = cmd->add_option("--cloud", o->cloud, "Plan on a recorded point cloud (.pcd or .ply, camera frame, metres) "
+                                                   "instead of the twin's depth camera")
+                    ->check(CLI::ExistingFile);
+  auto* pose = cmd->add_option("--camera-pose", o->camera_pose,
+                               "Camera in the robot base frame: x,y,z,qw,qx,qy,qz (m), or a file with a 4x4 matrix or "
+                               "JSON {position, quaternion_wxyz} (docs/hardware.md)");
+  cloud->needs(pose);
+  pose->needs(cloud);
+  cmd->add_option("--path-range", o->path_range, "Sweep from Y_START to Y_END with the midline near X_GUESS (m, base frame); "
+                                                 "default on the twin: L5 to T1")
+      ->expected(3)
+      ->delimiter(',');
+  cmd->add_option("--robot", o->robot, "Scan on the real arm: xarm://HOST[:PORT][?report=PORT] (needs --mode velocity, --ft, --cloud)");
+  cmd->add_option("--ft", o->ft, "FT300 serial port for --robot, e.g. /dev/ttyUSB0");
+  cmd->add_option("--igtl-port", o->igtl_port, "Serve live OpenIGTLink IMAGE and TRANSFORM messages on this TCP port (e.g. 18944)")
+      ->check(CLI::Range(0, 65535));
   cmd->callback([o, &ctx] {
     try {
       ctx.exit_code = runScan(*o);

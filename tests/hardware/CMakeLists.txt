@@ -13,3 +13,9 @@ if(TARGET sonospine)
             -DFT300_EMU=$<TARGET_FILE:ft300_emulator> -P ${CMAKE_CURRENT_SOURCE_DIR}/check_cli_hardware.cmake)
   set_tests_properties(cli_hardware_bringup PROPERTIES TIMEOUT 60)
 endif()
+
+# Planning from point cloud files (PCD/PLY) against planning on the twin.
+sonospine_add_test(test_cloud_input SOURCES test_cloud_input.cpp LIBS sonospine::scan)
+
+# The scan session on HardwareScanIo against the xArm and FT300 emulators (real time, ~10 s each).
+sonospine_add_test(test_hardware_scan SOURCES test_hardware_scan.cpp LIBS sonospine::scan sonospine::emulators)

@@ -3,3 +3,13 @@ add_library(sonospine_scan scan_path.cpp scan_planner.cpp scan_session.cpp twin_
 add_library(sonospine::scan ALIAS sonospine_scan)
 target_include_directories(sonospine_scan PUBLIC ${PROJECT_SOURCE_DIR}/src)
 target_link_libraries(sonospine_scan PUBLIC sonospine::perception sonospine::control sonospine::lfd sonospine::sim sonospine::ultrasound sonospine::detector sonospine::imaging sonospine::io nlohmann_json::nlohmann_json PRIVATE sonospine_warnings)
+
+# Point clouds from files (PCD/PLY through PCL's IO) for planning without the twin's camera.
+find_package(PCL 1.12 REQUIRED COMPONENTS common io)
+target_sources(sonospine_scan PRIVATE cloud_input.cpp)
+target_include_directories(sonospine_scan SYSTEM PRIVATE ${PCL_INCLUDE_DIRS})
+target_link_libraries(sonospine_scan PRIVATE ${PCL_LIBRARIES})
+
+# ScanIo on the real xArm + FT300 (velocity mode through XArmClient).
+target_sources(sonospine_scan PRIVATE hardware_scan_io.cpp)
+target_link_libraries(sonospine_scan PUBLIC sonospine::hardware)

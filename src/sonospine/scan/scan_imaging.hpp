@@ -92,6 +92,8 @@ class ScanImaging {
   /// DIR/curvature.json (`curvature` of the outputs).
   ImagingOutputs finish();
   const std::string& detectorName() const { return detector_name_; }
+  /// The frame of the last onFrame() call (its image and probe pose), e.g. for live streaming.
+  const imaging::TrackedFrame& lastFrame() const { return frame_; }
 
  private:
   const sim::Anatomy& anatomy_;

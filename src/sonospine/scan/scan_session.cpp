@@ -160,6 +160,7 @@ ScanResult ScanSession::run(const SessionHooks& hooks) {
 
   control::ControllerConfig free_cfg;
   free_cfg.dt_s = dt;
+  free_cfg.velocity.control_period_s = dt;  // the command integrator runs at the back-end's rate (4 ms on the xArm)
   free_cfg.qp.contact = control::ContactType::None;
   free_cfg.qp.mode = cfg_.mode;
   free_cfg.qp.weights = cfg_.weights;
@@ -209,6 +210,7 @@ ScanResult ScanSession::run(const SessionHooks& hooks) {
 
   // Safe stop after a fault.
   bool aborting = false, stop_seen = false, plan_lift = false;
+  double lift_blocked_since = -1.0;  // velocity-mode abort: since when the lift has waited for a valid joint state
   control::RetractPlan plan;
   double applied_force_N = 0.0;  // what the arm applies: the QP's contact force (torque mode)
   robot::VecN qd_hold = robot::VecN::Zero();
@@ -429,6 +431,18 @@ ScanResult ScanSession::run(const SessionHooks& hooks) {
           }
           ref.R = plan.R0;
           if (plan.done(t) && t - plan.liftStart() > plan.lift_s + 0.3) enter(Phase::Done);
+          if (phase != Phase::Done && !torque_mode && !joint_ok) {
+            if (lift_blocked_since < 0) lift_blocked_since = t;
+            if (t - lift_blocked_since > cfg_.lift_wait_max_s) {
+              char cause[120];
+              std::snprintf(cause, sizeof cause, "no valid joint state for %.1f s during the retract (link lost?)", cfg_.lift_wait_max_s);
+              fig.events.push_back({t - t_start, cause, "end the scan without the lift; the arm was commanded to stop (velocity deadman)"});
+              fig.aborted = true;
+              enter(Phase::Done);
+            }
+          } else {
+            lift_blocked_since = -1.0;
+          }
         } else {
           ref = move.at(t, 0.0);
           if (move.done(t) && t - phase_t0 > cfg_.retract_time_s + 0.3) enter(Phase::Done);

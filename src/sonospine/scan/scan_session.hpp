@@ -38,6 +38,10 @@ struct ScanSessionConfig {
   double release_time_s = 1.0;             ///< force ramp down to 0 before lifting
   double retract_m = 0.05;
   double retract_time_s = 1.5;
+  /// Velocity mode: when the abort's lift has waited this long for a valid
+  /// joint state (a lost link), the scan ends with a safety event; the arm
+  /// was last commanded to stop and its deadman holds it still.
+  double lift_wait_max_s = 3.0;
   /// The safety supervisor (docs/safety.md). Its force limit is capped by
   /// force_max_N; its image period is image_period_s; an empty workspace
   /// box is set from the path: the stations' bounding box widened by

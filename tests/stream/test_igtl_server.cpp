@@ -1,0 +1,177 @@
+// IgtlServer against an independent receiver written with OpenIGTLink's client
+// API (igtl::ClientSocket, igtl::MessageHeader, IMAGE/TRANSFORM unpack with the
+// CRC check): what arrives is what was published; a client that does not read
+// never blocks publish().
+#include <gtest/gtest.h>
+#include <igtlClientSocket.h>
+#include <igtlImageMessage.h>
+#include <igtlMessageHeader.h>
+#include <igtlTransformMessage.h>
+
+#include <Eigen/Geometry>
+#include <chrono>
+#include <cstring>
+#include <thread>
+
+#include "sonospine/stream/igtl_server.hpp"
+
+using namespace std::chrono_literals;
+using sonospine::stream::IgtlFrame;
+using sonospine::stream::IgtlServer;
+using sonospine::stream::IgtlServerConfig;
+
+namespace {
+
+IgtlFrame frameNumber(int n) {
+  IgtlFrame f;
+  f.t_s = 0.1 * n;
+  f.width = 640;
+  f.height = 480;
+  f.pixels.resize(640 * 480);
+  for (std::size_t i = 0; i < f.pixels.size(); ++i) f.pixels[i] = static_cast<std::uint8_t>((i * 7 + static_cast<std::size_t>(n)) % 251);
+  f.spacing_x_mm = 0.125;
+  f.spacing_y_mm = 0.0625;
+  const Eigen::Matrix3d R = Eigen::AngleAxisd(0.2 + 0.01 * n, Eigen::Vector3d(0.3, -0.5, 0.8).normalized()).toRotationMatrix();
+  const Eigen::Vector3d p(0.41 + 0.001 * n, -0.2, 0.12);
+  f.image_to_reference = sonospine::stream::imageToReference(R, p, f.width, f.height, f.spacing_x_mm, f.spacing_y_mm, 320.0);
+  f.probe_to_reference = sonospine::stream::probeToReference(R, p);
+  return f;
+}
+
+struct Received {
+  std::string image_device, transform_device;
+  int size[3] = {0, 0, 0};
+  float spacing[3] = {0, 0, 0};
+  int scalar_type = 0;
+  igtl::Matrix4x4 image_matrix{}, transform{};
+  std::vector<std::uint8_t> pixels;
+  double image_time = 0;
+};
+
+// Reads one IMAGE and the TRANSFORM after it; CRC-checked unpack.
+bool receivePair(igtl::ClientSocket* socket, Received& out) {
+  bool have_image = false, have_transform = false;
+  while (!(have_image && have_transform)) {
+    igtl::MessageHeader::Pointer header = igtl::MessageHeader::New();
+    header->InitPack();
+    if (socket->Receive(header->GetPackPointer(), header->GetPackSize()) != header->GetPackSize()) return false;
+    header->Unpack();
+    if (std::strcmp(header->GetDeviceType(), "IMAGE") == 0) {
+      igtl::ImageMessage::Pointer msg = igtl::ImageMessage::New();
+      msg->SetMessageHeader(header);
+      msg->AllocatePack();
+      if (socket->Receive(msg->GetPackBodyPointer(), msg->GetPackBodySize()) != msg->GetPackBodySize()) return false;
+      const int c = msg->Unpack(1);
+      EXPECT_TRUE(c & igtl::MessageHeader::UNPACK_BODY) << "IMAGE body failed its CRC";
+      out.image_device = msg->GetDeviceName();
+      msg->GetDimensions(out.size);
+      msg->GetSpacing(out.spacing);
+      out.scalar_type = msg->GetScalarType();
+      msg->GetMatrix(out.image_matrix);
+      const auto* px = static_cast<const std::uint8_t*>(msg->GetScalarPointer());
+      out.pixels.assign(px, px + msg->GetImageSize());
+      igtl::TimeStamp::Pointer ts = igtl::TimeStamp::New();
+      msg->GetTimeStamp(ts);
+      out.image_time = ts->GetTimeStamp();
+      have_image = true;
+    } else if (std::strcmp(header->GetDeviceType(), "TRANSFORM") == 0) {
+      igtl::TransformMessage::Pointer msg = igtl::TransformMessage::New();
+      msg->SetMessageHeader(header);
+      msg->AllocatePack();
+      if (socket->Receive(msg->GetPackBodyPointer(), msg->GetPackBodySize()) != msg->GetPackBodySize()) return false;
+      const int c = msg->Unpack(1);
+      EXPECT_TRUE(c & igtl::MessageHeader::UNPACK_BODY) << "TRANSFORM body failed its CRC";
+      out.transform_device = msg->GetDeviceName();
+      msg->GetMatrix(out.transform);
+      have_transform = true;
+    } else {
+      ADD_FAILURE() << "unexpected message type " << header->GetDeviceType();
+      socket->Skip(header->GetBodySizeToRead(), 0);
+    }
+  }
+  return true;
+}
+
+void expectMatrix(const igtl::Matrix4x4& got, const Eigen::Matrix4d& want, double tol) {
+  for (int r = 0; r < 4; ++r)
+    for (int c = 0; c < 4; ++c) EXPECT_NEAR(got[r][c], want(r, c), tol) << "element " << r << "," << c;
+}
+
+}  // namespace
+
+TEST(IgtlServer, ClientReceivesImagesAndTransformsAsPublished) {
+  IgtlServerConfig cfg;
+  cfg.port = 0;
+  IgtlServer server(cfg);
+  server.start();
+  ASSERT_GT(server.port(), 0);
+  igtl::ClientSocket::Pointer socket = igtl::ClientSocket::New();
+  ASSERT_EQ(socket->ConnectToServer("127.0.0.1", server.port()), 0);
+  socket->SetReceiveTimeout(5000);
+  const auto until = std::chrono::steady_clock::now() + 5s;
+  while (!server.clientConnected() && std::chrono::steady_clock::now() < until) std::this_thread::sleep_for(1ms);
+  ASSERT_TRUE(server.clientConnected());
+
+  for (int n = 1; n <= 3; ++n) {
+    SCOPED_TRACE(n);
+    const IgtlFrame f = frameNumber(n);
+    EXPECT_TRUE(server.publish(f));
+    Received r;
+    ASSERT_TRUE(receivePair(socket, r));
+    EXPECT_EQ(r.image_device, "Image");
+    EXPECT_EQ(r.transform_device, "ProbeToReference");
+    EXPECT_EQ(r.size[0], 640);
+    EXPECT_EQ(r.size[1], 480);
+    EXPECT_EQ(r.size[2], 1);
+    EXPECT_EQ(r.scalar_type, igtl::ImageMessage::TYPE_UINT8);
+    EXPECT_FLOAT_EQ(r.spacing[0], 0.125f);
+    EXPECT_FLOAT_EQ(r.spacing[1], 0.0625f);
+    EXPECT_TRUE(r.pixels == f.pixels) << "pixel data differ";
+    EXPECT_NEAR(r.image_time, f.t_s, 1e-6);
+    expectMatrix(r.image_matrix, f.image_to_reference, 1e-3);  // float on the wire; mm
+    expectMatrix(r.transform, f.probe_to_reference, 1e-3);
+  }
+  // The image's geometry: i along x_E, j along z_E, the top row's centre on the probe face.
+  const IgtlFrame f = frameNumber(1);
+  // Pixel (column 320, row 0) = centre + i (320 - 319.5) sx + j (0 - 239.5) sy.
+  const Eigen::Vector3d top_centre = f.image_to_reference.block<3, 1>(0, 3) +
+                                     f.image_to_reference.block<3, 1>(0, 0) * (0.5 * f.spacing_x_mm) -
+                                     f.image_to_reference.block<3, 1>(0, 1) * (0.5 * (f.height - 1) * f.spacing_y_mm);
+  EXPECT_LT((top_centre - f.probe_to_reference.block<3, 1>(0, 3)).norm(), 1e-9);
+  EXPECT_EQ(server.counters().sent, 3u);
+  socket->CloseSocket();
+  server.stop();
+}
+
+TEST(IgtlServer, ASlowClientNeverBlocksPublishAndFramesAreDropped) {
+  IgtlServerConfig cfg;
+  cfg.port = 0;
+  cfg.queue_capacity = 4;
+  IgtlServer server(cfg);
+  server.start();
+  igtl::ClientSocket::Pointer socket = igtl::ClientSocket::New();
+  ASSERT_EQ(socket->ConnectToServer("127.0.0.1", server.port()), 0);
+  const auto until = std::chrono::steady_clock::now() + 5s;
+  while (!server.clientConnected() && std::chrono::steady_clock::now() < until) std::this_thread::sleep_for(1ms);
+  ASSERT_TRUE(server.clientConnected());
+  // The client reads nothing: the socket buffers fill, the sender blocks in send(), publish must not.
+  const IgtlFrame f = frameNumber(1);
+  double worst_ms = 0;
+  for (int n = 0; n < 300; ++n) {
+    const auto t0 = std::chrono::steady_clock::now();
+    server.publish(f);
+    worst_ms = std::max(worst_ms, std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count());
+  }
+  const auto c = server.counters();
+  std::cerr << "300 frames published, " << c.sent << " sent, " << c.dropped << " dropped, slowest publish " << worst_ms << " ms\n";
+  EXPECT_EQ(c.published, 300u);
+  EXPECT_GT(c.dropped, 200u);          // 300 x 300 kB cannot sit in loopback buffers
+  EXPECT_LT(worst_ms, 50.0);           // a copy into the queue, never the network
+  // Reading now: frames arrive intact (the oldest dropped, not torn).
+  socket->SetReceiveTimeout(5000);
+  Received r;
+  ASSERT_TRUE(receivePair(socket, r));
+  EXPECT_TRUE(r.pixels == f.pixels);
+  socket->CloseSocket();
+  server.stop();
+}
