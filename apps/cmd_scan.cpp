@@ -204,6 +204,7 @@ int runHardwareScan(const ScanOptions& o) {
     throw std::invalid_argument("--robot needs --cloud FILE and --camera-pose (the patient surface comes from a recorded cloud)");
   }
   if (!o.faults.empty()) throw std::invalid_argument("--fault is for the twin only");
+  if (o.igtl_port >= 0) throw std::invalid_argument("--igtl-port needs B-mode frames: the hardware scan has no ultrasound input yet");
   const scan::ScanPath path = planFromCloudFile(o, pathRangeOption(o));
   scan::SweepConfig sc;
   sc.speed_m_per_s = o.speed_mm_s * 1e-3;

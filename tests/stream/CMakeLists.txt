@@ -1,2 +1,8 @@
 # OpenIGTLink output against a client built from OpenIGTLink's client API (CRC-checked unpack).
 sonospine_add_test(test_stream SOURCES test_igtl_server.cpp LIBS sonospine::stream)
+if(TARGET sonospine)
+  # sonospine scan --igtl-port against the same kind of client, end to end.
+  sonospine_add_test(test_scan_igtl SOURCES test_scan_igtl.cpp LIBS sonospine::stream)
+  target_compile_definitions(test_scan_igtl PRIVATE SONOSPINE_BIN="$<TARGET_FILE:sonospine>")
+  add_dependencies(test_scan_igtl sonospine)
+endif()
