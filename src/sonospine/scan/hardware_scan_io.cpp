@@ -128,6 +128,10 @@ void HardwareScanIo::setMode(control::ActuationMode mode) {
   if (mode != control::ActuationMode::Velocity) {
     throw std::invalid_argument("hardware scan: only velocity mode (xArm mode 4) is supported; use --mode velocity");
   }
+  // The arm is already in mode 4 (start()). The session calls this after building its
+  // controllers, just before its loop: take a fresh report so the loop's clock starts now,
+  // and the time spent building does not look like a gap in the streams.
+  if (started_ && failure().empty()) step();
 }
 
 void HardwareScanIo::commandTorque(const robot::VecN&) {

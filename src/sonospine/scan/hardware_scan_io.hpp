@@ -68,6 +68,7 @@ class HardwareScanIo final : public ScanIo {
   robot::RobotState jointState() const override;
   std::optional<ForceSample> takeForceSample() override;
   /// Velocity only; torque mode throws std::invalid_argument (the xArm has no torque streaming here).
+  /// The arm is in mode 4 since start(); this waits for a fresh report, so the session's loop starts on a current clock.
   void setMode(control::ActuationMode mode) override;
   void commandTorque(const robot::VecN& tau) override;
   void commandVelocity(const robot::VecN& qd) override;
