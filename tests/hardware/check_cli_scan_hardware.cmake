@@ -1,0 +1,44 @@
+# sonospine scan --robot against the xArm and FT300 emulator programs:
+#   cmake -DBIN=... -DXARM_EMU=... -DFT300_EMU=... -DPYTHON=... -DMAKE_PCD=... -DWORK=... -P check_cli_scan_hardware.cmake
+# The emulators have no patient and the emulated arm starts with the probe
+# turned 180 deg about z from the sweep direction, so the approach turns joint 6
+# fast: the run must connect, command the arm, fault in the supervisor, retract
+# and write its summary (exit 1, aborted, a hardware block with the counters).
+file(REMOVE_RECURSE "${WORK}")
+file(MAKE_DIRECTORY "${WORK}")
+execute_process(COMMAND "${PYTHON}" "${MAKE_PCD}" "${WORK}/back.pcd" RESULT_VARIABLE rc)
+if(NOT rc EQUAL 0)
+  message(FATAL_ERROR "make_back_pcd.py failed")
+endif()
+set(POSE 0.334,0,0.75,0,0.7071068,0.7071068,0)
+
+# Missing --ft: a clear error before anything connects.
+execute_process(COMMAND "${BIN}" scan --robot xarm://127.0.0.1 --mode velocity --cloud "${WORK}/back.pcd" --camera-pose ${POSE}
+                        --path-range -0.03,0.03,0.334 --out "${WORK}/x"
+                ERROR_VARIABLE err RESULT_VARIABLE rc TIMEOUT 20)
+if(NOT rc EQUAL 1 OR NOT err MATCHES "--robot needs --ft")
+  message(FATAL_ERROR "missing --ft: exit ${rc}, stderr: ${err}")
+endif()
+
+execute_process(COMMAND "${FT300_EMU}" --run "${XARM_EMU}" --run "${BIN}" scan
+                        --robot "xarm://127.0.0.1:{command_port}?report={realtime_port}" --ft {device} --mode velocity
+                        --cloud "${WORK}/back.pcd" --camera-pose ${POSE} --path-range -0.03,0.03,0.334 --out "${WORK}/out"
+                OUTPUT_VARIABLE out ERROR_VARIABLE err RESULT_VARIABLE rc TIMEOUT 60)
+if(NOT rc EQUAL 1)
+  message(FATAL_ERROR "hardware scan: exit ${rc}, expected 1 (aborted); stdout: ${out} stderr: ${err}")
+endif()
+file(READ "${WORK}/out/summary.json" summary)
+string(JSON aborted GET "${summary}" safety aborted)
+string(JSON commands GET "${summary}" hardware velocity_commands)
+string(JSON steps GET "${summary}" hardware control_steps)
+string(JSON fresh GET "${summary}" hardware fresh_reports)
+string(JSON failure GET "${summary}" hardware failure)
+string(JSON n_events LENGTH "${summary}" safety events)
+string(JSON cause GET "${summary}" safety events 0 cause)
+if(NOT aborted OR commands LESS 100 OR NOT failure STREQUAL "" OR n_events LESS 1)
+  message(FATAL_ERROR "hardware scan summary: aborted ${aborted}, ${commands} commands, failure '${failure}', ${n_events} events")
+endif()
+if(NOT cause MATCHES "joint_speed|notice")
+  message(FATAL_ERROR "hardware scan: unexpected first event '${cause}'")
+endif()
+message(STATUS "hardware scan: ${commands} commands in ${steps} steps (${fresh} fresh reports); first event: ${cause}")
