@@ -79,6 +79,7 @@ void addMeasureCommand(CLI::App& app, CommandContext& ctx) {
       const imaging::Volume vol = io::readVolume(o->input);
       const scan::CurvatureMeasurement m = scan::measureCurvature(vol, opt);
       const std::filesystem::path raw = rawPath(o->png);
+      if (std::filesystem::path(o->png).has_parent_path()) std::filesystem::create_directories(std::filesystem::path(o->png).parent_path());
       scan::writeCurvatureImages(m, o->png, raw);
       const imaging::CoronalImage& cor = m.coronal;
 

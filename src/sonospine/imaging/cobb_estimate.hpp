@@ -55,8 +55,12 @@ struct CobbEstimateConfig {
   double residual_cap_mm = 2.0;
   double hidden_weight = 0.25;
   /// Smoothing along the spine of the rotation (Gaussian sigma, mm) and of the
-  /// sagittal profile of the tips (local linear fit, sigma mm).
-  double rotation_smoothing_mm = 12.0;
+  /// sagittal profile of the tips (local linear fit, sigma mm). The body line
+  /// moves by L sin(theta), so a rotation error that changes by 2 degrees
+  /// between neighbouring vertebrae already tilts it by some 3 degrees: the
+  /// rotation is smoothed over a few vertebrae (a scoliotic rotation changes
+  /// over the whole curve, 5 to 8 vertebrae).
+  double rotation_smoothing_mm = 30.0;
   double sagittal_smoothing_mm = 20.0;
   /// Breathing moves the whole back (skin and spine) up and down while the
   /// probe sweeps, which waves the volume along the sweep. Each row's depths
@@ -75,9 +79,10 @@ struct CobbEstimateConfig {
   /// the first pass and from the previous pass's body line after that.
   int passes = 1;
   /// Analysis of the vertebral-body line (curves); its smoothing is
-  /// body_smoothing_mm, the centres coming from the smoothed tip line.
+  /// body_smoothing_mm (the centres come from the smoothed tip line, shifted
+  /// by the smoothed rotation).
   CurveConfig curve;
-  double body_smoothing_mm = 4.0;
+  double body_smoothing_mm = 10.0;
 };
 
 struct CobbEstimate {

@@ -203,7 +203,8 @@ CurveResult analyseLine(const std::vector<double>& detected_col, double sc, doub
     c.upper_tangent_deg = res.tangent_deg[static_cast<std::size_t>(c.upper_row)];
     c.lower_tangent_deg = res.tangent_deg[static_cast<std::size_t>(c.lower_row)];
     c.angle_deg = std::abs(c.lower_tangent_deg - c.upper_tangent_deg);
-    c.convex_to_positive_columns = c.lower_tangent_deg > c.upper_tangent_deg;
+    // The tangent falling going down: the middle lies beyond the chord towards +columns.
+    c.convex_to_positive_columns = c.lower_tangent_deg < c.upper_tangent_deg;
     // Apex: farthest from the chord between the ends (mm).
     const double x0 = res.line_col[static_cast<std::size_t>(c.upper_row)] * sc, y0 = c.upper_row * sr;
     const double x1 = res.line_col[static_cast<std::size_t>(c.lower_row)] * sc, y1 = c.lower_row * sr;

@@ -47,7 +47,7 @@ struct CurveConfig {
 
   // --- Curves of the line (as a Cobb measurement on end vertebrae).
   /// Turning points of the tangent profile: a reversal larger than this ends a curve.
-  double hysteresis_deg = 4.0;
+  double hysteresis_deg = 6.0;
   /// Two adjacent curves form a double curve when the smaller is at least this
   /// share of the larger and at least min_structural_deg; otherwise the
   /// largest curve is the (single) primary curve and its neighbours are compensatory.
@@ -64,7 +64,7 @@ struct CurveSegment {
   double upper_tangent_deg = 0.0;
   double lower_tangent_deg = 0.0;
   double angle_deg = 0.0;  ///< |lower - upper| tangent
-  /// True when the tangent grows going down (the curve bulges towards +columns).
+  /// True when the curve bulges towards +columns (its tangent falls going down).
   bool convex_to_positive_columns = true;
 };
 

@@ -1,0 +1,221 @@
+// Cobb estimate (axial rotation and vertebral-body line) on the twin's bone
+// surface seen straight from above, and the curve analysis of synthetic lines.
+#include <gtest/gtest.h>
+
+#include <algorithm>
+#include <cmath>
+#include <limits>
+#include <cstdio>
+#include <numbers>
+
+#include "sonospine/imaging/cobb_estimate.hpp"
+#include "sonospine/imaging/curve_measure.hpp"
+#include "sonospine/sim/anatomy.hpp"
+#include "sonospine/sim/subject.hpp"
+#include "sonospine/sim/world.hpp"
+
+using namespace sonospine::imaging;
+namespace sim = sonospine::sim;
+
+namespace {
+
+constexpr double kNaN = std::numeric_limits<double>::quiet_NaN();
+constexpr double kDeg = 180.0 / std::numbers::pi;
+
+/// The twin's bone surface on a coronal grid (no scan): columns along +x,
+/// rows from the neck towards the feet (-y), depth down (-z) from 10 mm above
+/// the highest spinous-process tip; every pixel has data.
+struct TwinView {
+  CoronalImage coronal;
+  BoneSurface bone;
+  double x0_mm = 0.0, y0_mm = 0.0, z0_mm = 0.0;  ///< world position of pixel (0, 0), depth 0
+  double col(double x_m) const { return (x_m * 1e3 - x0_mm) / coronal.column_spacing_mm; }
+  double row(double y_m) const { return (y0_mm - y_m * 1e3) / coronal.row_spacing_mm; }
+};
+
+TwinView viewFromAbove(const sim::Anatomy& a, double spacing_mm) {
+  const auto& vs = a.vertebrae();
+  double ymax = -1e9, ymin = 1e9, ztop = -1e9;
+  for (const sim::Vertebra& v : vs) {
+    if (v.level >= sim::levelIndex("S1")) continue;
+    ymax = std::max(ymax, v.spinous_tip.y());
+    ymin = std::min(ymin, v.spinous_tip.y());
+    ztop = std::max(ztop, v.spinous_tip.z());
+  }
+  TwinView t;
+  t.x0_mm = sim::kMidlineX_m * 1e3 - 70.0;
+  t.y0_mm = ymax * 1e3 + 10.0;
+  t.z0_mm = ztop * 1e3 + 10.0;
+  const int w = static_cast<int>(140.0 / spacing_mm), h = static_cast<int>(((ymax - ymin) * 1e3 + 20.0) / spacing_mm);
+  CoronalImage& c = t.coronal;
+  c.image = Image8(w, h, 100);
+  c.column_spacing_mm = c.row_spacing_mm = spacing_mm;
+  c.skin_depth_mm.assign(static_cast<std::size_t>(w) * static_cast<std::size_t>(h), 0.0f);
+  t.bone.width = w;
+  t.bone.height = h;
+  t.bone.depth_mm.assign(c.skin_depth_mm.size(), static_cast<float>(kNaN));
+  t.bone.echo.assign(c.skin_depth_mm.size(), 0);
+  for (int r = 0; r < h; ++r)
+    for (int col = 0; col < w; ++col) {
+      const Eigen::Vector3d o((t.x0_mm + col * spacing_mm) * 1e-3, (t.y0_mm - r * spacing_mm) * 1e-3, t.z0_mm * 1e-3);
+      const sim::RayHit hit = a.raycastBone(o, -Eigen::Vector3d::UnitZ(), 0.12);
+      if (!hit.hit) continue;
+      const std::size_t p = static_cast<std::size_t>(r) * static_cast<std::size_t>(w) + static_cast<std::size_t>(col);
+      t.bone.depth_mm[p] = static_cast<float>(t.z0_mm - hit.point.z() * 1e3);
+      t.bone.echo[p] = 200;
+    }
+  return t;
+}
+
+/// The spinous-process line as a detector would give it: the tips' columns,
+/// linear between neighbouring tips (T1..L5).
+std::vector<double> tipLine(const sim::Anatomy& a, const TwinView& t) {
+  std::vector<Eigen::Vector2d> tips;  // (row, col)
+  for (const sim::Vertebra& v : a.vertebrae())
+    if (v.level < sim::levelIndex("S1")) tips.emplace_back(t.row(v.spinous_tip.y()), t.col(v.spinous_tip.x()));
+  std::sort(tips.begin(), tips.end(), [](const auto& p, const auto& q) { return p.x() < q.x(); });
+  std::vector<double> line(static_cast<std::size_t>(t.coronal.image.height), kNaN);
+  for (std::size_t k = 0; k + 1 < tips.size(); ++k)
+    for (int r = static_cast<int>(std::ceil(tips[k].x())); r <= static_cast<int>(std::floor(tips[k + 1].x())); ++r) {
+      if (r < 0 || r >= static_cast<int>(line.size())) continue;
+      const double f = (r - tips[k].x()) / (tips[k + 1].x() - tips[k].x());
+      line[static_cast<std::size_t>(r)] = (1 - f) * tips[k].y() + f * tips[k + 1].y();
+    }
+  return line;
+}
+
+struct TwinCobb {
+  double max_rotation_error_deg = 0.0;  ///< over the vertebrae rotated by more than 3 degrees
+  double max_tilt_error_deg = 0.0;      ///< body line's tangent against the vertebrae's tilt, T2..L4
+  double estimated_deg = 0.0, spa_deg = 0.0;
+  int rotated = 0;                      ///< vertebrae checked for their rotation
+  bool valid = false;
+};
+
+TwinCobb estimateOnTwin(const std::string& subject) {
+  const sim::Anatomy a(sim::builtinSubject(subject));
+  const TwinView t = viewFromAbove(a, 0.5);
+  const CurveResult spinous = analyseLine(tipLine(a, t), 0.5, 0.5);
+  CobbEstimateConfig cfg;
+  cfg.process_length_mm *= a.subject().height_m / 1.70;  // as the scan does: the height is known
+  cfg.motion_smoothing_mm = 0.0;                         // no breathing in a single instant
+  const CobbEstimate e = estimateCobb(t.coronal, t.bone, spinous, cfg);
+  TwinCobb res;
+  res.valid = e.valid && spinous.valid;
+  if (!res.valid) {
+    ADD_FAILURE() << subject << ": " << e.reason;
+    return res;
+  }
+  res.spa_deg = spinous.spa_deg;
+  res.estimated_deg = e.body.curves[static_cast<std::size_t>(e.body.primary)].angle_deg;
+  const int h = t.coronal.image.height;
+  for (const sim::Vertebra& v : a.vertebrae()) {
+    if (v.level < sim::levelIndex("T2") || v.level > sim::levelIndex("L4")) continue;
+    const int rt = static_cast<int>(std::lround(t.row(v.spinous_tip.y())));
+    const int rc = static_cast<int>(std::lround(t.row(v.centre.y())));
+    if (rt >= 0 && rt < h && std::abs(v.axial_rotation_deg) > 3.0 && std::isfinite(e.rotation_deg[static_cast<std::size_t>(rt)])) {
+      res.max_rotation_error_deg =
+          std::max(res.max_rotation_error_deg, std::abs(e.rotation_deg[static_cast<std::size_t>(rt)] - v.axial_rotation_deg));
+      ++res.rotated;
+    }
+    // The body line's tangent at the vertebra's centre against the vertebra's coronal tilt
+    // (the tilts define the true Cobb angle; the tangent grows towards +columns going down).
+    if (rc >= 0 && rc < h && std::isfinite(e.body.tangent_deg[static_cast<std::size_t>(rc)]))
+      res.max_tilt_error_deg =
+          std::max(res.max_tilt_error_deg, std::abs(e.body.tangent_deg[static_cast<std::size_t>(rc)] + v.coronal_tilt_deg));
+  }
+  return res;
+}
+
+}  // namespace
+
+TEST(CobbEstimate, RecoversTheTwinsAxialRotationAndBodyLine) {
+  // subject-4: 45 degrees thoracic with marked apical rotation.
+  const sim::Anatomy a(sim::builtinSubject("subject-4"));
+  double max_rot = 0.0;
+  for (const sim::Vertebra& v : a.vertebrae()) max_rot = std::max(max_rot, std::abs(v.axial_rotation_deg));
+  ASSERT_GT(max_rot, 10.0);  // the case the estimate is for
+  const TwinCobb r = estimateOnTwin("subject-4");
+  ASSERT_TRUE(r.valid);
+  std::printf("subject-4 on the anatomy: rotation error <= %.2f deg over %d vertebrae, body tilt error <= %.2f deg, "
+              "SPA %.1f, estimate %.1f, true %.1f deg\n",
+              r.max_rotation_error_deg, r.rotated, r.max_tilt_error_deg, r.spa_deg, r.estimated_deg, a.trueCobb_deg());
+  EXPECT_GE(r.rotated, 4);
+  EXPECT_LT(r.max_rotation_error_deg, 3.5);
+  EXPECT_LT(r.max_tilt_error_deg, 5.0);
+  EXPECT_NEAR(r.estimated_deg, a.trueCobb_deg(), 5.0);
+}
+
+TEST(CobbEstimate, InvalidWithoutASpinousLine) {
+  CoronalImage c;
+  c.image = Image8(10, 10, 100);
+  c.column_spacing_mm = c.row_spacing_mm = 0.5;
+  const CobbEstimate e = estimateCobb(c, BoneSurface{}, CurveResult{});
+  EXPECT_FALSE(e.valid);
+  EXPECT_FALSE(e.reason.empty());
+}
+
+namespace {
+
+/// Points of x(y) (mm) on rows of 0.5 mm, as columns of 0.5 mm.
+template <class F>
+std::vector<double> lineOf(int rows, F x_mm) {
+  std::vector<double> v(static_cast<std::size_t>(rows));
+  for (int r = 0; r < rows; ++r) v[static_cast<std::size_t>(r)] = x_mm(r * 0.5) / 0.5;
+  return v;
+}
+
+double tiltDeg(double slope) { return std::atan(slope) * kDeg; }
+
+}  // namespace
+
+TEST(AnalyseLine, SingleArcIsOneCurveWithItsEndTangents) {
+  // x = A sin(pi y / L) over [0, L]: tangents +-atan(A pi / L) at the ends.
+  const double L = 400.0, A = 25.0;
+  const CurveResult r = analyseLine(lineOf(800, [&](double y) { return 60.0 + A * std::sin(std::numbers::pi * y / L); }), 0.5, 0.5);
+  ASSERT_TRUE(r.valid) << r.reason;
+  EXPECT_FALSE(r.double_curve());
+  const double truth = 2.0 * tiltDeg(A * std::numbers::pi / L);
+  EXPECT_NEAR(r.spa_deg, truth, 1.0);
+  const CurveSegment& c = r.curves[static_cast<std::size_t>(r.primary)];
+  EXPECT_NEAR(c.apex_row, 400, 10);
+  EXPECT_TRUE(c.convex_to_positive_columns);  // the middle of the arc lies at +columns
+}
+
+TEST(AnalyseLine, SCurveOfTwoEqualHalvesIsDouble) {
+  // x = A sin(2 pi y / L): two curves of 2 atan(2 pi A / L) each.
+  const double L = 400.0, A = 12.0;
+  const CurveResult r =
+      analyseLine(lineOf(800, [&](double y) { return 60.0 + A * std::sin(2.0 * std::numbers::pi * y / L); }), 0.5, 0.5);
+  ASSERT_TRUE(r.valid) << r.reason;
+  ASSERT_TRUE(r.double_curve());
+  const double truth = 2.0 * tiltDeg(2.0 * std::numbers::pi * A / L);
+  EXPECT_NEAR(r.curves[static_cast<std::size_t>(r.primary)].angle_deg, truth, 1.5);
+  EXPECT_NEAR(r.curves[static_cast<std::size_t>(r.secondary)].angle_deg, truth, 1.5);
+  EXPECT_LT(r.curves[static_cast<std::size_t>(r.primary)].apex_row, r.curves[static_cast<std::size_t>(r.secondary)].apex_row);
+  EXPECT_NE(r.curves[static_cast<std::size_t>(r.primary)].convex_to_positive_columns,
+            r.curves[static_cast<std::size_t>(r.secondary)].convex_to_positive_columns);
+}
+
+TEST(AnalyseLine, SmallCompensatoryCurveKeepsItSingle) {
+  // A 30-degree arc over the upper 300 mm, then a 6-degree counter-bend.
+  const auto x = [](double y) {
+    const double L1 = 300.0, A1 = 300.0 * std::tan(15.0 / kDeg) / std::numbers::pi;
+    if (y <= L1) return A1 * std::sin(std::numbers::pi * y / L1);
+    const double L2 = 100.0, A2 = 100.0 * std::tan(3.0 / kDeg) / std::numbers::pi;
+    return -A2 * std::sin(std::numbers::pi * (y - L1) / L2);
+  };
+  const CurveResult r = analyseLine(lineOf(800, x), 0.5, 0.5);
+  ASSERT_TRUE(r.valid) << r.reason;
+  EXPECT_FALSE(r.double_curve());
+  EXPECT_NEAR(r.spa_deg, 30.0, 1.5);
+    EXPECT_NEAR(r.curves[static_cast<std::size_t>(r.primary)].apex_row, 300, 15);
+}
+
+TEST(AnalyseLine, StraightLineHasNoStructuralCurve) {
+  const CurveResult r = analyseLine(lineOf(600, [](double y) { return 50.0 + 0.05 * y; }), 0.5, 0.5);
+  if (r.valid) {
+    EXPECT_LT(r.spa_deg, 1.0);
+    EXPECT_FALSE(r.double_curve());
+  }
+}
