@@ -49,7 +49,7 @@ void addMeasureCommand(CLI::App& app, CommandContext& ctx) {
       ->capture_default_str()
       ->check(CLI::IsMember({"bone", "max", "mean"}));
   cmd->add_option("--depth-axis", o->depth_axis, "Volume axis along the beam")->capture_default_str()->check(CLI::Range(0, 2));
-  cmd->add_option("--height", o->height_m, "Patient height (m): scales the spinous-process length of the Cobb estimate")
+  cmd->add_option("--height", o->height_m, "Patient height (m): scales the anatomical lengths of the Cobb estimate")
       ->capture_default_str()
       ->check(CLI::Range(1.0, 2.5));
   cmd->add_option("--process-length", o->process_length_mm, "Tip-to-body-centre distance (mm); overrides --height")
@@ -74,8 +74,8 @@ void addMeasureCommand(CLI::App& app, CommandContext& ctx) {
       opt.first_bone = o->projection == "bone";
       opt.coronal.projection = o->projection == "mean" ? imaging::Projection::Mean : imaging::Projection::Max;
       opt.coronal.depth_axis = o->depth_axis;
-      opt.cobb.process_length_mm =
-          o->process_length_mm > 0.0 ? o->process_length_mm : opt.cobb.process_length_mm * o->height_m / 1.70;
+      opt.cobb = imaging::scaledToHeight(opt.cobb, o->height_m);
+      if (o->process_length_mm > 0.0) opt.cobb.process_length_mm = o->process_length_mm;
       const imaging::Volume vol = io::readVolume(o->input);
       const scan::CurvatureMeasurement m = scan::measureCurvature(vol, opt);
       const std::filesystem::path raw = rawPath(o->png);

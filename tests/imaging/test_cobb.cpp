@@ -96,8 +96,7 @@ TwinCobb estimateOnTwin(const std::string& subject) {
   const sim::Anatomy a(sim::builtinSubject(subject));
   const TwinView t = viewFromAbove(a, 0.5);
   const CurveResult spinous = analyseLine(tipLine(a, t), 0.5, 0.5);
-  CobbEstimateConfig cfg;
-  cfg.process_length_mm *= a.subject().height_m / 1.70;  // as the scan does: the height is known
+  CobbEstimateConfig cfg = scaledToHeight({}, a.subject().height_m);  // as the scan does: the height is known
   cfg.motion_smoothing_mm = 0.0;                         // no breathing in a single instant
   const CobbEstimate e = estimateCobb(t.coronal, t.bone, spinous, cfg);
   TwinCobb res;
@@ -218,4 +217,24 @@ TEST(AnalyseLine, StraightLineHasNoStructuralCurve) {
     EXPECT_LT(r.spa_deg, 1.0);
     EXPECT_FALSE(r.double_curve());
   }
+}
+
+TEST(AnalyseLine, ShortHookAtTheEndIsNotACurve) {
+  // A 24-degree arc over 350 mm, then the line swings 40 mm sideways within its last 40 mm
+  // (the tracking leaving the spine at the sacrum): steep, but too short for a Cobb curve.
+  const double L = 350.0, A = L * std::tan(12.0 / kDeg) / std::numbers::pi;
+  const auto x = [&](double y) {
+    if (y <= L) return A * std::sin(std::numbers::pi * y / L);
+    const double u = (y - L) / 40.0;
+    return 40.0 * u * u * (3.0 - 2.0 * u);
+  };
+  const CurveResult r = analyseLine(lineOf(780, x), 0.5, 0.5);
+  ASSERT_TRUE(r.valid) << r.reason;
+  EXPECT_FALSE(r.double_curve());
+  EXPECT_NEAR(r.spa_deg, 24.0, 2.0);
+  EXPECT_NEAR(r.curves[static_cast<std::size_t>(r.primary)].apex_row, 350, 20);
+  // Without the minimum length the hook would be the primary curve.
+  CurveConfig any_length;
+  any_length.min_curve_mm = 0.0;
+  EXPECT_GT(analyseLine(lineOf(780, x), 0.5, 0.5, any_length).spa_deg, 40.0);
 }

@@ -307,6 +307,11 @@ std::pair<double, double> spinousBand(const BoneSurface& bone, const CoronalImag
   return {start, std::max(start, tip + below_mm)};
 }
 
+CobbEstimateConfig scaledToHeight(CobbEstimateConfig cfg, double height_m) {
+  cfg.process_length_mm *= height_m / 1.70;
+  return cfg;
+}
+
 CobbEstimate estimateCobb(const CoronalImage& cor, const BoneSurface& bone_in, const CurveResult& spinous,
                           const CobbEstimateConfig& cfg) {
   CobbEstimate est;

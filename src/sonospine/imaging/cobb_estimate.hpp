@@ -85,6 +85,9 @@ struct CobbEstimateConfig {
   double body_smoothing_mm = 10.0;
 };
 
+/// `config` with its process length (given for a 1.70 m adult) scaled to a patient of `height_m`.
+CobbEstimateConfig scaledToHeight(CobbEstimateConfig config, double height_m);
+
 struct CobbEstimate {
   bool valid = false;
   std::string reason;

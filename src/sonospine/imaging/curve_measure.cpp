@@ -108,26 +108,27 @@ std::vector<int> turningRows(const std::vector<double>& tan, int first, int last
   return turns;
 }
 
-void classify(CurveResult& res, const CurveConfig& cfg) {
+void classify(CurveResult& res, const CurveConfig& cfg, double row_spacing_mm) {
   res.primary = res.secondary = -1;
   const int n = static_cast<int>(res.curves.size());
-  if (n == 0) return;
-  int m = 0;
-  for (int i = 1; i < n; ++i)
-    if (res.curves[static_cast<std::size_t>(i)].angle_deg > res.curves[static_cast<std::size_t>(m)].angle_deg) m = i;
-  const double am = res.curves[static_cast<std::size_t>(m)].angle_deg;
+  const auto angle = [&](int i) { return res.curves[static_cast<std::size_t>(i)].angle_deg; };
+  const auto long_enough = [&](int i) {
+    const CurveSegment& c = res.curves[static_cast<std::size_t>(i)];
+    return (c.lower_row - c.upper_row) * row_spacing_mm >= cfg.min_curve_mm;
+  };
+  int m = -1;
+  for (int i = 0; i < n; ++i)
+    if (long_enough(i) && (m < 0 || angle(i) > angle(m))) m = i;
+  if (m < 0) return;
   int nb = -1;
   for (int j : {m - 1, m + 1}) {
-    if (j < 0 || j >= n) continue;
-    if (nb < 0 || res.curves[static_cast<std::size_t>(j)].angle_deg > res.curves[static_cast<std::size_t>(nb)].angle_deg) nb = j;
+    if (j < 0 || j >= n || !long_enough(j)) continue;
+    if (nb < 0 || angle(j) > angle(nb)) nb = j;
   }
-  if (nb >= 0) {
-    const double an = res.curves[static_cast<std::size_t>(nb)].angle_deg;
-    if (an >= cfg.double_curve_ratio * am && an >= cfg.min_structural_deg) {
-      res.primary = std::min(m, nb);
-      res.secondary = std::max(m, nb);
-      return;
-    }
+  if (nb >= 0 && angle(nb) >= cfg.double_curve_ratio * angle(m) && angle(nb) >= cfg.min_structural_deg) {
+    res.primary = std::min(m, nb);
+    res.secondary = std::max(m, nb);
+    return;
   }
   res.primary = m;
 }
@@ -222,7 +223,7 @@ CurveResult analyseLine(const std::vector<double>& detected_col, double sc, doub
     }
     res.curves.push_back(c);
   }
-  classify(res, cfg);
+  classify(res, cfg, sr);
   if (res.primary < 0) {
     res.reason = "no curve found on the line";
     return res;

@@ -53,6 +53,10 @@ struct CurveConfig {
   /// largest curve is the (single) primary curve and its neighbours are compensatory.
   double double_curve_ratio = 0.65;
   double min_structural_deg = 10.0;
+  /// Curves spanning less than this along the spine (mm; a Cobb curve spans
+  /// at least three vertebrae) are not reported: at the ends of the line they
+  /// are where the tracking leaves the spine (sacrum, neck).
+  double min_curve_mm = 60.0;
 };
 
 /// One curve of the line: the span between two turning points of its tangent

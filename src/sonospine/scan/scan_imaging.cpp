@@ -150,8 +150,8 @@ ImagingOutputs ScanImaging::finish() {
   out.volume = out_ / "volume.nrrd";
   io::writeVolume(out.volume, rec.volume);
   CurvatureOptions co;
-  // The process length scales with the patient's height (known, as in the clinic).
-  co.cobb.process_length_mm *= anatomy_.subject().height_m / 1.70;
+  // The anatomical lengths scale with the patient's height (known, as in the clinic).
+  co.cobb = imaging::scaledToHeight(co.cobb, anatomy_.subject().height_m);
   const CurvatureMeasurement m = measureCurvature(rec.volume, co);
   out.coronal = out_ / "coronal.png";
   out.coronal_raw = out_ / "coronal_raw.png";
