@@ -71,6 +71,9 @@ def main(out_dir, doc, command):
                   "detected line above its local background):", "",
                   "| scan | line contrast (grey levels) |", "|---|---|"]
         lines += [f"| {k} | {fmt(v)} |" for k, v in sorted(contrast.items(), key=lambda kv: int(kv[0][8:-1]))]
+    lines += ["", "A scan without an angle found no curve of at least 60 mm on its spinous-process line",
+              "(`note` in its measure/coronal.json). Rows marked \"no\" miss the 5-degree goal or the",
+              "curve type; docs/imaging.md (\"Results\") discusses why."]
     lines.append(END)
     block = "\n".join(lines)
     text = open(doc).read() if os.path.exists(doc) else "# Experiments\n\n"

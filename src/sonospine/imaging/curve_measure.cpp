@@ -387,6 +387,7 @@ CurveResult measureCurve(const CoronalImage& cor, const CurveConfig& cfg) {
                             std::to_string(cfg.min_detected_fraction) + ")");
     r.detected_col = accepted;
     r.detected_fraction = fraction;
+    if (n_acc > 0) r.line_contrast = contrast_sum / n_acc;
     return r;
   }
   CurveResult res = analyseLine(accepted, sc, sr, cfg);

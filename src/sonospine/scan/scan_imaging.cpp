@@ -95,7 +95,7 @@ CurvatureMeasurement measureCurvature(const imaging::Volume& volume, const Curva
   j["max_axial_rotation_deg"] = optional(m.estimate.valid, m.estimate.max_abs_rotation_deg);
   j["band_below_skin_mm"] = {m.coronal.band_start_mm, m.coronal.band_end_mm};
   j["detected_fraction"] = sp.detected_fraction;
-  j["line_contrast"] = optional(sp.valid, sp.line_contrast);
+  j["line_contrast"] = optional(sp.detected_fraction > 0.0, sp.line_contrast);  // also when no curve was found
   j["process_length_mm"] = o.cobb.process_length_mm;
   nlohmann::json curves = nlohmann::json::array();
   const imaging::CurveResult& ref = m.estimate.valid ? body : sp;
