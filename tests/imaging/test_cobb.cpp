@@ -238,3 +238,32 @@ TEST(AnalyseLine, ShortHookAtTheEndIsNotACurve) {
   any_length.min_curve_mm = 0.0;
   EXPECT_GT(analyseLine(lineOf(780, x), 0.5, 0.5, any_length).spa_deg, 40.0);
 }
+
+TEST(AnalyseLine, UnrotatedSecondCurveIsCompensatory) {
+  // An S of two equal curves (double by the angles alone). With the axial
+  // rotation of a structural curve in both halves it stays double; when the
+  // lower half's vertebrae are barely rotated it is a compensatory curve.
+  const double L = 400.0, A = 12.0;
+  const std::vector<double> line = lineOf(800, [&](double y) { return 60.0 + A * std::sin(2.0 * std::numbers::pi * y / L); });
+  // Upper half bulges towards +columns: its processes turn towards -columns (negative rotation).
+  std::vector<double> both(800), upper_only(800);
+  for (int r = 0; r < 800; ++r) {
+    const double y = r * 0.5;
+    both[static_cast<std::size_t>(r)] = -8.0 * std::sin(2.0 * std::numbers::pi * y / L);
+    upper_only[static_cast<std::size_t>(r)] = y < L / 2 ? both[static_cast<std::size_t>(r)] : 0.2 * both[static_cast<std::size_t>(r)];
+  }
+  const CurveResult d = analyseLine(line, 0.5, 0.5, {}, &both);
+  ASSERT_TRUE(d.valid) << d.reason;
+  EXPECT_TRUE(d.double_curve());
+  EXPECT_GT(curveRotation(d.curves[static_cast<std::size_t>(d.secondary)], both), 4.0);
+  const CurveResult s = analyseLine(line, 0.5, 0.5, {}, &upper_only);
+  ASSERT_TRUE(s.valid) << s.reason;
+  EXPECT_FALSE(s.double_curve());
+  // Rotated the wrong way round (towards the concavity) is no structural rotation either.
+  std::vector<double> wrong = both;
+  for (int r = 400; r < 800; ++r) wrong[static_cast<std::size_t>(r)] = -wrong[static_cast<std::size_t>(r)];
+  EXPECT_FALSE(analyseLine(line, 0.5, 0.5, {}, &wrong).double_curve());
+  // No rotation known: the angles decide.
+  const std::vector<double> unknown(800, std::numeric_limits<double>::quiet_NaN());
+  EXPECT_TRUE(analyseLine(line, 0.5, 0.5, {}, &unknown).double_curve());
+}

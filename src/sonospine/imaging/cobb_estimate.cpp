@@ -485,10 +485,11 @@ CobbEstimate estimateCobb(const CoronalImage& cor, const BoneSurface& bone_in, c
     }
     CurveConfig body_cfg = cfg.curve;
     body_cfg.smoothing_mm = cfg.body_smoothing_mm;  // the tip line is smooth already
-    body = analyseLine(body_pts, sc, sr, body_cfg);
     est.rotation_deg.assign(static_cast<std::size_t>(h), kNaN);
     for (int r = 0; r < h; ++r)
       if (std::isfinite(theta[static_cast<std::size_t>(r)])) est.rotation_deg[static_cast<std::size_t>(r)] = theta[static_cast<std::size_t>(r)] * kDeg;
+    // The measured rotation also tells a structural second curve from a compensatory one.
+    body = analyseLine(body_pts, sc, sr, body_cfg, &est.rotation_deg);
     if (!body.valid) break;
     tangent = body.tangent_deg;
   }

@@ -108,7 +108,7 @@ std::vector<int> turningRows(const std::vector<double>& tan, int first, int last
   return turns;
 }
 
-void classify(CurveResult& res, const CurveConfig& cfg, double row_spacing_mm) {
+void classify(CurveResult& res, const CurveConfig& cfg, double row_spacing_mm, const std::vector<double>* rotation) {
   res.primary = res.secondary = -1;
   const int n = static_cast<int>(res.curves.size());
   const auto angle = [&](int i) { return res.curves[static_cast<std::size_t>(i)].angle_deg; };
@@ -126,6 +126,19 @@ void classify(CurveResult& res, const CurveConfig& cfg, double row_spacing_mm) {
     if (nb < 0 || angle(j) > angle(nb)) nb = j;
   }
   if (nb >= 0 && angle(nb) >= cfg.double_curve_ratio * angle(m) && angle(nb) >= cfg.min_structural_deg) {
+    // Rotation per degree of curve: both curves of a double are structural,
+    // so each turns its vertebrae towards its convexity about as much as the
+    // other (the test needs rotation known in both and towards the convexity
+    // in at least one; otherwise the angles alone decide).
+    if (rotation && cfg.structural_rotation_ratio > 0.0) {
+      const double rm = curveRotation(res.curves[static_cast<std::size_t>(m)], *rotation) / angle(m);
+      const double rn = curveRotation(res.curves[static_cast<std::size_t>(nb)], *rotation) / angle(nb);
+      const double hi = std::max(rm, rn), lo = std::min(rm, rn);
+      if (std::isfinite(rm) && std::isfinite(rn) && hi > 0.0 && lo < cfg.structural_rotation_ratio * hi) {
+        res.primary = m;
+        return;
+      }
+    }
     res.primary = std::min(m, nb);
     res.secondary = std::max(m, nb);
     return;
@@ -135,7 +148,25 @@ void classify(CurveResult& res, const CurveConfig& cfg, double row_spacing_mm) {
 
 }  // namespace
 
-CurveResult analyseLine(const std::vector<double>& detected_col, double sc, double sr, const CurveConfig& cfg) {
+double curveRotation(const CurveSegment& c, const std::vector<double>& rotation_deg) {
+  const double q = 0.25 * (c.lower_row - c.upper_row);
+  const int lo = std::max(0, static_cast<int>(std::ceil(c.upper_row + q)));
+  const int hi = std::min(static_cast<int>(rotation_deg.size()) - 1, static_cast<int>(std::floor(c.lower_row - q)));
+  double s = 0.0;
+  int n = 0;
+  for (int r = lo; r <= hi; ++r) {
+    const double v = rotation_deg[static_cast<std::size_t>(r)];
+    if (!std::isfinite(v)) continue;
+    s += v;
+    ++n;
+  }
+  if (n == 0) return kNaN;
+  // Bulging towards +columns the bodies turn that way and the processes the other (negative rotation).
+  return (c.convex_to_positive_columns ? -1.0 : 1.0) * s / n;
+}
+
+CurveResult analyseLine(const std::vector<double>& detected_col, double sc, double sr, const CurveConfig& cfg,
+                        const std::vector<double>* rotation) {
   CurveResult res;
   const int h = static_cast<int>(detected_col.size());
   res.detected_col = detected_col;
@@ -223,7 +254,7 @@ CurveResult analyseLine(const std::vector<double>& detected_col, double sc, doub
     }
     res.curves.push_back(c);
   }
-  classify(res, cfg, sr);
+  classify(res, cfg, sr, rotation);
   if (res.primary < 0) {
     res.reason = "no curve found on the line";
     return res;

@@ -57,6 +57,14 @@ struct CurveConfig {
   /// at least three vertebrae) are not reported: at the ends of the line they
   /// are where the tracking leaves the spine (sacrum, neck).
   double min_curve_mm = 60.0;
+  /// With the vertebrae's axial rotation (analyseLine's `rotation_deg`): a
+  /// structural curve rotates its vertebrae towards its convexity, a
+  /// compensatory curve is flexible and barely rotated. Two curves are a
+  /// double only when the less rotated one's rotation per degree of curve
+  /// (mean over the middle half of its span, towards its convexity) is at
+  /// least this share of the other's; otherwise the curve is single with the
+  /// larger as primary (0: no rotation test).
+  double structural_rotation_ratio = 0.6;
 };
 
 /// One curve of the line: the span between two turning points of its tangent
@@ -105,9 +113,17 @@ CurveResult measureCurve(const CoronalImage& coronal, const CurveConfig& config 
 /// The smoothing, tangents, curves and their classification for a line given
 /// by points per row (`detected_col[r]`, NaN where there is none), as
 /// measureCurve() does after tracking. Pixel spacings in mm. Keeps
-/// `detected_col`; `reason` tells why the result is not valid.
+/// `detected_col`; `reason` tells why the result is not valid. With
+/// `rotation_deg` (per row, the vertebrae's axial rotation, positive turning
+/// the spinous process towards +columns; NaN unknown) a double curve also
+/// needs the rotation of a structural curve (CurveConfig::structural_rotation_ratio).
 CurveResult analyseLine(const std::vector<double>& detected_col, double column_spacing_mm, double row_spacing_mm,
-                        const CurveConfig& config = {});
+                        const CurveConfig& config = {}, const std::vector<double>* rotation_deg = nullptr);
+
+/// Rotation towards the convexity of curve `c` (deg; mean over the middle
+/// half of its span of `rotation_deg`, sign such that a vertebra turning its
+/// body towards the bulge counts positive); NaN without rotation there.
+double curveRotation(const CurveSegment& c, const std::vector<double>& rotation_deg);
 
 /// Index of the curve of `result` whose span holds `row` (-1: none).
 int curveContaining(const CurveResult& result, int row);
