@@ -280,7 +280,7 @@ double laminaRotation(const std::vector<Eigen::Vector3d>& row, const Eigen::Vect
 }  // namespace
 
 std::pair<double, double> spinousBand(const BoneSurface& bone, const CoronalImage& cor, double above_mm, double below_mm,
-                                      double min_start_mm) {
+                                      double min_start_mm, double min_tip_mm) {
   const std::pair<double, double> fallback{5.0, 25.0};
   if (bone.empty() || bone.width != cor.image.width || bone.height != cor.image.height ||
       cor.skin_depth_mm.size() != bone.depth_mm.size() || !(cor.column_spacing_mm > 0.0))
@@ -295,7 +295,7 @@ std::pair<double, double> spinousBand(const BoneSurface& bone, const CoronalImag
     for (int c = std::max(0, static_cast<int>(cen - reach_px)); c <= std::min(bone.width - 1, static_cast<int>(cen + reach_px)); ++c) {
       const std::size_t p = static_cast<std::size_t>(r) * static_cast<std::size_t>(bone.width) + static_cast<std::size_t>(c);
       const double rel = static_cast<double>(bone.depth_mm[p]) - static_cast<double>(cor.skin_depth_mm[p]);
-      if (std::isfinite(rel)) best = std::min(best, rel);
+      if (std::isfinite(rel) && rel >= min_tip_mm) best = std::min(best, rel);
     }
     if (std::isfinite(best)) tips.push_back(best);
   }

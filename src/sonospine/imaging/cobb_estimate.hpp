@@ -26,10 +26,13 @@ namespace sonospine::imaging {
 /// the tips are the shallowest bone of each row near the middle of the data;
 /// from `above_mm` above the lower quartile of those depths (rows between
 /// lumbar processes show deeper bone) to `below_mm` below it, starting at
-/// least `min_start_mm` below the skin. Returns {start, end}; the default
-/// band {5, 25} when there is too little bone.
+/// least `min_start_mm` below the skin. Bone found less than `min_tip_mm`
+/// below the skin is not a tip (tissue always covers the processes; with a
+/// light contact force the probe's edge loses contact and the shadow under
+/// it starts at the skin). Returns {start, end}; the default band {5, 25}
+/// when there is too little bone.
 std::pair<double, double> spinousBand(const BoneSurface& bone, const CoronalImage& coronal, double above_mm = 3.0,
-                                      double below_mm = 12.0, double min_start_mm = 2.0);
+                                      double below_mm = 12.0, double min_start_mm = 2.0, double min_tip_mm = 2.0);
 
 struct CobbEstimateConfig {
   /// Distance from the spinous-process tip to the vertebral-body centre, mm

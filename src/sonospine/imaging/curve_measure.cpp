@@ -421,6 +421,16 @@ CurveResult measureCurve(const CoronalImage& cor, const CurveConfig& cfg) {
     if (n_acc > 0) r.line_contrast = contrast_sum / n_acc;
     return r;
   }
+  if (contrast_sum / n_acc < cfg.min_line_contrast) {
+    char why[160];
+    std::snprintf(why, sizeof why, "line contrast %.1f below %.1f grey levels: the tracked line follows no clear bone ridge",
+                  contrast_sum / n_acc, cfg.min_line_contrast);
+    CurveResult r = invalid(why);
+    r.detected_col = accepted;
+    r.detected_fraction = fraction;
+    r.line_contrast = contrast_sum / n_acc;
+    return r;
+  }
   CurveResult res = analyseLine(accepted, sc, sr, cfg);
   // Second pass without the detections far from the smoothed line.
   if (res.valid && cfg.refit_deviation_mm > 0.0) {

@@ -44,6 +44,11 @@ struct CurveConfig {
   double smoothing_mm = 10.0;
   /// Minimum fraction of rows (with data) holding an accepted detection.
   double min_detected_fraction = 0.1;
+  /// Minimum line contrast (mean contrast of the accepted detections, grey
+  /// levels): below it the tracked line follows no clear bone ridge (it
+  /// wanders between the processes and the laminae) and nothing is measured.
+  /// The scans of the twin read 57 to 65, the phantom at 7 N some 30.
+  double min_line_contrast = 40.0;
 
   // --- Curves of the line (as a Cobb measurement on end vertebrae).
   /// Turning points of the tangent profile: a reversal larger than this ends a curve.
