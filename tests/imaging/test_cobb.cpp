@@ -267,3 +267,26 @@ TEST(AnalyseLine, UnrotatedSecondCurveIsCompensatory) {
   const std::vector<double> unknown(800, std::numeric_limits<double>::quiet_NaN());
   EXPECT_TRUE(analyseLine(line, 0.5, 0.5, {}, &unknown).double_curve());
 }
+
+TEST(SpinousBand, BoneAtTheSkinIsNotATip) {
+  // Every row: a tip 7 mm below the skin, and beside it an "echo" 0.25 mm below
+  // the skin (the shadow under a probe edge without contact starts at the skin).
+  const int w = 100, h = 100;
+  CoronalImage cor;
+  cor.image = Image8(w, h, 100);
+  cor.column_spacing_mm = cor.row_spacing_mm = 0.5;
+  cor.skin_depth_mm.assign(static_cast<std::size_t>(w * h), 10.0f);
+  BoneSurface bone;
+  bone.width = w;
+  bone.height = h;
+  bone.depth_mm.assign(static_cast<std::size_t>(w * h), 30.0f);
+  for (int r = 0; r < h; ++r) {
+    for (int c = 40; c < 45; ++c) bone.depth_mm[static_cast<std::size_t>(r * w + c)] = 10.25f;
+    bone.depth_mm[static_cast<std::size_t>(r * w + 50)] = 17.0f;
+  }
+  const auto [a, b] = spinousBand(bone, cor);
+  EXPECT_NEAR(a, 4.0, 1e-4);
+  EXPECT_NEAR(b, 19.0, 1e-4);
+  // Counting the echo at the skin, the band would hold only the first 12 mm.
+  EXPECT_NEAR(spinousBand(bone, cor, 3.0, 12.0, 2.0, 0.0).second, 12.25, 1e-4);
+}

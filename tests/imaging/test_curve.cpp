@@ -74,3 +74,28 @@ TEST(CurveMeasure, NoLineIsInvalidNotACrash) {
   EXPECT_FALSE(r.reason.empty());
   EXPECT_FALSE(measureCurve(CoronalImage{}).valid);
 }
+
+TEST(CurveMeasure, FaintLineIsNotMeasured) {
+  // A faint ridge (55 grey levels above a quiet background, some 27 after the
+  // smoothing): tracked, but below the line contrast a bone ridge gives.
+  CoronalImage c;
+  c.image = Image8(200, 800);
+  c.column_spacing_mm = c.row_spacing_mm = 0.5;
+  std::mt19937 rng(3);
+  for (int r = 0; r < 800; ++r) {
+    const double x = 100 + 30.0 * std::sin(2 * std::numbers::pi * r / 800.0);
+    for (int col = 0; col < 200; ++col) {
+      int v = 30 + static_cast<int>(rng() % 20);
+      if (std::abs(col - x) <= 2.0) v = 85 + static_cast<int>(rng() % 20);
+      c.image.at(col, r) = static_cast<std::uint8_t>(v);
+    }
+  }
+  const CurveResult r = measureCurve(c);
+  EXPECT_FALSE(r.valid);
+  EXPECT_NE(r.reason.find("line contrast"), std::string::npos) << r.reason;
+  EXPECT_GT(r.line_contrast, 20.0);
+  EXPECT_LT(r.line_contrast, 40.0);
+  CurveConfig any;
+  any.min_line_contrast = 0.0;
+  EXPECT_TRUE(measureCurve(c, any).valid);
+}
