@@ -280,7 +280,7 @@ double laminaRotation(const std::vector<Eigen::Vector3d>& row, const Eigen::Vect
 }  // namespace
 
 std::pair<double, double> spinousBand(const BoneSurface& bone, const CoronalImage& cor, double above_mm, double below_mm,
-                                      double min_start_mm) {
+                                      double min_start_mm, double min_tip_mm) {
   const std::pair<double, double> fallback{5.0, 25.0};
   if (bone.empty() || bone.width != cor.image.width || bone.height != cor.image.height ||
       cor.skin_depth_mm.size() != bone.depth_mm.size() || !(cor.column_spacing_mm > 0.0))
@@ -295,7 +295,7 @@ std::pair<double, double> spinousBand(const BoneSurface& bone, const CoronalImag
     for (int c = std::max(0, static_cast<int>(cen - reach_px)); c <= std::min(bone.width - 1, static_cast<int>(cen + reach_px)); ++c) {
       const std::size_t p = static_cast<std::size_t>(r) * static_cast<std::size_t>(bone.width) + static_cast<std::size_t>(c);
       const double rel = static_cast<double>(bone.depth_mm[p]) - static_cast<double>(cor.skin_depth_mm[p]);
-      if (std::isfinite(rel)) best = std::min(best, rel);
+      if (std::isfinite(rel) && rel >= min_tip_mm) best = std::min(best, rel);
     }
     if (std::isfinite(best)) tips.push_back(best);
   }
@@ -305,6 +305,11 @@ std::pair<double, double> spinousBand(const BoneSurface& bone, const CoronalImag
   const double tip = tips[tips.size() / 4];
   const double start = std::max(min_start_mm, tip - above_mm);
   return {start, std::max(start, tip + below_mm)};
+}
+
+CobbEstimateConfig scaledToHeight(CobbEstimateConfig cfg, double height_m) {
+  cfg.process_length_mm *= height_m / 1.70;
+  return cfg;
 }
 
 CobbEstimate estimateCobb(const CoronalImage& cor, const BoneSurface& bone_in, const CurveResult& spinous,
@@ -480,10 +485,11 @@ CobbEstimate estimateCobb(const CoronalImage& cor, const BoneSurface& bone_in, c
     }
     CurveConfig body_cfg = cfg.curve;
     body_cfg.smoothing_mm = cfg.body_smoothing_mm;  // the tip line is smooth already
-    body = analyseLine(body_pts, sc, sr, body_cfg);
     est.rotation_deg.assign(static_cast<std::size_t>(h), kNaN);
     for (int r = 0; r < h; ++r)
       if (std::isfinite(theta[static_cast<std::size_t>(r)])) est.rotation_deg[static_cast<std::size_t>(r)] = theta[static_cast<std::size_t>(r)] * kDeg;
+    // The measured rotation also tells a structural second curve from a compensatory one.
+    body = analyseLine(body_pts, sc, sr, body_cfg, &est.rotation_deg);
     if (!body.valid) break;
     tangent = body.tangent_deg;
   }

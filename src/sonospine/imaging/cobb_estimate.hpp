@@ -26,10 +26,13 @@ namespace sonospine::imaging {
 /// the tips are the shallowest bone of each row near the middle of the data;
 /// from `above_mm` above the lower quartile of those depths (rows between
 /// lumbar processes show deeper bone) to `below_mm` below it, starting at
-/// least `min_start_mm` below the skin. Returns {start, end}; the default
-/// band {5, 25} when there is too little bone.
+/// least `min_start_mm` below the skin. Bone found less than `min_tip_mm`
+/// below the skin is not a tip (tissue always covers the processes; with a
+/// light contact force the probe's edge loses contact and the shadow under
+/// it starts at the skin). Returns {start, end}; the default band {5, 25}
+/// when there is too little bone.
 std::pair<double, double> spinousBand(const BoneSurface& bone, const CoronalImage& coronal, double above_mm = 3.0,
-                                      double below_mm = 12.0, double min_start_mm = 2.0);
+                                      double below_mm = 12.0, double min_start_mm = 2.0, double min_tip_mm = 2.0);
 
 struct CobbEstimateConfig {
   /// Distance from the spinous-process tip to the vertebral-body centre, mm
@@ -55,8 +58,12 @@ struct CobbEstimateConfig {
   double residual_cap_mm = 2.0;
   double hidden_weight = 0.25;
   /// Smoothing along the spine of the rotation (Gaussian sigma, mm) and of the
-  /// sagittal profile of the tips (local linear fit, sigma mm).
-  double rotation_smoothing_mm = 12.0;
+  /// sagittal profile of the tips (local linear fit, sigma mm). The body line
+  /// moves by L sin(theta), so a rotation error that changes by 2 degrees
+  /// between neighbouring vertebrae already tilts it by some 3 degrees: the
+  /// rotation is smoothed over a few vertebrae (a scoliotic rotation changes
+  /// over the whole curve, 5 to 8 vertebrae).
+  double rotation_smoothing_mm = 30.0;
   double sagittal_smoothing_mm = 20.0;
   /// Breathing moves the whole back (skin and spine) up and down while the
   /// probe sweeps, which waves the volume along the sweep. Each row's depths
@@ -75,10 +82,14 @@ struct CobbEstimateConfig {
   /// the first pass and from the previous pass's body line after that.
   int passes = 1;
   /// Analysis of the vertebral-body line (curves); its smoothing is
-  /// body_smoothing_mm, the centres coming from the smoothed tip line.
+  /// body_smoothing_mm (the centres come from the smoothed tip line, shifted
+  /// by the smoothed rotation).
   CurveConfig curve;
-  double body_smoothing_mm = 4.0;
+  double body_smoothing_mm = 10.0;
 };
+
+/// `config` with its process length (given for a 1.70 m adult) scaled to a patient of `height_m`.
+CobbEstimateConfig scaledToHeight(CobbEstimateConfig config, double height_m);
 
 struct CobbEstimate {
   bool valid = false;

@@ -108,33 +108,65 @@ std::vector<int> turningRows(const std::vector<double>& tan, int first, int last
   return turns;
 }
 
-void classify(CurveResult& res, const CurveConfig& cfg) {
+void classify(CurveResult& res, const CurveConfig& cfg, double row_spacing_mm, const std::vector<double>* rotation) {
   res.primary = res.secondary = -1;
   const int n = static_cast<int>(res.curves.size());
-  if (n == 0) return;
-  int m = 0;
-  for (int i = 1; i < n; ++i)
-    if (res.curves[static_cast<std::size_t>(i)].angle_deg > res.curves[static_cast<std::size_t>(m)].angle_deg) m = i;
-  const double am = res.curves[static_cast<std::size_t>(m)].angle_deg;
+  const auto angle = [&](int i) { return res.curves[static_cast<std::size_t>(i)].angle_deg; };
+  const auto long_enough = [&](int i) {
+    const CurveSegment& c = res.curves[static_cast<std::size_t>(i)];
+    return (c.lower_row - c.upper_row) * row_spacing_mm >= cfg.min_curve_mm;
+  };
+  int m = -1;
+  for (int i = 0; i < n; ++i)
+    if (long_enough(i) && (m < 0 || angle(i) > angle(m))) m = i;
+  if (m < 0) return;
   int nb = -1;
   for (int j : {m - 1, m + 1}) {
-    if (j < 0 || j >= n) continue;
-    if (nb < 0 || res.curves[static_cast<std::size_t>(j)].angle_deg > res.curves[static_cast<std::size_t>(nb)].angle_deg) nb = j;
+    if (j < 0 || j >= n || !long_enough(j)) continue;
+    if (nb < 0 || angle(j) > angle(nb)) nb = j;
   }
-  if (nb >= 0) {
-    const double an = res.curves[static_cast<std::size_t>(nb)].angle_deg;
-    if (an >= cfg.double_curve_ratio * am && an >= cfg.min_structural_deg) {
-      res.primary = std::min(m, nb);
-      res.secondary = std::max(m, nb);
-      return;
+  if (nb >= 0 && angle(nb) >= cfg.double_curve_ratio * angle(m) && angle(nb) >= cfg.min_structural_deg) {
+    // Rotation per degree of curve: both curves of a double are structural,
+    // so each turns its vertebrae towards its convexity about as much as the
+    // other (the test needs rotation known in both and towards the convexity
+    // in at least one; otherwise the angles alone decide).
+    if (rotation && cfg.structural_rotation_ratio > 0.0) {
+      const double rm = curveRotation(res.curves[static_cast<std::size_t>(m)], *rotation) / angle(m);
+      const double rn = curveRotation(res.curves[static_cast<std::size_t>(nb)], *rotation) / angle(nb);
+      const double hi = std::max(rm, rn), lo = std::min(rm, rn);
+      if (std::isfinite(rm) && std::isfinite(rn) && hi > 0.0 && lo < cfg.structural_rotation_ratio * hi) {
+        res.primary = m;
+        return;
+      }
     }
+    res.primary = std::min(m, nb);
+    res.secondary = std::max(m, nb);
+    return;
   }
   res.primary = m;
 }
 
 }  // namespace
 
-CurveResult analyseLine(const std::vector<double>& detected_col, double sc, double sr, const CurveConfig& cfg) {
+double curveRotation(const CurveSegment& c, const std::vector<double>& rotation_deg) {
+  const double q = 0.25 * (c.lower_row - c.upper_row);
+  const int lo = std::max(0, static_cast<int>(std::ceil(c.upper_row + q)));
+  const int hi = std::min(static_cast<int>(rotation_deg.size()) - 1, static_cast<int>(std::floor(c.lower_row - q)));
+  double s = 0.0;
+  int n = 0;
+  for (int r = lo; r <= hi; ++r) {
+    const double v = rotation_deg[static_cast<std::size_t>(r)];
+    if (!std::isfinite(v)) continue;
+    s += v;
+    ++n;
+  }
+  if (n == 0) return kNaN;
+  // Bulging towards +columns the bodies turn that way and the processes the other (negative rotation).
+  return (c.convex_to_positive_columns ? -1.0 : 1.0) * s / n;
+}
+
+CurveResult analyseLine(const std::vector<double>& detected_col, double sc, double sr, const CurveConfig& cfg,
+                        const std::vector<double>* rotation) {
   CurveResult res;
   const int h = static_cast<int>(detected_col.size());
   res.detected_col = detected_col;
@@ -203,7 +235,8 @@ CurveResult analyseLine(const std::vector<double>& detected_col, double sc, doub
     c.upper_tangent_deg = res.tangent_deg[static_cast<std::size_t>(c.upper_row)];
     c.lower_tangent_deg = res.tangent_deg[static_cast<std::size_t>(c.lower_row)];
     c.angle_deg = std::abs(c.lower_tangent_deg - c.upper_tangent_deg);
-    c.convex_to_positive_columns = c.lower_tangent_deg > c.upper_tangent_deg;
+    // The tangent falling going down: the middle lies beyond the chord towards +columns.
+    c.convex_to_positive_columns = c.lower_tangent_deg < c.upper_tangent_deg;
     // Apex: farthest from the chord between the ends (mm).
     const double x0 = res.line_col[static_cast<std::size_t>(c.upper_row)] * sc, y0 = c.upper_row * sr;
     const double x1 = res.line_col[static_cast<std::size_t>(c.lower_row)] * sc, y1 = c.lower_row * sr;
@@ -221,7 +254,7 @@ CurveResult analyseLine(const std::vector<double>& detected_col, double sc, doub
     }
     res.curves.push_back(c);
   }
-  classify(res, cfg);
+  classify(res, cfg, sr, rotation);
   if (res.primary < 0) {
     res.reason = "no curve found on the line";
     return res;
@@ -385,6 +418,17 @@ CurveResult measureCurve(const CoronalImage& cor, const CurveConfig& cfg) {
                             std::to_string(cfg.min_detected_fraction) + ")");
     r.detected_col = accepted;
     r.detected_fraction = fraction;
+    if (n_acc > 0) r.line_contrast = contrast_sum / n_acc;
+    return r;
+  }
+  if (contrast_sum / n_acc < cfg.min_line_contrast) {
+    char why[160];
+    std::snprintf(why, sizeof why, "line contrast %.1f below %.1f grey levels: the tracked line follows no clear bone ridge",
+                  contrast_sum / n_acc, cfg.min_line_contrast);
+    CurveResult r = invalid(why);
+    r.detected_col = accepted;
+    r.detected_fraction = fraction;
+    r.line_contrast = contrast_sum / n_acc;
     return r;
   }
   CurveResult res = analyseLine(accepted, sc, sr, cfg);

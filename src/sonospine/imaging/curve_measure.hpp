@@ -44,15 +44,32 @@ struct CurveConfig {
   double smoothing_mm = 10.0;
   /// Minimum fraction of rows (with data) holding an accepted detection.
   double min_detected_fraction = 0.1;
+  /// Minimum line contrast (mean contrast of the accepted detections, grey
+  /// levels): below it the tracked line follows no clear bone ridge (it
+  /// wanders between the processes and the laminae) and nothing is measured.
+  /// The scans of the twin read 57 to 65, the phantom at 7 N some 30.
+  double min_line_contrast = 40.0;
 
   // --- Curves of the line (as a Cobb measurement on end vertebrae).
   /// Turning points of the tangent profile: a reversal larger than this ends a curve.
-  double hysteresis_deg = 4.0;
+  double hysteresis_deg = 6.0;
   /// Two adjacent curves form a double curve when the smaller is at least this
   /// share of the larger and at least min_structural_deg; otherwise the
   /// largest curve is the (single) primary curve and its neighbours are compensatory.
   double double_curve_ratio = 0.65;
   double min_structural_deg = 10.0;
+  /// Curves spanning less than this along the spine (mm; a Cobb curve spans
+  /// at least three vertebrae) are not reported: at the ends of the line they
+  /// are where the tracking leaves the spine (sacrum, neck).
+  double min_curve_mm = 60.0;
+  /// With the vertebrae's axial rotation (analyseLine's `rotation_deg`): a
+  /// structural curve rotates its vertebrae towards its convexity, a
+  /// compensatory curve is flexible and barely rotated. Two curves are a
+  /// double only when the less rotated one's rotation per degree of curve
+  /// (mean over the middle half of its span, towards its convexity) is at
+  /// least this share of the other's; otherwise the curve is single with the
+  /// larger as primary (0: no rotation test).
+  double structural_rotation_ratio = 0.6;
 };
 
 /// One curve of the line: the span between two turning points of its tangent
@@ -64,7 +81,7 @@ struct CurveSegment {
   double upper_tangent_deg = 0.0;
   double lower_tangent_deg = 0.0;
   double angle_deg = 0.0;  ///< |lower - upper| tangent
-  /// True when the tangent grows going down (the curve bulges towards +columns).
+  /// True when the curve bulges towards +columns (its tangent falls going down).
   bool convex_to_positive_columns = true;
 };
 
@@ -101,9 +118,17 @@ CurveResult measureCurve(const CoronalImage& coronal, const CurveConfig& config 
 /// The smoothing, tangents, curves and their classification for a line given
 /// by points per row (`detected_col[r]`, NaN where there is none), as
 /// measureCurve() does after tracking. Pixel spacings in mm. Keeps
-/// `detected_col`; `reason` tells why the result is not valid.
+/// `detected_col`; `reason` tells why the result is not valid. With
+/// `rotation_deg` (per row, the vertebrae's axial rotation, positive turning
+/// the spinous process towards +columns; NaN unknown) a double curve also
+/// needs the rotation of a structural curve (CurveConfig::structural_rotation_ratio).
 CurveResult analyseLine(const std::vector<double>& detected_col, double column_spacing_mm, double row_spacing_mm,
-                        const CurveConfig& config = {});
+                        const CurveConfig& config = {}, const std::vector<double>* rotation_deg = nullptr);
+
+/// Rotation towards the convexity of curve `c` (deg; mean over the middle
+/// half of its span of `rotation_deg`, sign such that a vertebra turning its
+/// body towards the bulge counts positive); NaN without rotation there.
+double curveRotation(const CurveSegment& c, const std::vector<double>& rotation_deg);
 
 /// Index of the curve of `result` whose span holds `row` (-1: none).
 int curveContaining(const CurveResult& result, int row);

@@ -95,7 +95,7 @@ CurvatureMeasurement measureCurvature(const imaging::Volume& volume, const Curva
   j["max_axial_rotation_deg"] = optional(m.estimate.valid, m.estimate.max_abs_rotation_deg);
   j["band_below_skin_mm"] = {m.coronal.band_start_mm, m.coronal.band_end_mm};
   j["detected_fraction"] = sp.detected_fraction;
-  j["line_contrast"] = optional(sp.valid, sp.line_contrast);
+  j["line_contrast"] = optional(sp.detected_fraction > 0.0, sp.line_contrast);  // also when no curve was found
   j["process_length_mm"] = o.cobb.process_length_mm;
   nlohmann::json curves = nlohmann::json::array();
   const imaging::CurveResult& ref = m.estimate.valid ? body : sp;
@@ -150,8 +150,8 @@ ImagingOutputs ScanImaging::finish() {
   out.volume = out_ / "volume.nrrd";
   io::writeVolume(out.volume, rec.volume);
   CurvatureOptions co;
-  // The process length scales with the patient's height (known, as in the clinic).
-  co.cobb.process_length_mm *= anatomy_.subject().height_m / 1.70;
+  // The anatomical lengths scale with the patient's height (known, as in the clinic).
+  co.cobb = imaging::scaledToHeight(co.cobb, anatomy_.subject().height_m);
   const CurvatureMeasurement m = measureCurvature(rec.volume, co);
   out.coronal = out_ / "coronal.png";
   out.coronal_raw = out_ / "coronal_raw.png";
