@@ -14,6 +14,10 @@ option(SONOSPINE_SANITIZE "Build with AddressSanitizer and UBSan" OFF)
 option(SONOSPINE_BUILD_APPS "Build the sonospine command-line tool" ON)
 option(SONOSPINE_BUILD_BENCH "Build the benchmarks" ON)
 option(SONOSPINE_CORE_ONLY "Build only the core libraries and their tests (sanitizer job)" OFF)
+option(SONOSPINE_FUZZ "Build the libFuzzer targets in fuzz/ (clang only; preset fuzz)" OFF)
+if(SONOSPINE_FUZZ AND NOT CMAKE_CXX_COMPILER_ID MATCHES "Clang")
+  message(FATAL_ERROR "SONOSPINE_FUZZ needs clang (libFuzzer): use the fuzz preset")
+endif()
 
 find_program(CCACHE_PROGRAM ccache)
 if(CCACHE_PROGRAM)
@@ -34,6 +38,14 @@ if(SONOSPINE_SANITIZE)
   # the same scheme, so keep the glibc one.
   target_compile_definitions(sonospine_warnings INTERFACE EIGEN_MALLOC_ALREADY_ALIGNED=1)
 endif()
+if(SONOSPINE_FUZZ)
+  # Coverage for libFuzzer and the sanitizers on every project library; the
+  # fuzz targets add -fsanitize=fuzzer (the driver) at link time.
+  target_compile_options(sonospine_warnings INTERFACE -fsanitize=fuzzer-no-link,address,undefined -fno-omit-frame-pointer
+                                                      -fno-sanitize-recover=undefined -g)
+  target_link_options(sonospine_warnings INTERFACE -fsanitize=address,undefined)
+  target_compile_definitions(sonospine_warnings INTERFACE EIGEN_MALLOC_ALREADY_ALIGNED=1)
+endif()
 
 find_package(Eigen3 3.4 REQUIRED NO_MODULE)
 find_package(mujoco REQUIRED)
@@ -46,6 +58,10 @@ add_subdirectory(src/sonospine)
 
 if(SONOSPINE_BUILD_APPS AND NOT SONOSPINE_CORE_ONLY)
   add_subdirectory(apps)
+endif()
+
+if(SONOSPINE_FUZZ)
+  add_subdirectory(fuzz)
 endif()
 
 include(CTest)

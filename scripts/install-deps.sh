@@ -13,6 +13,7 @@ PACKAGES=(
   libgtest-dev libgmock-dev libbenchmark-dev
   libmodbus-dev libopenigtlink-dev zlib1g-dev
   chromium
+  clang libclang-rt-14-dev
 )
 
 if [[ "${1:-}" == "--print" ]]; then

@@ -1,0 +1,71 @@
+#!/usr/bin/env python3
+"""Writes the small hand-made seeds of fuzz/corpus/ (the subject YAML and ONNX
+seeds are copies of models/). Run from fuzz/: python3 make_seeds.py"""
+import gzip
+import os
+import struct
+import zlib
+
+def put(target, name, data):
+    os.makedirs(os.path.join("corpus", target), exist_ok=True)
+    with open(os.path.join("corpus", target, name), "wb") as f:
+        f.write(data if isinstance(data, bytes) else data.encode())
+
+# QP JSON (sonospine qp).
+put("fuzz_qp_json", "box.json", '{"P": [[2, 0], [0, 2]], "q": [-2, -5], "lb": [0, null], "ub": [1, 1e20]}')
+put("fuzz_qp_json", "eq_ineq.json",
+    '{"P": [[4, 1, 0], [1, 2, 0], [0, 0, 1]], "q": [1, 1, 0], "A_eq": [[1, 1, 1]], "b_eq": [1],'
+    ' "A": [[1, -1, 0], [0, 1, 2]], "lA": [null, -1], "uA": [0.5, 3]}')
+put("fuzz_qp_json", "infeasible.json", '{"P": [[1]], "q": [0], "A": [[1], [1]], "lA": [2, null], "uA": [null, 1]}')
+
+# Sequence metafile: 2 frames of 4 x 3 pixels, LOCAL data, and a zlib-compressed one.
+def seq(compressed):
+    w, h, n = 4, 3, 2
+    pix = bytes(range(w * h * n))
+    data = zlib.compress(pix) if compressed else pix
+    hdr = ["ObjectType = Image", "NDims = 3", "BinaryData = True", "BinaryDataByteOrderMSB = False",
+           "CompressedData = %s" % ("True" if compressed else "False")]
+    if compressed:
+        hdr.append("CompressedDataSize = %d" % len(data))
+    hdr += ["DimSize = %d %d %d" % (w, h, n), "ElementSpacing = 1 1 1", "Kinds = domain domain list",
+            "ElementType = MET_UCHAR", "UltrasoundImageOrientation = MF", "UltrasoundImageType = BRIGHTNESS",
+            "ImageToProbeTransform = 0.125 0 0 -40 0 0.125 0 0 0 0 1 0 0 0 0 1"]
+    for i in range(n):
+        hdr += ["Seq_Frame%04d_ProbeToTrackerTransform = 1 0 0 %d 0 1 0 0 0 0 1 0 0 0 0 1" % (i, i),
+                "Seq_Frame%04d_ProbeToTrackerTransformStatus = OK" % i,
+                "Seq_Frame%04d_Timestamp = %g" % (i, 0.1 * i),
+                "Seq_Frame%04d_ImageStatus = OK" % i]
+    hdr.append("ElementDataFile = LOCAL")
+    return ("\n".join(hdr) + "\n").encode() + data
+put("fuzz_sequence_file", "two_frames.seq.mha", seq(False))
+put("fuzz_sequence_file", "two_frames_zlib.seq.mha", seq(True))
+
+# Volumes: first byte even -> NRRD, odd -> MetaImage.
+vox = bytes(range(2 * 3 * 4))
+nrrd = ("NRRD0004\ntype: uint8\ndimension: 3\nsizes: 2 3 4\nencoding: raw\nspace: left-posterior-superior\n"
+        "space directions: (1,0,0) (0,1,0) (0,0,1)\nspace origin: (0,0,0)\n\n").encode() + vox
+put("fuzz_volume_file", "raw.nrrd", b"\x00" + nrrd)
+nrrd_gz = ("NRRD0004\ntype: uchar\ndimension: 3\nsizes: 2 3 4\nencoding: gzip\nspacings: 0.5 0.5 0.5\n\n").encode() + gzip.compress(vox)
+put("fuzz_volume_file", "gzip.nrrd", b"\x00" + nrrd_gz)
+mha = ("ObjectType = Image\nNDims = 3\nBinaryData = True\nCompressedData = False\nDimSize = 2 3 4\n"
+       "ElementSpacing = 1 1 1\nOffset = 0 0 0\nTransformMatrix = 1 0 0 0 1 0 0 0 1\nElementType = MET_UCHAR\n"
+       "ElementDataFile = LOCAL\n").encode() + vox
+put("fuzz_volume_file", "raw.mha", b"\x01" + mha)
+mhaz = ("ObjectType = Image\nNDims = 3\nBinaryData = True\nCompressedData = True\nCompressedDataSize = %d\n"
+        "DimSize = 2 3 4\nElementType = MET_UCHAR\nElementDataFile = LOCAL\n" % len(zlib.compress(vox))).encode() + zlib.compress(vox)
+put("fuzz_volume_file", "zlib.mha", b"\x01" + mhaz)
+
+# Demonstration CSV (lfd).
+rows = ["t,px,py,vx,vy,wx,wy,wz,rx,ry,rz,fz"]
+for i in range(5):
+    t = 0.01 * i
+    rows.append("%g,%g,0,0.003,0,0,0,0,0,0,0,%g" % (t, 0.003 * t, 8.0 + 0.1 * i))
+put("fuzz_demo_csv", "demo_short.csv", "\n".join(rows) + "\n")
+
+# Impedance schedule, constant (the gmr seeds come from sonospine learn).
+kp2 = "[[400, 0], [0, 400]]"; kd2 = "[[40, 0], [0, 40]]"
+kp3 = "[[200, 0, 0], [0, 200, 0], [0, 0, 200]]"; kd3 = "[[28, 0, 0], [0, 28, 0], [0, 0, 28]]"
+put("fuzz_impedance_json", "constant.json",
+    '{"type": "constant", "schedule": {"progress": [0, 1], "kp_position": [%s, %s], "kd_position": [%s, %s],'
+    ' "kp_orientation": [%s, %s], "kd_orientation": [%s, %s],'
+    ' "damping": {"position": "critical", "orientation": "critical"}}}' % (kp2, kp2, kd2, kd2, kp3, kp3, kd3, kd3))
