@@ -156,7 +156,7 @@ void addQpCommand(CLI::App& app, CommandContext& ctx) {
       Json j;
       try {
         j = Json::parse(text);
-      } catch (const Json::parse_error& e) {
+      } catch (const Json::exception& e) {  // parse_error, and out_of_range for a number overflow (1e999)
         throw InputError(std::string("stdin: malformed JSON: ") + e.what());
       }
       p = parseProblem(j);

@@ -76,6 +76,7 @@ function(expect_bad_input name json want)
 endfunction()
 expect_bad_input(truncated [=[{"P": [[1]], "q": [0]=] "malformed JSON")
 expect_bad_input(empty "" "malformed JSON")
+expect_bad_input(number_overflow [=[{"P": [[1e999]], "q": [0]}]=] "malformed JSON")  # found by fuzz/fuzz_qp_json
 expect_bad_input(not_object [=[[1, 2]]=] "JSON object")
 expect_bad_input(q_missing [=[{"P": [[1]]}]=] "'q'")
 expect_bad_input(P_size [=[{"P": [[1, 0], [0, 1]], "q": [1, 2, 3]}]=] "'P' has 2 rows, expected 3")
