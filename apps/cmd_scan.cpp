@@ -1,6 +1,7 @@
 // sonospine scan: a complete simulated scan of a subject on the digital twin.
 #include <unistd.h>
 
+#include <algorithm>
 #include <chrono>
 #include <cmath>
 #include <csignal>
@@ -149,11 +150,12 @@ int runScan(const ScanOptions& o) {
   }
 
   scan::TwinScanIo twin_io(twin);
+  scan::TruthRecorder truth_io(twin_io);  // the true contact force every step (summary safety.truth)
   std::vector<scan::FaultSpec> faults;
   for (const std::string& spec : o.faults) faults.push_back(scan::parseFaultSpec(spec));
-  scan::FaultInjector injector(twin_io, faults, scan::FaultProfile{}, o.seed);
+  scan::FaultInjector injector(truth_io, faults, scan::FaultProfile{}, o.seed);
   injector.setPatientMover([&](const Eigen::Vector3d& offset, const Eigen::Vector3d& rate) { twin_io.setPatientOffset(offset, rate); });
-  scan::ScanIo& io = faults.empty() ? static_cast<scan::ScanIo&>(twin_io) : injector;
+  scan::ScanIo& io = faults.empty() ? static_cast<scan::ScanIo&>(truth_io) : injector;
   scan::ScanSession session(twin.robotModel(), io, planner, schedule, cfg);
   Progress progress;
   scan::SessionHooks hooks;
@@ -180,6 +182,9 @@ int runScan(const ScanOptions& o) {
     summary["safety"]["injected_faults"] = injected;
     summary["safety"]["commands_non_finite"] = injector.nonFiniteCommands();  // what reached the actuators
   }
+  summary["safety"]["truth"] = scan::truthSafetyJson(result, truth_io, sc.force_N,
+                                                     std::min(cfg.safety.force_limit_N, cfg.force_max_N),
+                                                     faults.empty() ? std::nan("") : injector.firstStart());
   if (imaging) {
     std::cerr << "reconstructing the volume from " << result.figures.frames << " frames ...\n";
     const scan::ImagingOutputs im = imaging->finish();

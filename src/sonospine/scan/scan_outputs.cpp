@@ -1,5 +1,6 @@
 #include "sonospine/scan/scan_outputs.hpp"
 
+#include <algorithm>
 #include <cmath>
 #include <fstream>
 #include <stdexcept>
@@ -43,6 +44,62 @@ nlohmann::json summaryJson(const ScanResult& r, const ScanMetadata& m) {
   j["safety"] = {{"aborted", f.aborted}, {"events", events}, {"qp_failures", f.qp_failures}};
   j["sweep"] = {{"length_m", f.sweep_length_m}, {"duration_s", f.sweep_duration_s}};
   j["frames"] = f.frames;
+  return j;
+}
+
+void TruthRecorder::step() {
+  inner_.step();
+  if (auto tr = inner_.truth()) true_force_.emplace_back(inner_.time(), tr->contact_force_N);
+}
+
+nlohmann::json truthSafetyJson(const ScanResult& r, const TruthRecorder& rec, double reference_N, double force_limit_N,
+                               double fault_start_s) {
+  const auto& tf = rec.trueForce();
+  nlohmann::json j;
+  j["force_limit_N"] = force_limit_N;
+  j["reference_N"] = reference_N;
+  if (tf.empty()) return j;
+  const double dt = rec.controlPeriod_s();
+  // The scan clock: the session's simulated time ends at the last step.
+  const double t0 = tf.back().first - r.figures.simulated_s;
+  double max_all = 0.0, above_all = 0.0;
+  for (const auto& [t, f] : tf) {
+    max_all = std::max(max_all, f);
+    if (f > reference_N + 5.0) above_all += dt;
+  }
+  j["force_max_N"] = max_all;
+  j["above_reference_plus_5N_s"] = above_all;
+  if (!std::isfinite(fault_start_s)) return j;
+  const double tf0 = fault_start_s - t0;  // scan clock
+  j["fault_start_s"] = tf0;
+  double max_after = 0.0, above_after = 0.0;
+  for (const auto& [t, f] : tf) {
+    if (t < fault_start_s) continue;
+    max_after = std::max(max_after, f);
+    if (f > reference_N + 5.0) above_after += dt;
+  }
+  j["after_fault"] = {{"force_max_N", max_after},
+                      {"over_reference_max_N", max_after - reference_N},
+                      {"above_reference_plus_5N_s", above_after}};
+  double detected = std::nan("");
+  for (const SafetyEvent& e : r.figures.events) {
+    if (e.cause.rfind("notice", 0) == 0 || e.cause == "force did not settle") continue;
+    if (e.t >= tf0 - 1e-9) {
+      detected = e.t;
+      break;
+    }
+  }
+  j["detection_s"] = numberOrNull(detected - tf0);
+  double safe = std::nan("");
+  if (r.figures.aborted && std::isfinite(detected)) {
+    // The last step still in contact; safe from the step after it.
+    double last_contact = -1.0;
+    for (const auto& [t, f] : tf)
+      if (f > 0.0) last_contact = t;
+    const double safe_t = std::max(last_contact + dt, detected + t0);
+    if (last_contact < tf.back().first) safe = safe_t - fault_start_s;
+  }
+  j["safe_state_s"] = numberOrNull(safe);
   return j;
 }
 

@@ -4,6 +4,7 @@
 #include <nlohmann/json.hpp>
 #include <string>
 
+#include "sonospine/scan/scan_io.hpp"
 #include "sonospine/scan/scan_session.hpp"
 
 namespace sonospine::scan {
@@ -19,6 +20,45 @@ struct ScanMetadata {
 };
 
 nlohmann::json summaryJson(const ScanResult& result, const ScanMetadata& meta);
+/// A ScanIo pass-through that records the twin's true contact force after
+/// every control step (the truth the safety figures are computed from; the
+/// 10 ms log.csv rows are too coarse for "time above the reference").
+class TruthRecorder final : public ScanIo {
+ public:
+  explicit TruthRecorder(ScanIo& inner) : inner_(inner) {}
+  double time() const override { return inner_.time(); }
+  double controlPeriod_s() const override { return inner_.controlPeriod_s(); }
+  robot::RobotState jointState() const override { return inner_.jointState(); }
+  std::optional<ForceSample> takeForceSample() override { return inner_.takeForceSample(); }
+  void setMode(control::ActuationMode m) override { inner_.setMode(m); }
+  void commandTorque(const robot::VecN& tau) override { inner_.commandTorque(tau); }
+  void commandVelocity(const robot::VecN& qd) override { inner_.commandVelocity(qd); }
+  void step() override;
+  std::optional<TruthSample> truth() const override { return inner_.truth(); }
+  /// (time on the ScanIo clock, true contact force) after every step.
+  const std::vector<std::pair<double, double>>& trueForce() const { return true_force_; }
+
+ private:
+  ScanIo& inner_;
+  std::vector<std::pair<double, double>> true_force_;
+};
+
+/// summary.json "safety.truth": figures on the twin's true contact force.
+///   force_max_N                        whole scan
+///   force_limit_N, reference_N         the hard limit and the sweep's force reference
+///   above_reference_plus_5N_s          time with true force > reference + 5 N (whole scan)
+/// and, when a fault was injected (fault_start_s on the ScanIo clock, not NaN):
+///   after_fault.force_max_N            max true force from the fault start on
+///   after_fault.over_reference_max_N   that minus the reference
+///   after_fault.above_reference_plus_5N_s
+///   detection_s                        first supervisor fault (not a notice) - fault start
+///   safe_state_s                       aborted scans: from the fault start until the probe is
+///                                      off the skin (true force 0) for the rest of the scan
+/// Times of `result` events are on the scan clock; the recorder's on the
+/// ScanIo clock (the scan clock + the time at the scan start).
+nlohmann::json truthSafetyJson(const ScanResult& result, const TruthRecorder& recorder, double reference_N,
+                               double force_limit_N, double fault_start_s);
+
 /// log.csv: time, phase, q, q', probe pose, reference pose, forces, gains.
 void writeLogCsv(const std::filesystem::path& file, const std::vector<LogRow>& log);
 
