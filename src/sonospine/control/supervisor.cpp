@@ -197,7 +197,9 @@ bool Supervisor::screenForceSample(double t, double arrival_s, double f, bool va
   const double span = arrival_s - recent_.front().first;
   if (span >= 0.9 * cfg_.force_rate_window_s) {
     const double rate = (f - recent_.front().second) / span;
-    if (rate > cfg_.force_rate_limit_N_per_s && f > ref + cfg_.force_rate_above_ref_N) {
+    const double rate_limit = sweeping_ ? cfg_.force_rate_limit_sweep_N_per_s : cfg_.force_rate_limit_N_per_s;
+    const double margin = sweeping_ ? cfg_.force_rate_above_ref_sweep_N : cfg_.force_rate_above_ref_N;
+    if (rate > rate_limit && f > ref + margin) {
       raise(t, Fault::ForceRate, fmt("force rising at %.0f N/s (%.1f N)", rate, f));
     }
   }
@@ -215,6 +217,7 @@ bool Supervisor::screenForceSample(double t, double arrival_s, double f, bool va
 
 void Supervisor::checkContact(double t, double sensed, double ref, bool sweeping) {
   (void)ref;
+  sweeping_ = sweeping;
   if (sweeping && sensed < cfg_.lost_contact_N) {
     if (low_force_since_ < 0.0) low_force_since_ = t;
     if (t - low_force_since_ > cfg_.lost_contact_time_s) raise(t, Fault::LostContact, fmt("contact lost (force %.2f N)", sensed));

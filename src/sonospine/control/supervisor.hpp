@@ -58,6 +58,13 @@ struct SupervisorConfig {
   double force_rate_limit_N_per_s = 80.0;  ///< sensed rise faster than this ...
   double force_rate_window_s = 0.03;       ///< ... over this window ...
   double force_rate_above_ref_N = 2.5;     ///< ... while above the reference by this much
+  // During the sweep (checkContact(..., sweeping = true) in the last period)
+  // the force is settled, so the rate watchdog is tighter: a cough on the
+  // stiff phantom trips one F/T sample (10 ms) earlier, which keeps the true
+  // force under the hard limit in torque mode (docs/safety.md). At contact
+  // onset the rise is faster than this, hence the looser limits above.
+  double force_rate_limit_sweep_N_per_s = 50.0;
+  double force_rate_above_ref_sweep_N = 1.5;
   double force_above_ref_N = 5.0;          ///< margin above the reference ...
   double force_above_ref_time_s = 0.05;    ///< ... tolerated this long
   double reference_rate_N_per_s = 20.0;    ///< slew limit of the commanded force reference (rising)
@@ -234,6 +241,7 @@ class Supervisor {
   double image_good_t_ = 0.0;
   // Contact, QP, torques, reference.
   double low_force_since_ = -1.0;
+  bool sweeping_ = false;  ///< as given to the last checkContact
   int qp_fail_run_ = 0;
   double saturated_since_ = -1.0;
   double ref_out_ = 0.0, ref_t_ = -1.0;
