@@ -1,5 +1,6 @@
 # Safety: supervisor watchdogs and commands, fault injection, closed-loop scans with faults.
-sonospine_add_test(test_safety SOURCES test_supervisor.cpp test_fault_injection.cpp test_fault_scans.cpp LIBS sonospine::scan)
+sonospine_add_test(test_safety SOURCES test_supervisor.cpp test_fault_injection.cpp test_fault_scans.cpp test_truth_figures.cpp
+                   LIBS sonospine::scan)
 if(TARGET sonospine AND Python3_Interpreter_FOUND)
   # Crash safety: sonospine scan killed with SIGKILL mid-sweep, the surviving
   # scan.seq.mha reconstructs with every frame counted before the kill.
