@@ -136,20 +136,21 @@ TEST(Supervisor, FastRiseAboveTheReferenceTripsTheRateWatchdog) {
 }
 
 TEST(Supervisor, RateWatchdogIsTighterDuringTheSweep) {
-  // 60 N/s from the reference: between the sweep's limit and the one outside
-  // the sweep. It trips while sweeping (once 1.5 N above the reference), not
-  // at contact onset, where such rises are normal.
-  const SupervisorConfig cfg;
-  ASSERT_LT(cfg.force_rate_limit_sweep_N_per_s, 60.0);
+  // 60 N/s from the reference: between a tighter sweep limit (50 N/s, 1.5 N)
+  // and the one outside the sweep. It trips while sweeping (once 1.5 N above
+  // the reference), not at contact onset, where such rises are normal.
+  SupervisorConfig cfg;
+  cfg.force_rate_limit_sweep_N_per_s = 50.0;
+  cfg.force_rate_above_ref_sweep_N = 1.5;
   ASSERT_GT(cfg.force_rate_limit_N_per_s, 60.0);
   auto rise = [](double t) { return t < 1.0 ? 10.0 : std::min(16.0, 10.0 + 60.0 * (t - 1.0)); };
-  Supervisor sweep = fresh();
+  Supervisor sweep = fresh(cfg);
   sweep.checkContact(0.0, 10.0, 10.0, true);
   feed(sweep, 0.0, 1.2, rise);
   ASSERT_TRUE(sweep.faulted());
   EXPECT_EQ(sweep.fault(), Fault::ForceRate);
   EXPECT_LT(sweep.faultTime(), 1.0 + (cfg.force_rate_above_ref_sweep_N + 1.0) / 60.0);
-  Supervisor onset = fresh();
+  Supervisor onset = fresh(cfg);
   onset.checkContact(0.0, 10.0, 10.0, false);
   feed(onset, 0.0, 1.08, rise);  // to 14.8 N: under reference + 5 N, so only the rate watchdog could trip
   EXPECT_FALSE(onset.faulted()) << (onset.events().empty() ? "" : onset.events().front().cause);

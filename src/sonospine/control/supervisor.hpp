@@ -59,12 +59,12 @@ struct SupervisorConfig {
   double force_rate_window_s = 0.03;       ///< ... over this window ...
   double force_rate_above_ref_N = 2.5;     ///< ... while above the reference by this much
   // During the sweep (checkContact(..., sweeping = true) in the last period)
-  // the force is settled, so the rate watchdog is tighter: a cough on the
-  // stiff phantom trips one F/T sample (10 ms) earlier, which keeps the true
-  // force under the hard limit in torque mode (docs/safety.md). At contact
-  // onset the rise is faster than this, hence the looser limits above.
-  double force_rate_limit_sweep_N_per_s = 50.0;
-  double force_rate_above_ref_sweep_N = 1.5;
+  // the rate watchdog may be tighter. 50 N/s and 1.5 N trip a cough on the
+  // stiff phantom one F/T sample (10 ms) earlier, but the F/T noise alone
+  // tripped them once in a full (150 s) sweep of subject-1, so the defaults
+  // are the limits above (docs/safety.md).
+  double force_rate_limit_sweep_N_per_s = 80.0;
+  double force_rate_above_ref_sweep_N = 2.5;
   double force_above_ref_N = 5.0;          ///< margin above the reference ...
   double force_above_ref_time_s = 0.05;    ///< ... tolerated this long
   double reference_rate_N_per_s = 20.0;    ///< slew limit of the commanded force reference (rising)
