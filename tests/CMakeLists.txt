@@ -3,11 +3,12 @@ find_package(Python3 COMPONENTS Interpreter)
 
 # sonospine_add_test(<name> SOURCES <files...> LIBS <targets...>)
 function(sonospine_add_test name)
-  cmake_parse_arguments(T "" "" "SOURCES;LIBS" ${ARGN})
+  # SERIAL: real-time tests against emulator processes run alone (no other test loads the machine).
+  cmake_parse_arguments(T "SERIAL" "" "SOURCES;LIBS" ${ARGN})
   add_executable(${name} ${T_SOURCES})
   target_link_libraries(${name} PRIVATE ${T_LIBS} GTest::gtest GTest::gtest_main sonospine_warnings)
   target_compile_definitions(${name} PRIVATE SONOSPINE_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
-  gtest_discover_tests(${name} DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 300)
+  gtest_discover_tests(${name} DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 300 RUN_SERIAL ${T_SERIAL})
 endfunction()
 
 add_subdirectory(math)

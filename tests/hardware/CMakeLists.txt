@@ -18,7 +18,7 @@ endif()
 sonospine_add_test(test_cloud_input SOURCES test_cloud_input.cpp LIBS sonospine::scan)
 
 # The scan session on HardwareScanIo against the xArm and FT300 emulators (real time, ~10 s each).
-sonospine_add_test(test_hardware_scan SOURCES test_hardware_scan.cpp LIBS sonospine::scan sonospine::emulators)
+sonospine_add_test(test_hardware_scan SERIAL SOURCES test_hardware_scan.cpp LIBS sonospine::scan sonospine::emulators)
 
 # sonospine scan --robot against the emulator programs (options, connect, session, summary).
 if(TARGET sonospine)
@@ -27,5 +27,5 @@ if(TARGET sonospine)
             -DFT300_EMU=$<TARGET_FILE:ft300_emulator> -DPYTHON=${Python3_EXECUTABLE}
             -DMAKE_PCD=${CMAKE_CURRENT_SOURCE_DIR}/make_back_pcd.py -DWORK=${CMAKE_CURRENT_BINARY_DIR}/cli_scan_hardware
             -P ${CMAKE_CURRENT_SOURCE_DIR}/check_cli_scan_hardware.cmake)
-  set_tests_properties(cli_scan_hardware PROPERTIES TIMEOUT 120)
+  set_tests_properties(cli_scan_hardware PROPERTIES TIMEOUT 120 RUN_SERIAL TRUE)
 endif()
