@@ -414,8 +414,9 @@ function buildTables(d) {
     ["orientation error rms", fmt(get(sm, "pose.orientation_rms_deg"), 2, "deg")],
     ["centering offset rms", fmt(get(sm, "centering.offset_rms_mm"), 2, "mm")],
     ["frames with a detection", fmt((get(sm, "centering.detected_fraction") ?? NaN) * 100, 1, "%")],
-    ["curvature estimated (SPA)", fmt(get(sm, "curvature.estimated_deg"), 1, "deg")],
-    ["curvature true (Cobb)", fmt(get(sm, "curvature.true_deg"), 1, "deg")],
+    ["spinous-process angle (SPA)", fmt(get(sm, "curvature.spinous_process_angle_deg"), 1, "deg")],
+    ["Cobb angle estimated", fmt(get(sm, "curvature.estimated_deg"), 1, "deg")],
+    ["Cobb angle true (twin)", fmt(get(sm, "curvature.true_deg"), 1, "deg")],
     // Further curvature figures the scan reports (e.g. a Cobb estimate), as they come.
     ...Object.entries(sm.curvature || {})
       .filter(([k, v]) => typeof v === "number" && !["estimated_deg", "true_deg", "spinous_process_angle_deg"].includes(k))
@@ -475,7 +476,9 @@ function buildCoronal(d) {
     img.src = "data:image/png;base64," + c.png_base64;
     fig.appendChild(img);
   }
-  let caption = `Spinous-process angle ${fmt(est, 1, "deg")}; true Cobb angle ${fmt(truth, 1, "deg")}.`;
+  const spa = get(sm, "curvature.spinous_process_angle_deg");
+  let caption = `Spinous-process angle ${fmt(spa, 1, "deg")}; Cobb angle estimated ${fmt(est, 1, "deg")}, ` +
+    `true ${fmt(truth, 1, "deg")}.`;
   if (note) caption += ` (${note})`;
   const cap = el("figcaption", { id: "coronal-angle" }, caption);
   fig.appendChild(cap);
