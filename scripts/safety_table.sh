@@ -20,7 +20,7 @@ while [[ $# -gt 0 ]]; do
     *) echo "unknown option $1" >&2; exit 2 ;;
   esac
 done
-bin=build/release/apps/sonospine
+bin=${SONOSPINE_BIN:-build/release/apps/sonospine}
 [[ -x $bin ]] || { echo "build first: cmake --preset release && cmake --build --preset release" >&2; exit 1; }
 
 # KIND@T[+D] as in tests/safety/test_fault_scans.cpp: every kind with its

@@ -132,11 +132,13 @@ scan::ScanSessionConfig sessionConfig() {
   cfg.approach_time_s = 1.0;
   cfg.sweep_limit_s = 1.0;
   // The emulators share this (often loaded) machine with the session: stream
-  // gaps of up to ~50 ms come from scheduling, not from the devices, so the
-  // stale thresholds are 25 periods here (100 ms of joint state, 250 ms of F/T)
-  // instead of 3, as the client tests widen theirs. Everything else is the
+  // gaps come from scheduling, not from the devices (255 ms of F/T seen with
+  // other programs saturating both cores), so the stale thresholds are 60
+  // periods here (240 ms of joint state, 600 ms of F/T) instead of 3, as the
+  // client tests widen theirs; the stale-stream faults themselves are tested
+  // by the lost-connection test and tests/safety. Everything else is the
   // supervisor's default.
-  cfg.safety.stale_periods = 25;
+  cfg.safety.stale_periods = 60;
   return cfg;
 }
 
