@@ -3,6 +3,7 @@
 #include <stdexcept>
 
 #include "sonospine/perception/back_surface.hpp"
+#include "sonospine/scan/cloud_input.hpp"
 
 namespace sonospine::scan {
 
@@ -47,14 +48,7 @@ ScanPath planPathOnTwin(sim::Twin& twin) {
   perception::BackSurfaceConfig bc;
   bc.viewpoint = cloud.camera_position;
   const perception::BackSurface surface = perception::BackSurface::fromCloud(cloud.points, bc);
-  const auto& vs = anatomy->vertebrae();
-  const auto& l5 = vs[static_cast<std::size_t>(sim::levelIndex("L5"))];
-  const auto& t1 = vs[static_cast<std::size_t>(sim::levelIndex("T1"))];
-  ScanPathConfig pc;
-  pc.start_y_m = l5.skin_above_tip.y();
-  pc.end_y_m = t1.skin_above_tip.y();
-  pc.midline_guess_x_m = l5.skin_above_tip.x();
-  return ScanPath::fromSurface(surface, pc);
+  return ScanPath::fromSurface(surface, pathRangeFromAnatomy(*anatomy));
 }
 
 void placeProbeAboveStart(sim::Twin& twin, const ScanPath& path, double height_m) {
