@@ -3,6 +3,8 @@
 // to the skin, and reports figures that agree with the twin's ground truth.
 #include <gtest/gtest.h>
 
+#include <algorithm>
+
 #include <filesystem>
 #include <set>
 
@@ -85,6 +87,16 @@ TEST(ScanSession, ShortVelocityModeScanWithImagesSteersOnTheSpine) {
   EXPECT_LT(f.lateral_rms_mm, 6.0);
   EXPECT_EQ(f.frames, 41);  // 10 fps over 4 s, both ends included
   EXPECT_EQ(s.frames, 41u);
+  // The admittance is scheduled by the stiffness measured during the force
+  // ramp: subject-1's tissue is 1.6 N/mm away from bone and stiffer over the
+  // processes (the start is over L5's, measured 3.3 N/mm here), and breathing
+  // moves the skin while it is measured: between 0.5 and 2.5 times 1.6 N/mm.
+  EXPECT_GT(f.contact_stiffness_N_per_mm, 0.8);
+  EXPECT_LT(f.contact_stiffness_N_per_mm, 4.0);
+  const scan::ScanSessionConfig defaults;
+  EXPECT_DOUBLE_EQ(f.admittance_m_per_s_per_N,
+                   std::clamp(defaults.admittance_loop_gain_per_s / (1e3 * f.contact_stiffness_N_per_mm),
+                              defaults.admittance_min_m_per_s_per_N, defaults.admittance_max_m_per_s_per_N));
   // The sensor figures (filtered FT300) agree with the truth to within its noise.
   EXPECT_NEAR(f.sensor_rms_error_N, f.force_rms_error_N, 0.5);
 }
