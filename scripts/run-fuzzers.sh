@@ -6,7 +6,11 @@
 # corpus it grew in earlier runs (build/fuzz/corpus/<target>/, not committed).
 # Crashes, leaks, timeouts (-timeout=10) and out-of-memory (-rss_limit_mb=2048)
 # leave the input in build/fuzz/artifacts/<target>/ and fail the script.
-# One line per target: executions, corpus size, result (also build/fuzz/results.txt).
+# One line per target: executions, corpus size, result (also build/fuzz/results.txt);
+# on a failure the end of the target's log (the report and the input) is printed too.
+# The mutation seed is fixed (FUZZ_SEED, default 1) so that a run from the committed
+# seeds is reproducible: the same inputs in the same order, however long it runs.
+# FUZZ_SEED=0 lets libFuzzer pick a seed (exploratory runs).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 secs=${1:?usage: scripts/run-fuzzers.sh SECONDS [TARGET...]}
@@ -31,12 +35,13 @@ for t in "${targets[@]}"; do
   mkdir -p "$work" "$art"
   log=build/fuzz/$t.log
   rc=0
-  "$bin" -max_total_time="$secs" -rss_limit_mb=2048 -timeout=10 -print_final_stats=1 \
+  "$bin" -seed="${FUZZ_SEED:-1}" -max_total_time="$secs" -rss_limit_mb=2048 -timeout=10 -print_final_stats=1 \
     -artifact_prefix="$art" "$work" "fuzz/corpus/$t" >"$log" 2>&1 || rc=$?
   execs=$(grep -o 'stat::number_of_executed_units: *[0-9]*' "$log" | grep -o '[0-9]*$' || echo "?")
   units=$(ls "$work" | wc -l)
   if [[ $rc -eq 0 ]]; then res=ok; else res="FAILED (rc $rc, see $log and $art)"; status=1; fi
   line="$t: ${secs}s, $execs executions, corpus $units, $res"
+  [[ $rc -eq 0 ]] || grep -v '^ *#[0-9]' "$log" | tail -n 25 >&2
   echo "$line" | tee -a "$results"
 done
 exit $status

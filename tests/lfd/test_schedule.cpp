@@ -289,6 +289,10 @@ TEST(Schedule, MalformedJsonNamesTheKey) {
   e = fileError([&] { ImpedanceSchedule::load(file); });
   EXPECT_NE(e.find("not valid JSON"), std::string::npos) << e;
   EXPECT_EQ(e.find('\n'), std::string::npos);
+  // A number too large for a double is an out_of_range in the parser, not a parse_error.
+  std::ofstream(file) << "{\"type\": \"constant\", \"schedule\": {\"kp_position\": [476e2076e200]}}";
+  e = fileError([&] { ImpedanceSchedule::load(file); });
+  EXPECT_NE(e.find("not valid JSON"), std::string::npos) << e;
   std::filesystem::remove(file);
   EXPECT_NE(fileError([&] { ImpedanceSchedule::load(tempFile("none.json")); }).find("cannot open"), std::string::npos);
 }

@@ -497,7 +497,7 @@ ImpedanceSchedule ImpedanceSchedule::load(const std::filesystem::path& file) {
   json j;
   try {
     j = json::parse(in);
-  } catch (const json::parse_error& e) {
+  } catch (const json::exception& e) {  // parse_error, and out_of_range for a number overflow (1e999)
     std::string msg = e.what();
     std::replace(msg.begin(), msg.end(), '\n', ' ');
     throw ImpedanceFileError(file.string() + ": not valid JSON (" + msg + ")");
