@@ -29,6 +29,7 @@ class Recorder final : public scan::ScanIo {
   double time() const override { return inner_.time(); }
   double controlPeriod_s() const override { return inner_.controlPeriod_s(); }
   robot::RobotState jointState() const override { return inner_.jointState(); }
+  std::optional<robot::VecN> jointTorque() const override { return inner_.jointTorque(); }
   std::optional<scan::ForceSample> takeForceSample() override {
     auto s = inner_.takeForceSample();
     if (s) raw_samples.push_back(*s);

@@ -143,6 +143,10 @@ const Case kCases[] = {
     {"ft-stale@1.5", Origin::Robot, true, "force_stream", false, control::ActuationMode::Velocity},
     {"joint-noise@1.5", Origin::Robot, true, "joint_stream", false, control::ActuationMode::Velocity},
     {"ft-spike@1.5", Origin::Robot, false, "", false, control::ActuationMode::Velocity},
+    // ... and the two that need the joint-torque force estimate: the bias
+    // against it, the cough caught before the F/T sees it.
+    {"ft-bias@1.0", Origin::Robot, true, "force_inconsistent", false, control::ActuationMode::Velocity},
+    {"cough@1.5", Origin::Patient, true, "overload", false, control::ActuationMode::Velocity},
 };
 
 /// Runs every case of `mode` on a subject (one test program run plans the
@@ -180,6 +184,7 @@ class CorruptJoints final : public scan::ScanIo {
     if (t >= t0_ && t < t1_) s.qd.setConstant(std::numeric_limits<double>::infinity());
     return s;
   }
+  std::optional<robot::VecN> jointTorque() const override { return inner_.jointTorque(); }
   std::optional<scan::ForceSample> takeForceSample() override { return inner_.takeForceSample(); }
   void setMode(control::ActuationMode m) override { inner_.setMode(m); }
   void commandTorque(const robot::VecN& tau) override { inner_.commandTorque(tau); }
@@ -274,3 +279,5 @@ TEST(FaultScans, Subject1TorqueMode) {
 }
 
 TEST(FaultScans, Subject1VelocityMode) { runCases("subject-1", control::ActuationMode::Velocity); }
+
+TEST(FaultScans, PhantomVelocityMode) { runCases("phantom", control::ActuationMode::Velocity); }

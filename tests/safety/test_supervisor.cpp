@@ -156,6 +156,75 @@ TEST(Supervisor, RateWatchdogIsTighterDuringTheSweep) {
   EXPECT_FALSE(onset.faulted()) << (onset.events().empty() ? "" : onset.events().front().cause);
 }
 
+/// Like feed(), with the F/T late by `ft_lag_s` and the fast channel (the
+/// joint-torque estimate) late by 4 ms and off by `estimate_offset_N`.
+template <class F>
+double feedWithEstimate(Supervisor& s, double t0, double seconds, F truth, double ref = 10.0, double ft_lag_s = 0.02,
+                        double estimate_offset_N = -2.0) {
+  const robot::RobotState q = still();
+  const long n = std::lround(seconds / 0.001);
+  double t = t0;
+  for (long k = 0; k < n; ++k) {
+    t = t0 + 0.001 * static_cast<double>(k);
+    s.screenJointState(t, q);
+    if (k % 10 == 0) s.screenForceSample(t, t - 0.001, truth(t - ft_lag_s), true, ref);
+    s.checkPeriod(t, Eigen::Vector3d::Zero());
+    s.checkForceEstimate(t, truth(t - 0.004) + estimate_offset_N, ref);
+  }
+  return t;
+}
+
+TEST(Supervisor, FastChannelTakesTheSensorLevelAndTripsBeforeTheSensor) {
+  // A cough on a stiff back: +300 N/s from the 10 N reference at t = 1 s.
+  auto cough = [](double t) { return t < 1.0 ? 10.0 : 10.0 + 300.0 * (t - 1.0); };
+  Supervisor fast = fresh();
+  feedWithEstimate(fast, 0.0, 1.0, cough);
+  EXPECT_FALSE(fast.faulted());
+  EXPECT_NEAR(fast.fastForce(), 10.0, 0.05) << "the offset brings the estimate to the F/T's level";
+  feedWithEstimate(fast, 1.0, 0.2, cough);
+  SupervisorConfig no_estimate;
+  no_estimate.check_force_estimate = false;
+  Supervisor sensor_only = fresh(no_estimate);
+  feedWithEstimate(sensor_only, 0.0, 1.2, cough);
+  ASSERT_TRUE(fast.faulted());
+  ASSERT_TRUE(sensor_only.faulted());
+  EXPECT_EQ(fast.fault(), Fault::ForceRate);
+  EXPECT_NE(fast.events().front().cause.find("joint torques"), std::string::npos) << fast.events().front().cause;
+  // 2.5 N above the reference after 8.3 ms, seen 4 ms late, plus the rate window.
+  EXPECT_LT(fast.faultTime(), 1.0 + 0.0083 + 0.004 + 0.003);
+  EXPECT_LT(fast.faultTime(), sensor_only.faultTime() - 0.015);
+  EXPECT_TRUE(std::isnan(sensor_only.fastForce())) << "switched off: no channel";
+}
+
+TEST(Supervisor, FastChannelIgnoresSlowChangesAndNaNAndHoldsTheHardLimit) {
+  // Breathing-like change of 8 N/s up to 14 N: no fault.
+  Supervisor slow = fresh();
+  feedWithEstimate(slow, 0.0, 1.5, [](double t) { return t < 1.0 ? 10.0 : std::min(14.0, 10.0 + 8.0 * (t - 1.0)); });
+  EXPECT_FALSE(slow.faulted()) << (slow.events().empty() ? "" : slow.events().front().cause);
+  // No estimate this period: no value, no check.
+  slow.checkForceEstimate(1.5, kNaN, 10.0);
+  EXPECT_TRUE(std::isnan(slow.fastForce()));
+  EXPECT_FALSE(slow.faulted());
+  // Above the hard limit for the 3 ms it takes, with the rate watchdogs
+  // out of the way: ForceLimit from the fast channel, 15 ms or more before
+  // the F/T's two samples above it.
+  SupervisorConfig cfg;
+  cfg.force_above_ref_N = 50.0;
+  cfg.force_rate_limit_N_per_s = cfg.force_rate_limit_sweep_N_per_s = cfg.estimate_rate_limit_N_per_s = 1e6;
+  auto ramp = [](double t) { return t < 1.0 ? 10.0 : 10.0 + 200.0 * (t - 1.0); };  // 25 N at 1.075 s
+  Supervisor limit = fresh(cfg);
+  feedWithEstimate(limit, 0.0, 1.2, ramp);
+  cfg.check_force_estimate = false;
+  Supervisor limit_sensor = fresh(cfg);
+  feedWithEstimate(limit_sensor, 0.0, 1.2, ramp);
+  ASSERT_TRUE(limit.faulted());
+  ASSERT_TRUE(limit_sensor.faulted());
+  EXPECT_EQ(limit.fault(), Fault::ForceLimit);
+  EXPECT_NE(limit.events().front().cause.find("joint torques"), std::string::npos) << limit.events().front().cause;
+  EXPECT_LT(limit.faultTime(), 1.075 + 0.004 + 0.006);
+  EXPECT_LT(limit.faultTime(), limit_sensor.faultTime() - 0.015);
+}
+
 TEST(Supervisor, ForceAboveTheReferenceForTooLong) {
   // A slow rise (20 N/s, under the rate limit) past reference + 5 N at 0.75 s.
   Supervisor s = fresh();

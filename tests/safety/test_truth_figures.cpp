@@ -18,6 +18,7 @@ class ProfileIo final : public scan::ScanIo {
   double time() const override { return t_; }
   double controlPeriod_s() const override { return 0.001; }
   robot::RobotState jointState() const override { return {}; }
+  std::optional<robot::VecN> jointTorque() const override { return std::nullopt; }
   std::optional<scan::ForceSample> takeForceSample() override { return std::nullopt; }
   void setMode(control::ActuationMode) override {}
   void commandTorque(const robot::VecN&) override {}

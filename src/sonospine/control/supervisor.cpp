@@ -226,6 +226,44 @@ void Supervisor::checkContact(double t, double sensed, double ref, bool sweeping
   }
 }
 
+void Supervisor::checkForceEstimate(double t, double estimate, double ref) {
+  if (!cfg_.check_force_estimate || !std::isfinite(estimate)) {
+    fast_force_ = std::numeric_limits<double>::quiet_NaN();
+    recent_fast_.clear();
+    estimate_above_limit_since_ = -1.0;
+    return;
+  }
+  // Rate of the estimate over the window.
+  recent_fast_.emplace_back(t, estimate);
+  while (recent_fast_.size() > 2 && t - recent_fast_[1].first >= cfg_.estimate_rate_window_s) recent_fast_.erase(recent_fast_.begin());
+  const double span = t - recent_fast_.front().first;
+  const bool rate_known = span >= 0.9 * cfg_.estimate_rate_window_s;
+  const double rate = rate_known ? (estimate - recent_fast_.front().second) / span : 0.0;
+  // Offset to the F/T: learnt while the force is steady (where the F/T's lag
+  // does not matter) and the F/T trusted; held otherwise.
+  if (have_force_ && force_trusted_ && (!have_offset_ || (rate_known && std::abs(rate) < cfg_.estimate_steady_rate_N_per_s))) {
+    const double a = have_offset_ ? 1.0 - std::exp(-std::max(0.0, t - estimate_t_) / cfg_.estimate_offset_filter_s) : 1.0;
+    estimate_offset_ += a * (last_force_ - estimate - estimate_offset_);
+    have_offset_ = true;
+  }
+  estimate_t_ = t;
+  if (!have_offset_) return;
+  const double f = estimate + estimate_offset_;
+  fast_force_ = f;
+
+  if (f > cfg_.force_limit_N) {
+    if (estimate_above_limit_since_ < 0.0) estimate_above_limit_since_ = t;
+    if (t - estimate_above_limit_since_ >= cfg_.estimate_limit_time_s) {
+      raise(t, Fault::ForceLimit, fmt("force %.1f N (from the joint torques) above the %.0f N limit", f, cfg_.force_limit_N));
+    }
+  } else {
+    estimate_above_limit_since_ = -1.0;
+  }
+  if (rate > cfg_.estimate_rate_limit_N_per_s && f > ref + cfg_.estimate_rate_above_ref_N) {
+    raise(t, Fault::ForceRate, fmt("force rising at %.0f N/s (%.1f N, from the joint torques)", rate, f));
+  }
+}
+
 void Supervisor::checkForceConsistency(double t, double sensed, double applied, bool calibrate, bool armed) {
   if (!cfg_.check_force_consistency || !std::isfinite(sensed) || !std::isfinite(applied)) return;
   if (!cons_init_) {

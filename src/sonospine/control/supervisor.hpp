@@ -18,6 +18,7 @@
 // scan can ride through are "notices": logged, never a fault (docs/safety.md).
 #include <Eigen/Core>
 #include <string>
+#include <limits>
 #include <vector>
 
 #include "sonospine/control/qp_solver.hpp"
@@ -68,6 +69,17 @@ struct SupervisorConfig {
   double force_above_ref_N = 5.0;          ///< margin above the reference ...
   double force_above_ref_time_s = 0.05;    ///< ... tolerated this long
   double reference_rate_N_per_s = 20.0;    ///< slew limit of the commanded force reference (rising)
+  // Fast channel: the contact force estimated from the joint torques
+  // (ContactForceObserver, no F/T lag), brought to the F/T's level by a slow
+  // offset (F/T - estimate). It trips the hard limit and the rate watchdog
+  // 10-30 ms before the F/T can (a cough on a stiff back).
+  bool check_force_estimate = true;
+  double estimate_offset_filter_s = 0.3;      ///< time constant of the offset ...
+  double estimate_steady_rate_N_per_s = 20.0; ///< ... learnt only while the estimate changes slower than this
+  double estimate_limit_time_s = 0.003;       ///< above the hard limit this long: ForceLimit
+  double estimate_rate_limit_N_per_s = 120.0; ///< rising faster than this over ...
+  double estimate_rate_window_s = 0.01;       ///< ... this window ...
+  double estimate_rate_above_ref_N = 1.5;     ///< ... while above the reference by this much: ForceRate
   // F/T against the force the arm applies (torque mode: the QP's contact force).
   bool check_force_consistency = true;
   double consistency_tolerance_N = 3.0;    ///< change of (applied - sensed) from its baseline ...
@@ -165,6 +177,12 @@ class Supervisor {
   /// F/T against the force the arm applies. `calibrate`: record the baseline
   /// (settled contact); `armed`: trip on a drift from it.
   void checkForceConsistency(double t, double sensed_N, double applied_N, bool calibrate, bool armed);
+  /// The fast channel, once per period: the observer's contact force (tared;
+  /// NaN when there is none this period) against the force reference.
+  void checkForceEstimate(double t, double estimate_N, double force_ref_N);
+  /// The estimate at the F/T's level (NaN while the channel has none): the
+  /// contact force as it is now, where the F/T tells how it was 10-20 ms ago.
+  double fastForce() const { return fast_force_; }
   /// Status of this period's solve; true when the command may be used.
   bool checkQp(double t, QpStatus status);
   void operatorStop(double t, const std::string& source);
@@ -230,6 +248,11 @@ class Supervisor {
   long rejected_force_ = 0;
   std::vector<std::pair<double, double>> recent_;  ///< (arrival, force) of accepted samples in the rate window
   double above_ref_since_ = -1.0;
+  // Fast channel.
+  bool have_offset_ = false;
+  double estimate_offset_ = 0.0, estimate_t_ = 0.0, fast_force_ = std::numeric_limits<double>::quiet_NaN();
+  double estimate_above_limit_since_ = -1.0;
+  std::vector<std::pair<double, double>> recent_fast_;  ///< (t, estimate) in the rate window
   // Consistency.
   bool cons_init_ = false;
   double cons_sensed_ = 0.0, cons_applied_ = 0.0, cons_t_ = 0.0;

@@ -80,6 +80,7 @@ class FaultInjector final : public ScanIo {
   double time() const override { return inner_.time(); }
   double controlPeriod_s() const override { return inner_.controlPeriod_s(); }
   robot::RobotState jointState() const override;
+  std::optional<robot::VecN> jointTorque() const override { return inner_.jointTorque(); }
   std::optional<ForceSample> takeForceSample() override;
   void setMode(control::ActuationMode mode) override { inner_.setMode(mode); }
   void commandTorque(const robot::VecN& tau) override;

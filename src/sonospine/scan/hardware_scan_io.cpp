@@ -63,6 +63,11 @@ void HardwareScanIo::finish() noexcept {
 
 robot::RobotState HardwareScanIo::jointState() const { return fresh_ ? state_ : nanState(); }
 
+std::optional<robot::VecN> HardwareScanIo::jointTorque() const {
+  if (!fresh_) return std::nullopt;
+  return tau_;
+}
+
 void HardwareScanIo::step() {
   ++counters_.steps;
   fresh_ = false;
@@ -82,6 +87,7 @@ void HardwareScanIo::step() {
     report_seq_ = js->sequence;
     state_.q = js->q_rad;
     state_.qd = js->qd_rad_per_s;
+    tau_ = js->tau_Nm;
     t_ = std::max(t_, since0(js->stamp));
     fresh_ = true;
     ++counters_.fresh_reports;

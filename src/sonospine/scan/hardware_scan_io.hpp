@@ -66,6 +66,8 @@ class HardwareScanIo final : public ScanIo {
   double time() const override { return t_; }
   double controlPeriod_s() const override { return cfg_.control_period_s; }
   robot::RobotState jointState() const override;
+  /// The report's estimated joint torques ("rough", from the motor currents).
+  std::optional<robot::VecN> jointTorque() const override;
   std::optional<ForceSample> takeForceSample() override;
   /// Velocity only; torque mode throws std::invalid_argument (the xArm has no torque streaming here).
   /// The arm is in mode 4 since start(); this waits for a fresh report, so the session's loop starts on a current clock.
@@ -91,6 +93,7 @@ class HardwareScanIo final : public ScanIo {
   double t_ = 0.0;
   bool fresh_ = false;
   robot::RobotState state_;
+  robot::VecN tau_ = robot::VecN::Zero();
   std::uint64_t report_seq_ = 0;
   std::uint64_t ft_seq_ = 0;
   bool started_ = false;

@@ -31,6 +31,10 @@ class ScanIo {
   virtual double time() const = 0;
   virtual double controlPeriod_s() const = 0;
   virtual robot::RobotState jointState() const = 0;
+  /// The joint torques the drives applied over the last period (the twin's
+  /// motors; the xArm reports an estimate from its motor currents), when the
+  /// back-end knows them: the contact force observer's input.
+  virtual std::optional<robot::VecN> jointTorque() const = 0;
   /// A new force sample since the last call, if any.
   virtual std::optional<ForceSample> takeForceSample() = 0;
   virtual void setMode(control::ActuationMode mode) = 0;

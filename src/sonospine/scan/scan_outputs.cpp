@@ -113,7 +113,7 @@ void writeLogCsv(const std::filesystem::path& file, const std::vector<LogRow>& l
   for (int i = 1; i <= 6; ++i) out << ",qd" << i;
   out << ",px,py,pz,rx,ry,rz,px_ref,py_ref,pz_ref,rx_ref,ry_ref,rz_ref,"
          "force_true_N,force_sensor_N,force_ref_N,kp_x,kp_y,kp_rot,lateral_offset_mm,confidence,"
-         "lateral_error_mm,orientation_error_deg\n";
+         "lateral_error_mm,orientation_error_deg,force_estimate_N\n";
   out.precision(7);
   for (const LogRow& r : log) {
     out << r.t << ',' << phaseName(r.phase);
@@ -125,7 +125,7 @@ void writeLogCsv(const std::filesystem::path& file, const std::vector<LogRow>& l
     for (int i = 0; i < 3; ++i) out << ',' << r.rotvec_ref[i];
     out << ',' << r.force_true_N << ',' << r.force_sensor_N << ',' << r.force_ref_N << ',' << r.kp_x << ',' << r.kp_y
         << ',' << r.kp_rot << ',' << r.lateral_offset_mm << ',' << r.confidence << ',' << r.lateral_error_mm << ','
-        << r.orientation_error_deg << '\n';
+        << r.orientation_error_deg << ',' << r.force_estimate_N << '\n';
   }
   if (!out) throw std::runtime_error(file.string() + ": write failed");
 }

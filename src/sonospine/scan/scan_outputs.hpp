@@ -29,6 +29,7 @@ class TruthRecorder final : public ScanIo {
   double time() const override { return inner_.time(); }
   double controlPeriod_s() const override { return inner_.controlPeriod_s(); }
   robot::RobotState jointState() const override { return inner_.jointState(); }
+  std::optional<robot::VecN> jointTorque() const override { return inner_.jointTorque(); }
   std::optional<ForceSample> takeForceSample() override { return inner_.takeForceSample(); }
   void setMode(control::ActuationMode m) override { inner_.setMode(m); }
   void commandTorque(const robot::VecN& tau) override { inner_.commandTorque(tau); }

@@ -6,6 +6,8 @@
 #include <cstdio>
 #include <string>
 
+#include <mujoco/mujoco.h>
+
 #include "sonospine/math/so3.hpp"
 
 namespace sonospine::scan {
@@ -137,6 +139,17 @@ ScanResult ScanSession::run(const ImageCallback& on_image, const ProgressCallbac
 
 namespace {
 
+/// Velocity mode: the arm's servo overcomes the joint friction of the
+/// description (MJCF frictionloss), so the observer subtracts it; a torque-
+/// controlled drive compensates its own (torque mode: as configured).
+control::ContactForceObserverConfig observerConfig(const ScanSessionConfig& cfg, const robot::RobotModel& model) {
+  control::ContactForceObserverConfig c = cfg.force_observer;
+  if (cfg.mode == control::ActuationMode::Velocity && c.friction_Nm.isZero()) {
+    for (int i = 0; i < robot::kDof && i < model.mj()->nv; ++i) c.friction_Nm[i] = model.mj()->dof_frictionloss[i];
+  }
+  return c;
+}
+
 /// The supervisor's settings for this scan: limits capped by the session's,
 /// the workspace box from the path unless given.
 control::SupervisorConfig supervisorConfig(const ScanSessionConfig& cfg, const ScanPath& path, const Vector3d& p_start,
@@ -246,6 +259,9 @@ ScanResult ScanSession::run(const SessionHooks& hooks) {
   control::RetractPlan plan;
   double applied_force_N = 0.0;  // what the arm applies: the QP's contact force (torque mode)
   robot::VecN qd_hold = robot::VecN::Zero();
+  control::ContactForceObserver observer(model_, observerConfig(cfg_, model_));
+  double estimate_tare = 0.0, estimate_tare_sum = 0.0;  // the observer's reading in free space (Tare), like the F/T's
+  int estimate_tare_n = 0;
 
   auto enter = [&](Phase p) {
     phase = p;
@@ -330,6 +346,7 @@ ScanResult ScanSession::run(const SessionHooks& hooks) {
         ref = move.at(t, 0.0);
         if (t - phase_t0 >= cfg_.tare_time_s) {
           tare_offset = tare_n ? tare_sum / tare_n : 0.0;
+          estimate_tare = estimate_tare_n ? estimate_tare_sum / estimate_tare_n : 0.0;
           enter(Phase::Descend);
         }
         break;
@@ -508,13 +525,32 @@ ScanResult ScanSession::run(const SessionHooks& hooks) {
     const bool contact = ctl == &contact_ctl;
     // During the abort ramp in velocity mode the admittance sees at least the
     // reference, so it can only move the probe away from the patient.
-    // (and the newest accepted sample, not only the filtered force: no lag).
-    const double f_ctl = !contact ? 0.0
-                                  : (aborting && !torque_mode ? std::max({f_meas, sup.lastForce(), ref.force_N}) : f_meas);
+    // (and the newest accepted sample and the fast force, not only the
+    // filtered force: no lag).
+    const double f_fast = std::isfinite(sup.fastForce()) ? sup.fastForce() : 0.0;
+    const double f_ctl =
+        !contact ? 0.0 : (aborting && !torque_mode ? std::max({f_meas, sup.lastForce(), f_fast, ref.force_N}) : f_meas);
     const control::ControlOutput& out = ctl->step({state, ref, gains, f_ctl, contact && !aborting});
     step_us.push_back(std::chrono::duration<float, std::micro>(Clock::now() - c0).count());
     qp_us.push_back(static_cast<float>(out.qp_time_us));
     terms = ctl->terms();
+    // The contact force from the joint torques of the last period (no F/T lag).
+    const std::optional<robot::VecN> tau_drive = io_.jointTorque();
+    if (joint_ok && tau_drive && tau_drive->allFinite()) {
+      observer.update(terms, state.qd, *tau_drive, dt);
+    } else {
+      observer.reset();
+    }
+    const double f_estimate = observer.started() ? observer.normalForce_N() - estimate_tare : std::nan("");
+    if (phase == Phase::Tare && observer.started()) {
+      estimate_tare_sum += observer.normalForce_N();
+      ++estimate_tare_n;
+    }
+    sup.checkForceEstimate(t, phase > Phase::Tare ? f_estimate : std::nan(""), contact_phase ? f_ref : 0.0);
+    // Velocity mode: the F/T against the estimate (torque mode: against the QP's force, above).
+    if (!torque_mode && contact && !aborting && std::isfinite(f_estimate)) {
+      sup.checkForceConsistency(t, f_meas, f_estimate, phase == Phase::Settle && settled_since >= 0, phase == Phase::Sweep);
+    }
     const control::QpStatus status = (hooks.qp_fault && hooks.qp_fault(t)) ? control::QpStatus::MaxIterations : out.status;
     if (status != control::QpStatus::Optimal) ++fig.qp_failures;
     const bool qp_ok = sup.checkQp(t, status);
@@ -574,6 +610,7 @@ ScanResult ScanSession::run(const SessionHooks& hooks) {
       row.rotvec_ref = math::logSO3(ref.R);
       row.force_true_N = truth ? truth->contact_force_N : std::nan("");
       row.force_sensor_N = f_meas;
+      row.force_estimate_N = f_estimate;
       row.force_ref_N = ref.force_N;
       row.kp_x = gains.kp_position(0, 0);
       row.kp_y = gains.kp_position(1, 1);

@@ -9,6 +9,7 @@
 #include <string>
 #include <vector>
 
+#include "sonospine/control/contact_force_observer.hpp"
 #include "sonospine/control/controller.hpp"
 #include "sonospine/control/supervisor.hpp"
 #include "sonospine/lfd/impedance_schedule.hpp"
@@ -48,6 +49,9 @@ struct ScanSessionConfig {
   /// workspace_margin_m sideways and along, from workspace_below_m under the
   /// lowest skin point to workspace_above_m over the highest, plus the start pose.
   control::SupervisorConfig safety{};
+  /// The contact force from the joint torques (back-ends that report them):
+  /// the supervisor's fast force channel, logged as force_estimate_N.
+  control::ContactForceObserverConfig force_observer{};
   double workspace_margin_m = 0.08;
   double workspace_below_m = 0.04;
   double workspace_above_m = 0.15;
@@ -103,6 +107,7 @@ struct LogRow {
   Eigen::Vector3d p, p_ref;
   Eigen::Vector3d rotvec, rotvec_ref;  ///< orientation of E and its reference as rotation vectors
   double force_true_N = 0, force_sensor_N = 0, force_ref_N = 0;
+  double force_estimate_N = 0;  ///< from the joint torques (NaN when the back-end reports none)
   double kp_x = 0, kp_y = 0, kp_rot = 0;
   double lateral_offset_mm = 0, confidence = 0;
   double lateral_error_mm = 0, orientation_error_deg = 0;

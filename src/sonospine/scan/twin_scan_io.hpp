@@ -13,6 +13,7 @@ class TwinScanIo final : public ScanIo {
   double time() const override { return twin_.time(); }
   double controlPeriod_s() const override { return twin_.timestep(); }
   robot::RobotState jointState() const override { return twin_.jointState(); }
+  std::optional<robot::VecN> jointTorque() const override { return twin_.appliedTorque(); }
   std::optional<ForceSample> takeForceSample() override;
   void setMode(control::ActuationMode mode) override;
   void commandTorque(const robot::VecN& tau) override { twin_.setTorque(tau); }
