@@ -6,3 +6,5 @@ if(TARGET sonospine)
   target_compile_definitions(test_scan_igtl PRIVATE SONOSPINE_BIN="$<TARGET_FILE:sonospine>")
   add_dependencies(test_scan_igtl sonospine)
 endif()
+# IgtlClient against a sender written with OpenIGTLink's server API (igtl_test_server.hpp).
+sonospine_add_test(test_igtl_client SOURCES test_igtl_client.cpp LIBS sonospine::stream)
