@@ -1,4 +1,6 @@
-// sonospine scan: a complete simulated scan of a subject on the digital twin.
+// sonospine scan: a complete scan of a subject on the digital twin (or on the
+// real arm with --robot), with simulated ultrasound or frames received from
+// an OpenIGTLink server (--ultrasound igtl://HOST:PORT, e.g. PLUS).
 #include <unistd.h>
 
 #include <algorithm>
@@ -20,6 +22,7 @@
 #include "sonospine/scan/cloud_input.hpp"
 #include "sonospine/scan/hardware_scan_io.hpp"
 #include "sonospine/scan/fault_injection.hpp"
+#include "sonospine/scan/received_ultrasound.hpp"
 #include "sonospine/scan/scan_imaging.hpp"
 #include "sonospine/scan/scan_outputs.hpp"
 #include "sonospine/scan/scan_report.hpp"
@@ -27,6 +30,7 @@
 #include "sonospine/scan/twin_scan_io.hpp"
 #include "sonospine/sim/subject.hpp"
 #include "sonospine/sim/twin.hpp"
+#include "sonospine/stream/igtl_client.hpp"
 #include "sonospine/stream/igtl_server.hpp"
 
 namespace sonospine::app {
@@ -54,7 +58,89 @@ struct ScanOptions {
   std::string robot;             // --robot xarm://HOST[:PORT]
   std::string ft;                // --ft /dev/ttyUSB0
   int igtl_port = -1;            // --igtl-port 18944: live IMAGE + TRANSFORM (OpenIGTLink)
+  std::string ultrasound;        // --ultrasound igtl://HOST[:PORT]: frames and probe poses from a PLUS server
 };
+
+/// How long the scan waits at the start for the ultrasound server and its first frame.
+constexpr double kUltrasoundStartWait_s = 5.0;
+/// On the twin (simulated clock) each image period waits this long (wall) for a received frame.
+constexpr double kTwinFrameWait_s = 0.25;
+
+/// --ultrasound: connected, with a first frame seen, or a clear error before anything moves.
+std::unique_ptr<stream::IgtlClient> connectUltrasound(const ScanOptions& o) {
+  if (o.ultrasound.empty()) return nullptr;
+  stream::IgtlClientConfig cfg;
+  try {
+    cfg = stream::parseIgtlUrl(o.ultrasound);
+  } catch (const std::invalid_argument& e) {
+    throw std::invalid_argument(std::string("--ultrasound ") + e.what());
+  }
+  if (!o.images) throw std::invalid_argument("--ultrasound records the received frames: drop --no-images");
+  const std::string where = cfg.host + ":" + std::to_string(cfg.port);
+  auto client = std::make_unique<stream::IgtlClient>(cfg);
+  client->start();
+  if (!client->waitConnected(kUltrasoundStartWait_s)) {
+    throw std::runtime_error("--ultrasound: no OpenIGTLink server at " + where + " (" + client->lastError() + ")");
+  }
+  const std::optional<stream::ReceivedFrame> first = client->waitFrame(kUltrasoundStartWait_s);
+  if (!first) {
+    const stream::IgtlClientCounters n = client->counters();
+    throw std::runtime_error("--ultrasound: connected to " + where + ", but no IMAGE '" + cfg.image_device + "' within " +
+                             std::to_string(static_cast<int>(kUltrasoundStartWait_s)) + " s (" + std::to_string(n.messages) +
+                             " messages: " + std::to_string(n.rejected) + " rejected, " + std::to_string(n.bad) + " bad, " +
+                             std::to_string(n.skipped) + " other types or devices" +
+                             (client->lastError().empty() ? "" : "; " + client->lastError()) + ")");
+  }
+  std::cerr << "OpenIGTLink: receiving IMAGE '" << cfg.image_device << "' (" << first->width << " x " << first->height << ", "
+            << first->spacing_x_mm << " x " << first->spacing_y_mm << " mm"
+            << (scan::onScannerGrid(*first) ? "" : ", resampled to 640 x 480 at 0.125 mm") << ") and TRANSFORM '"
+            << cfg.probe_device << "' from " << where << "\n";
+  return client;
+}
+
+/// summary.json "ultrasound": where the frames came from and how the stream went.
+nlohmann::json ultrasoundJson(const ScanOptions& o, const stream::IgtlClient& client, const scan::ReceivedUltrasound& source) {
+  const stream::IgtlClientCounters n = client.counters();
+  const scan::ReceivedUltrasoundCounters r = source.counters();
+  return {{"source", o.ultrasound},
+          {"image_device", client.config().image_device},
+          {"probe_device", client.config().probe_device},
+          {"link", stream::linkStateName(client.state())},
+          {"last_error", client.lastError()},
+          {"frames_recorded", r.recorded},
+          {"frames_resampled", r.resampled},
+          {"frames_posed_from_image", r.image_posed},
+          {"periods_without_frame", r.missing},
+          {"images_received", n.images},
+          {"images_dropped", n.dropped},
+          {"transforms_received", n.transforms},
+          {"messages_bad", n.bad},
+          {"images_rejected", n.rejected},
+          {"messages_skipped", n.skipped},
+          {"connections", n.connections},
+          {"disconnects", n.disconnects}};
+}
+
+scan::ScanImagingConfig imagingConfig(const ScanOptions& o) {
+  scan::ScanImagingConfig ic;
+  ic.detector = o.detector;
+  if (ic.detector == "auto") {  // the trained network when its model is there, else the classical detector
+    ic.detector = std::filesystem::exists(ic.detector_model) ? "heatmap" : "classical";
+  }
+  ic.seed = o.seed;
+  return ic;
+}
+
+/// summary.json "imaging" of a finished recording.
+nlohmann::json imagingJson(const scan::ScanImaging& imaging, const scan::ImagingOutputs& im) {
+  return {{"detector", imaging.detectorName()},
+          {"sequence", im.sequence.filename().string()},
+          {"volume", im.volume.filename().string()},
+          {"coronal", im.coronal.filename().string()},
+          {"coronal_raw", im.coronal_raw.filename().string()},
+          {"curvature", im.curvature_json.filename().string()},
+          {"reconstruction_s", im.reconstruction_s}};
+}
 
 /// --igtl-port: the server, and a frame callback that publishes each B-mode frame (never blocks).
 std::unique_ptr<stream::IgtlServer> startIgtl(const ScanOptions& o) {
@@ -80,6 +166,16 @@ void publishFrame(stream::IgtlServer& server, const imaging::TrackedFrame& f) {
                                                     imaging::kPixelSpacing_mm, imaging::kCentreColumn);
   out.probe_to_reference = stream::probeToReference(R, p);
   server.publish(std::move(out));
+}
+
+/// `on_image`, then the recorded frame published on `server` (when serving, --igtl-port).
+scan::ImageCallback withPublishing(scan::ImageCallback on_image, stream::IgtlServer* server, const scan::ScanImaging& imaging) {
+  if (!server) return on_image;
+  return [on_image = std::move(on_image), server, &imaging](double t, const Eigen::Matrix3d& R, const Eigen::Vector3d& p, double f) {
+    auto obs = on_image(t, R, p, f);
+    if (!obs || obs->received) publishFrame(*server, imaging.lastFrame());
+    return obs;
+  };
 }
 
 /// The sweep path from --cloud (with --camera-pose) instead of the twin's camera.
@@ -205,7 +301,9 @@ int runHardwareScan(const ScanOptions& o) {
     throw std::invalid_argument("--robot needs --cloud FILE and --camera-pose (the patient surface comes from a recorded cloud)");
   }
   if (!o.faults.empty()) throw std::invalid_argument("--fault is for the twin only");
-  if (o.igtl_port >= 0) throw std::invalid_argument("--igtl-port needs B-mode frames: the hardware scan has no ultrasound input yet");
+  if (o.igtl_port >= 0 && o.ultrasound.empty()) {
+    throw std::invalid_argument("--igtl-port needs B-mode frames: on hardware they come from --ultrasound igtl://HOST:PORT");
+  }
   const scan::ScanPath path = planFromCloudFile(o, pathRangeOption(o));
   scan::SweepConfig sc;
   sc.speed_m_per_s = o.speed_mm_s * 1e-3;
@@ -219,6 +317,18 @@ int runHardwareScan(const ScanOptions& o) {
       o.impedance == "constant" ? lfd::ImpedanceSchedule::constant() : lfd::ImpedanceSchedule::load(o.impedance);
   const robot::RobotModel model = robot::RobotModel::load(robot::defaultRobotModelPath());
 
+  // The ultrasound server first: no frames, no scan (nothing has moved yet).
+  const std::filesystem::path out(o.out);
+  const std::unique_ptr<stream::IgtlClient> ultrasound = connectUltrasound(o);
+  std::unique_ptr<scan::ScanImaging> imaging;
+  std::unique_ptr<scan::ReceivedUltrasound> received;
+  if (ultrasound) {
+    std::filesystem::create_directories(out);
+    imaging = std::make_unique<scan::ScanImaging>(out, imagingConfig(o));  // no subject: no simulator, no truth
+    received = std::make_unique<scan::ReceivedUltrasound>(*ultrasound, *imaging);  // never waits in the control loop
+  }
+  const std::unique_ptr<stream::IgtlServer> igtl = startIgtl(o);
+
   robot::Ft300Config fc;
   fc.port = o.ft;
   robot::Ft300 ft(fc);
@@ -228,7 +338,6 @@ int runHardwareScan(const ScanOptions& o) {
   arm.connect();
   std::cerr << "xArm " << arm.version() << "; FT300 " << ft.info().serial << "\n";
 
-  const std::filesystem::path out(o.out);
   std::filesystem::create_directories(out);
   scan::HardwareScanIo io(model, arm, ft);
   io.start();
@@ -237,12 +346,14 @@ int runHardwareScan(const ScanOptions& o) {
   scan::SessionHooks hooks;
   hooks.on_progress = [&](double f, double t, scan::Phase p) { progress.update(f, t, p); };
   hooks.stop_requested = [](double) { return g_stop_requested != 0; };
+  if (received) hooks.on_image = withPublishing(received->callback(), igtl.get(), *imaging);
   const scan::ScanResult result = [&] {
     SigintAsStop sigint;
     return session.run(hooks);
   }();
   io.finish();
   ft.stopStream();
+  if (ultrasound) ultrasound->stop();
   scan::ScanMetadata meta{"hardware", "velocity", sc.force_N, cfg.weights, o.impedance, 0};
   nlohmann::json summary = scan::summaryJson(result, meta);
   const scan::HardwareScanIoCounters n = io.counters();
@@ -256,6 +367,13 @@ int runHardwareScan(const ScanOptions& o) {
                          {"velocity_commands", n.commands_sent},
                          {"skipped_commands", n.skipped_commands},
                          {"force_samples", n.force_samples}};
+  if (imaging) {
+    summary["ultrasound"] = ultrasoundJson(o, *ultrasound, *received);
+    std::cerr << "reconstructing the volume from " << result.figures.frames << " frames ...\n";
+    const scan::ImagingOutputs im = imaging->finish();
+    summary["curvature"].update(im.curvature);
+    summary["imaging"] = imagingJson(*imaging, im);
+  }
   {
     std::ofstream f(out / "summary.json");
     f << summary.dump(2) << "\n";
@@ -299,25 +417,20 @@ int runScan(const ScanOptions& o) {
   const std::filesystem::path out(o.out);
   std::filesystem::create_directories(out);
   std::unique_ptr<scan::ScanImaging> imaging;
+  if (o.igtl_port >= 0 && !o.images) throw std::invalid_argument("--igtl-port streams the B-mode frames: drop --no-images");
+  const std::unique_ptr<stream::IgtlClient> ultrasound = connectUltrasound(o);
   const std::unique_ptr<stream::IgtlServer> igtl = startIgtl(o);
-  if (igtl && !o.images) throw std::invalid_argument("--igtl-port streams the B-mode frames: drop --no-images");
+  std::unique_ptr<scan::ReceivedUltrasound> received;
   scan::ImageCallback on_image;
   if (o.images) {
-    scan::ScanImagingConfig ic;
-    ic.detector = o.detector;
-    if (ic.detector == "auto") {  // the trained network when its model is there, else the classical detector
-      ic.detector = std::filesystem::exists(ic.detector_model) ? "heatmap" : "classical";
+    imaging = std::make_unique<scan::ScanImaging>(*anatomy, out, imagingConfig(o));
+    if (ultrasound) {  // the received frames instead of the simulated B-mode; waiting for them paces the twin
+      received = std::make_unique<scan::ReceivedUltrasound>(*ultrasound, *imaging, scan::ReceivedUltrasoundConfig{kTwinFrameWait_s});
+      on_image = received->callback();
+    } else {
+      on_image = [&](double t, const Eigen::Matrix3d& R, const Eigen::Vector3d& p, double f) { return imaging->onFrame(t, R, p, f); };
     }
-    ic.seed = o.seed;
-    imaging = std::make_unique<scan::ScanImaging>(*anatomy, out, ic);
-    on_image = [&](double t, const Eigen::Matrix3d& R, const Eigen::Vector3d& p, double f) { return imaging->onFrame(t, R, p, f); };
-    if (igtl) {
-      on_image = [&](double t, const Eigen::Matrix3d& R, const Eigen::Vector3d& p, double f) {
-        auto obs = imaging->onFrame(t, R, p, f);
-        publishFrame(*igtl, imaging->lastFrame());
-        return obs;
-      };
-    }
+    on_image = withPublishing(on_image, igtl.get(), *imaging);
   }
 
   scan::TwinScanIo twin_io(twin);
@@ -338,6 +451,7 @@ int runScan(const ScanOptions& o) {
     SigintAsStop sigint;
     return session.run(hooks);
   }();
+  if (ultrasound) ultrasound->stop();
   scan::ScanMetadata meta{subject.name, o.mode, sc.force_N, cfg.weights, o.impedance, o.seed};
   nlohmann::json summary = scan::summaryJson(result, meta);
   summary["curvature"]["true_deg"] = anatomy->trueCobb_deg();
@@ -356,17 +470,12 @@ int runScan(const ScanOptions& o) {
   summary["safety"]["truth"] = scan::truthSafetyJson(result, truth_io, sc.force_N,
                                                      std::min(cfg.safety.force_limit_N, cfg.force_max_N),
                                                      faults.empty() ? std::nan("") : injector.firstStart());
+  if (received) summary["ultrasound"] = ultrasoundJson(o, *ultrasound, *received);
   if (imaging) {
     std::cerr << "reconstructing the volume from " << result.figures.frames << " frames ...\n";
     const scan::ImagingOutputs im = imaging->finish();
     summary["curvature"].update(im.curvature);
-    summary["imaging"] = {{"detector", imaging->detectorName()},
-                          {"sequence", im.sequence.filename().string()},
-                          {"volume", im.volume.filename().string()},
-                          {"coronal", im.coronal.filename().string()},
-                          {"coronal_raw", im.coronal_raw.filename().string()},
-                          {"curvature", im.curvature_json.filename().string()},
-                          {"reconstruction_s", im.reconstruction_s}};
+    summary["imaging"] = imagingJson(*imaging, im);
   }
   {
     std::ofstream f(out / "summary.json");
@@ -392,7 +501,7 @@ int runScan(const ScanOptions& o) {
 
 void addScanCommand(CLI::App& app, CommandContext& ctx) {
   auto o = std::make_shared<ScanOptions>();
-  CLI::App* cmd = app.add_subcommand("scan", "Run a complete simulated scan of a subject and write its report");
+  CLI::App* cmd = app.add_subcommand("scan", "Run a complete scan of a subject (on the twin, or on the arm with --robot) and write its report");
   auto* subj = cmd->add_option("--subject", o->subject, "Built-in subject (sonospine subjects lists them)")->capture_default_str();
   cmd->add_option("--subject-file", o->subject_file, "Subject YAML file")->excludes(subj)->check(CLI::ExistingFile);
   cmd->add_option("--force", o->force_N, "Contact force reference (N); default from the subject")->check(CLI::Range(1.0, 20.0));
@@ -432,10 +541,23 @@ void addScanCommand(CLI::App& app, CommandContext& ctx) {
                                                  "default on the twin: L5 to T1")
       ->expected(3)
       ->delimiter(',');
-  cmd->add_option("--robot", o->robot, "Scan on the real arm: xarm://HOST[:PORT][?report=PORT] (needs --mode velocity, --ft, --cloud)");
+  cmd->add_option("--robot", o->robot, "Scan on the real arm: xarm://HOST[:PORT][?report=PORT] (needs --mode velocity, --ft, --cloud; images from --ultrasound)");
   cmd->add_option("--ft", o->ft, "FT300 serial port for --robot, e.g. /dev/ttyUSB0");
   cmd->add_option("--igtl-port", o->igtl_port, "Serve live OpenIGTLink IMAGE and TRANSFORM messages on this TCP port (e.g. 18944)")
       ->check(CLI::Range(0, 65535));
+  cmd->add_option("--ultrasound", o->ultrasound,
+                  "Ultrasound frames from an OpenIGTLink server (e.g. PLUS) instead of the simulator: "
+                  "igtl://HOST[:PORT][?image=DEVICE&transform=DEVICE] (default port 18944, devices Image_Reference "
+                  "and ProbeToReference, uint8 frames, pose in mm); recorded, reconstructed and used for steering; "
+                  "needed on hardware for images")
+      ->check([](const std::string& url) {
+        try {
+          stream::parseIgtlUrl(url);
+          return std::string();
+        } catch (const std::invalid_argument& e) {
+          return std::string(e.what());
+        }
+      });
   cmd->callback([o, &ctx] {
     try {
       ctx.exit_code = runScan(*o);

@@ -13,3 +13,7 @@ target_link_libraries(sonospine_scan PRIVATE ${PCL_LIBRARIES})
 # ScanIo on the real xArm + FT300 (velocity mode through XArmClient).
 target_sources(sonospine_scan PRIVATE hardware_scan_io.cpp)
 target_link_libraries(sonospine_scan PUBLIC sonospine::hardware)
+
+# Ultrasound frames from an OpenIGTLink server (PLUS) as the scan's image input.
+target_sources(sonospine_scan PRIVATE received_ultrasound.cpp)
+target_link_libraries(sonospine_scan PUBLIC sonospine::stream)

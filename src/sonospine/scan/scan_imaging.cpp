@@ -10,7 +10,12 @@
 namespace sonospine::scan {
 
 ScanImaging::ScanImaging(const sim::Anatomy& anatomy, const std::filesystem::path& out_dir, const ScanImagingConfig& cfg)
-    : anatomy_(anatomy), out_(out_dir), workspace_(cfg.seed) {
+    : ScanImaging(out_dir, cfg) {
+  anatomy_ = &anatomy;
+}
+
+ScanImaging::ScanImaging(const std::filesystem::path& out_dir, const ScanImagingConfig& cfg)
+    : anatomy_(nullptr), out_(out_dir), workspace_(cfg.seed) {
   if (cfg.detector == "heatmap") {
     detector_ = std::make_unique<perception::HeatmapDetector>(cfg.detector_model);
   } else if (cfg.detector == "classical") {
@@ -26,19 +31,37 @@ ScanImaging::ScanImaging(const sim::Anatomy& anatomy, const std::filesystem::pat
 
 std::optional<FrameObservation> ScanImaging::onFrame(double t, const Eigen::Matrix3d& R_E, const Eigen::Vector3d& p_E,
                                                      double force_N) {
-  const sim::UltrasoundFrame f = simulator_.render(anatomy_, R_E, p_E, t, force_N, workspace_);
+  if (!anatomy_) throw std::logic_error("ScanImaging::onFrame simulates frames: it needs a subject");
+  const sim::UltrasoundFrame f = simulator_.render(*anatomy_, R_E, p_E, t, force_N, workspace_);
+  imaging::Image8 image(f.image.cols, f.image.rows);
+  for (int r = 0; r < f.image.rows; ++r) {
+    std::memcpy(&image.at(0, r), f.image.ptr<std::uint8_t>(r), static_cast<std::size_t>(f.image.cols));
+  }
+  return recordFrame(t, image, R_E, p_E, force_N);
+}
+
+std::optional<FrameObservation> ScanImaging::recordFrame(double t, const imaging::Image8& image, const Eigen::Matrix3d& R_E,
+                                                         const Eigen::Vector3d& p_E, double force_N,
+                                                         const std::map<std::string, std::string>& fields) {
+  if (image.width != imaging::kImageWidth || image.height != imaging::kImageHeight) {
+    throw std::invalid_argument("ScanImaging::recordFrame: a " + std::to_string(image.width) + " x " + std::to_string(image.height) +
+                                " frame; the recorder takes " + std::to_string(imaging::kImageWidth) + " x " +
+                                std::to_string(imaging::kImageHeight));
+  }
   // Tracked frame: ProbeToTracker in mm, the tracker being the robot base.
   frame_.probe_to_tracker.setIdentity();
   frame_.probe_to_tracker.topLeftCorner<3, 3>() = R_E;
   frame_.probe_to_tracker.topRightCorner<3, 1>() = p_E * 1000.0;
+  frame_.transform_ok = R_E.allFinite() && p_E.allFinite() &&
+                        (R_E.transpose() * R_E - Eigen::Matrix3d::Identity()).cwiseAbs().maxCoeff() < 1e-3;
   frame_.timestamp_s = t;
-  for (int r = 0; r < f.image.rows; ++r) {
-    std::memcpy(&frame_.image.at(0, r), f.image.ptr<std::uint8_t>(r), static_cast<std::size_t>(f.image.cols));
-  }
+  frame_.image = image;
+  frame_.fields = fields;
   frame_.fields["ContactForce"] = std::to_string(force_N);
   writer_->append(frame_);
   if (!detector_) return std::nullopt;
-  const perception::SpinousDetection d = detector_->detect(f.image);
+  const cv::Mat view(image.height, image.width, CV_8UC1, const_cast<std::uint8_t*>(image.pixels.data()));
+  const perception::SpinousDetection d = detector_->detect(view);
   FrameObservation o;
   o.detected = d.detected;
   o.lateral_offset_m = d.detected ? d.lateral_offset_mm * 1e-3 : 0.0;
@@ -135,10 +158,12 @@ ImagingOutputs ScanImaging::finish() {
   out.frames = writer_->frameCount();
   out.sequence = writer_->path();
   writer_->close();
-  out.true_cobb_deg = anatomy_.trueCobb_deg();
-  out.true_secondary_cobb_deg = anatomy_.trueSecondaryCobb_deg();
-  out.curvature["true_deg"] = out.true_cobb_deg;
-  if (anatomy_.subject().spine.curve == sim::CurveType::Double) out.curvature["secondary_true_deg"] = out.true_secondary_cobb_deg;
+  if (anatomy_) {
+    out.true_cobb_deg = anatomy_->trueCobb_deg();
+    out.true_secondary_cobb_deg = anatomy_->trueSecondaryCobb_deg();
+    out.curvature["true_deg"] = out.true_cobb_deg;
+    if (anatomy_->subject().spine.curve == sim::CurveType::Double) out.curvature["secondary_true_deg"] = out.true_secondary_cobb_deg;
+  }
   if (out.frames < 2) {
     out.curve_note = "fewer than two frames";
     out.curvature["note"] = out.curve_note;
@@ -151,7 +176,7 @@ ImagingOutputs ScanImaging::finish() {
   io::writeVolume(out.volume, rec.volume);
   CurvatureOptions co;
   // The anatomical lengths scale with the patient's height (known, as in the clinic).
-  co.cobb = imaging::scaledToHeight(co.cobb, anatomy_.subject().height_m);
+  if (anatomy_) co.cobb = imaging::scaledToHeight(co.cobb, anatomy_->subject().height_m);
   const CurvatureMeasurement m = measureCurvature(rec.volume, co);
   out.coronal = out_ / "coronal.png";
   out.coronal_raw = out_ / "coronal_raw.png";

@@ -1,10 +1,12 @@
 #pragma once
-// The imaging side of a scan on the twin: every frame is simulated from the
-// probe pose and force, the spinous process detected (steering the probe),
-// and the tracked frame appended to the crash-safe sequence file; at the end
-// the frames are reconstructed into a volume, projected to a coronal image
-// and the curve measured.
+// The imaging side of a scan: every frame is simulated from the probe pose
+// and force (onFrame, on the twin) or comes from elsewhere (recordFrame, e.g.
+// received over OpenIGTLink), the spinous process is detected (steering the
+// probe), and the tracked frame appended to the crash-safe sequence file; at
+// the end the frames are reconstructed into a volume, projected to a coronal
+// image and the curve measured.
 #include <filesystem>
+#include <map>
 #include <memory>
 #include <optional>
 #include <string>
@@ -83,9 +85,19 @@ class ScanImaging {
  public:
   /// Opens DIR/scan.seq.mha for writing; throws on a bad detector model.
   ScanImaging(const sim::Anatomy& anatomy, const std::filesystem::path& out_dir, const ScanImagingConfig& cfg);
-  /// The session's image callback.
+  /// Without a simulated subject (hardware): frames only through recordFrame(),
+  /// no ground truth in finish(), the anatomical lengths of a 1.70 m adult.
+  ScanImaging(const std::filesystem::path& out_dir, const ScanImagingConfig& cfg);
+  /// The session's image callback on the twin: simulates the frame, then recordFrame().
   std::optional<FrameObservation> onFrame(double t, const Eigen::Matrix3d& R_E, const Eigen::Vector3d& p_E,
                                           double force_N);
+  /// Records a frame of the scanner's geometry (imaging::kImageWidth x
+  /// kImageHeight, kPixelSpacing_mm) taken at scan time `t` with the probe at
+  /// R_E, p_E (m) in the tracker frame, and detects the spinous process in it.
+  /// A pose whose rotation is not orthonormal is recorded as INVALID (not reconstructed).
+  std::optional<FrameObservation> recordFrame(double t, const imaging::Image8& image, const Eigen::Matrix3d& R_E,
+                                              const Eigen::Vector3d& p_E, double force_N,
+                                              const std::map<std::string, std::string>& fields = {});
   /// Closes the sequence, reconstructs DIR/volume.nrrd, measures the curvature
   /// (measureCurvature; the process length scaled with the subject's height)
   /// and writes DIR/coronal.png (with the overlay), DIR/coronal_raw.png and
@@ -96,7 +108,7 @@ class ScanImaging {
   const imaging::TrackedFrame& lastFrame() const { return frame_; }
 
  private:
-  const sim::Anatomy& anatomy_;
+  const sim::Anatomy* anatomy_;  // null: no simulator, no truth
   std::filesystem::path out_;
   sim::UltrasoundSimulator simulator_;
   sim::UltrasoundWorkspace workspace_;

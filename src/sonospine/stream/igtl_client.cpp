@@ -19,6 +19,7 @@
 #include <algorithm>
 #include <cerrno>
 #include <cmath>
+#include <cstdlib>
 #include <cstring>
 #include <stdexcept>
 
@@ -439,6 +440,41 @@ void IgtlClient::acceptTransform(const std::string& device, const ReceivedTransf
     while (probe_history_.size() > cfg_.probe_history) probe_history_.pop_front();
   }
   changed_.notify_all();
+}
+
+IgtlClientConfig parseIgtlUrl(const std::string& url, IgtlClientConfig c) {
+  const std::string scheme = "igtl://";
+  const std::string form = "expected igtl://HOST[:PORT][?image=DEVICE&transform=DEVICE]";
+  const auto fail = [&](const std::string& why) { return std::invalid_argument("'" + url + "': " + why + "; " + form); };
+  if (url.rfind(scheme, 0) != 0) throw fail("not an igtl:// address");
+  std::string rest = url.substr(scheme.size());
+  if (const auto q = rest.find('?'); q != std::string::npos) {
+    std::string query = rest.substr(q + 1);
+    rest = rest.substr(0, q);
+    while (!query.empty()) {
+      const auto amp = query.find('&');
+      const std::string item = query.substr(0, amp);
+      query = amp == std::string::npos ? "" : query.substr(amp + 1);
+      const auto eq = item.find('=');
+      const std::string key = item.substr(0, eq), value = eq == std::string::npos ? "" : item.substr(eq + 1);
+      if (value.empty() || value.size() >= IGTL_HEADER_NAME_SIZE) throw fail("'" + item + "' needs a device name of 1 to 19 characters");
+      if (key == "image") c.image_device = value;
+      else if (key == "transform") c.probe_device = value;
+      else throw fail("unknown parameter '" + key + "'");
+    }
+  }
+  if (const auto colon = rest.rfind(':'); colon != std::string::npos) {
+    const std::string port = rest.substr(colon + 1);
+    char* end = nullptr;
+    const long v = std::strtol(port.c_str(), &end, 10);
+    if (port.empty() || *end != '\0' || v < 1 || v > 65535) throw fail("bad port '" + port + "'");
+    c.port = static_cast<int>(v);
+    rest = rest.substr(0, colon);
+  }
+  if (rest.empty()) throw fail("no host");
+  if (rest.find_first_of("/[]@ ") != std::string::npos) throw fail("bad host '" + rest + "'");
+  c.host = rest;
+  return c;
 }
 
 Eigen::Matrix4d probeToReferenceFromImage(const Eigen::Matrix4d& image_to_reference, int width_px, int height_px,

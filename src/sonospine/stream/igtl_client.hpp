@@ -153,6 +153,11 @@ class IgtlClient {
   std::string last_error_;
 };
 
+/// igtl://HOST[:PORT][?image=DEVICE&transform=DEVICE] -> the client's
+/// settings over `defaults` (port 18944, PLUS's device names). Throws
+/// std::invalid_argument naming what is wrong.
+IgtlClientConfig parseIgtlUrl(const std::string& url, IgtlClientConfig defaults = {});
+
 /// ProbeToReference (mm) from an IMAGE's ImageToReference, inverting
 /// stream::imageToReference: i = x_E, j = z_E (depth), row 0 on the probe
 /// face, column `centre_column` on the probe's centre line.
