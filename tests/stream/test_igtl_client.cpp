@@ -270,3 +270,27 @@ TEST(IgtlClient, NoServerIsAStateNotAnException) {
   EXPECT_NE(client.lastError().find("cannot connect"), std::string::npos) << client.lastError();
   EXPECT_FALSE(client.takeFrame());
 }
+
+TEST(IgtlClient, UrlGivesHostPortAndDevices) {
+  using sonospine::stream::parseIgtlUrl;
+  IgtlClientConfig c = parseIgtlUrl("igtl://192.168.1.20");
+  EXPECT_EQ(c.host, "192.168.1.20");
+  EXPECT_EQ(c.port, 18944);
+  EXPECT_EQ(c.image_device, "Image_Reference");
+  EXPECT_EQ(c.probe_device, "ProbeToReference");
+  c = parseIgtlUrl("igtl://plus-host:18945?image=Image_Tracker&transform=ProbeToTracker");
+  EXPECT_EQ(c.host, "plus-host");
+  EXPECT_EQ(c.port, 18945);
+  EXPECT_EQ(c.image_device, "Image_Tracker");
+  EXPECT_EQ(c.probe_device, "ProbeToTracker");
+  for (const char* bad : {"", "igtl://", "igtl://:18944", "http://host:18944", "igtl://host:0", "igtl://host:70000", "igtl://host:12ab",
+                          "igtl://host:", "igtl://host?colour=red", "igtl://host?image=", "igtl://host/path"}) {
+    SCOPED_TRACE(bad);
+    try {
+      parseIgtlUrl(bad);
+      ADD_FAILURE() << "accepted";
+    } catch (const std::invalid_argument& e) {
+      EXPECT_NE(std::string(e.what()).find("igtl://HOST[:PORT]"), std::string::npos) << e.what();
+    }
+  }
+}

@@ -1,0 +1,207 @@
+// sonospine scan --ultrasound igtl://127.0.0.1:PORT end to end: a sender
+// written with OpenIGTLink's server API (igtl_test_server.hpp) serves frames
+// with known pixels and probe poses; scan.seq.mha holds exactly those frames
+// with those poses. When the sender stops mid-sweep, the safety supervisor's
+// image watchdog ends the scan. Also: frames of another geometry are resampled
+// onto the scanner's grid.
+#include <gtest/gtest.h>
+#include <sys/wait.h>
+#include <unistd.h>
+
+#include <atomic>
+#include <chrono>
+#include <filesystem>
+#include <fstream>
+#include <nlohmann/json.hpp>
+#include <string>
+#include <thread>
+
+#include "igtl_test_server.hpp"
+#include "sonospine/io/sequence_file.hpp"
+#include "sonospine/scan/received_ultrasound.hpp"
+
+using namespace std::chrono_literals;
+
+namespace {
+
+constexpr int kW = 640, kH = 480;
+
+/// Frame n: its number in the first two pixels, a pattern that changes with n elsewhere.
+std::vector<std::uint8_t> servedPixels(int n) {
+  std::vector<std::uint8_t> px(kW * kH);
+  for (std::size_t i = 0; i < px.size(); ++i) px[i] = static_cast<std::uint8_t>((i % kW + 3 * (i / kW) + 5 * static_cast<std::size_t>(n)) % 251);
+  px[0] = static_cast<std::uint8_t>(n & 0xff);
+  px[1] = static_cast<std::uint8_t>(n >> 8);
+  return px;
+}
+
+int frameNumber(const sonospine::imaging::Image8& im) { return im.pixels[0] | (im.pixels[1] << 8); }
+
+/// Probe down (z_E = -z), moving along +y by 0.5 mm a frame, tilted a little (mm).
+Eigen::Matrix4d servedPose(int n) {
+  Eigen::Matrix4d T = Eigen::Matrix4d::Identity();
+  const Eigen::Matrix3d down = Eigen::Vector3d(1.0, -1.0, -1.0).asDiagonal();
+  T.topLeftCorner<3, 3>() = Eigen::AngleAxisd(0.05 + 0.001 * n, Eigen::Vector3d::UnitY()).toRotationMatrix() * down;
+  T.topRightCorner<3, 1>() = Eigen::Vector3d(400.0, -150.0 + 0.5 * n, 110.0);
+  return T;
+}
+
+double servedTime(int n) { return 5000.0 + 0.05 * n; }
+
+/// Sends frame pairs (IMAGE Image_Reference, TRANSFORM ProbeToReference) every 50 ms
+/// until stopped, or until `stop_after` says so (then it disconnects).
+class Sender {
+ public:
+  explicit Sender(std::function<bool()> stop_after = {}) : stop_after_(std::move(stop_after)) {
+    thread_ = std::thread([this] { run(); });
+  }
+  ~Sender() {
+    stop_ = true;
+    thread_.join();
+  }
+  int port() const { return server_.port(); }
+  int sent() const { return sent_; }
+  bool stoppedEarly() const { return stopped_early_; }
+
+ private:
+  void run() {
+    if (!server_.accept(60000)) return;
+    for (int n = 1; !stop_ && n < 60000; ++n) {
+      if (stop_after_ && stop_after_()) {
+        stopped_early_ = true;
+        server_.dropClient();
+        return;
+      }
+      auto image = igtl_test::imageMessage("Image_Reference", kW, kH, servedPixels(n), 0.125, 0.125, Eigen::Matrix4d::Identity(), servedTime(n));
+      auto probe = igtl_test::transformMessage("ProbeToReference", servedPose(n), servedTime(n));
+      if (!server_.send(image) || !server_.send(probe)) return;
+      sent_ = n;
+      std::this_thread::sleep_for(50ms);
+    }
+  }
+  igtl_test::TestServer server_;
+  std::function<bool()> stop_after_;
+  std::thread thread_;
+  std::atomic<bool> stop_{false}, stopped_early_{false};
+  std::atomic<int> sent_{0};
+};
+
+int runScan(int port, const std::filesystem::path& out) {
+  const pid_t child = ::fork();
+  if (child < 0) return -1;
+  if (child == 0) {
+    const std::string url = "igtl://127.0.0.1:" + std::to_string(port), o = out.string();
+    ::execl(SONOSPINE_BIN, SONOSPINE_BIN, "scan", "--subject", "phantom", "--sweep-seconds", "2", "--detector", "classical",
+            "--ultrasound", url.c_str(), "--out", o.c_str(), static_cast<char*>(nullptr));
+    ::_exit(127);
+  }
+  int status = 0;
+  ::waitpid(child, &status, 0);
+  return WIFEXITED(status) ? WEXITSTATUS(status) : -1;
+}
+
+nlohmann::json readJson(const std::filesystem::path& p) {
+  std::ifstream f(p);
+  return nlohmann::json::parse(f);
+}
+
+std::filesystem::path outDir(const std::string& name) {
+  return std::filesystem::temp_directory_path() / ("sonospine_us_" + name + "_" + std::to_string(::getpid()));
+}
+
+}  // namespace
+
+TEST(ScanUltrasound, RecordsTheServedFramesWithTheServedPoses) {
+  const std::filesystem::path out = outDir("served");
+  Sender sender;
+  ASSERT_EQ(runScan(sender.port(), out), 0) << "sonospine scan failed";
+  const sonospine::io::SequenceReadResult seq = sonospine::io::readSequenceFile(out / "scan.seq.mha");
+  const nlohmann::json summary = readJson(out / "summary.json");
+  ASSERT_GE(seq.frames.size(), 15u) << "a 2 s sweep at 10 fps";
+  EXPECT_EQ(seq.skipped(), 0u);
+  EXPECT_EQ(summary["frames"].get<int>(), static_cast<int>(seq.frames.size()));
+  EXPECT_EQ(summary["ultrasound"]["frames_recorded"].get<int>(), static_cast<int>(seq.frames.size()));
+  EXPECT_EQ(summary["ultrasound"]["messages_bad"].get<int>(), 0);
+  EXPECT_FALSE(summary["safety"]["aborted"].get<bool>());
+  int previous = 0;
+  for (std::size_t i = 0; i < seq.frames.size(); ++i) {
+    SCOPED_TRACE(i);
+    const sonospine::imaging::TrackedFrame& f = seq.frames[i];
+    ASSERT_EQ(f.image.width, kW);
+    ASSERT_EQ(f.image.height, kH);
+    const int n = frameNumber(f.image);
+    EXPECT_GT(n, previous) << "frames in the order served, each once";
+    previous = n;
+    EXPECT_TRUE(f.image.pixels == servedPixels(n)) << "pixels of served frame " << n;
+    const Eigen::Matrix4d want = servedPose(n);
+    EXPECT_LT((f.probe_to_tracker - want).cwiseAbs().maxCoeff(), 1e-3) << "ProbeToTracker (mm) of frame " << n << "\n"
+                                                                        << f.probe_to_tracker;
+    ASSERT_TRUE(f.fields.count("PoseSource"));
+    EXPECT_EQ(f.fields.at("PoseSource"), "ProbeToReference");
+    ASSERT_TRUE(f.fields.count("SourceTimestamp"));
+    EXPECT_NEAR(std::stod(f.fields.at("SourceTimestamp")), servedTime(n), 1e-5);
+  }
+  // The volume was reconstructed from them.
+  EXPECT_TRUE(std::filesystem::exists(out / "volume.nrrd"));
+  std::filesystem::remove_all(out);
+}
+
+TEST(ScanUltrasound, FramesStoppingMidSweepTripTheImageWatchdog) {
+  const std::filesystem::path out = outDir("stop");
+  const std::filesystem::path seq = out / "scan.seq.mha";
+  // Stop serving (and drop the connection) once five frames are in the sequence file.
+  Sender sender([&] {
+    try {
+      return std::filesystem::exists(seq) && sonospine::io::readSequenceFile(seq).frames.size() >= 5;
+    } catch (const std::exception&) {
+      return false;  // being written
+    }
+  });
+  EXPECT_EQ(runScan(sender.port(), out), 1) << "the scan must end as aborted";
+  EXPECT_TRUE(sender.stoppedEarly());
+  const nlohmann::json summary = readJson(out / "summary.json");
+  EXPECT_TRUE(summary["safety"]["aborted"].get<bool>());
+  bool image_fault = false;
+  for (const auto& e : summary["safety"]["events"]) {
+    if (e["cause"].get<std::string>().find("images: no usable frame") != std::string::npos) image_fault = true;
+  }
+  EXPECT_TRUE(image_fault) << summary["safety"]["events"].dump(1);
+  EXPECT_GE(summary["ultrasound"]["disconnects"].get<int>(), 1);
+  EXPECT_GE(summary["ultrasound"]["periods_without_frame"].get<int>(), 3);
+  const int frames = summary["frames"].get<int>();
+  EXPECT_GE(frames, 5);
+  EXPECT_LT(frames, 15);
+  std::filesystem::remove_all(out);
+}
+
+TEST(ScanUltrasound, OtherGeometryIsResampledOntoTheScannerGrid) {
+  // 320 x 240 at 0.25 mm covers the same 80 x 60 mm: pixel (c, r) lands on (2c, 2r) of the scanner's grid.
+  sonospine::stream::ReceivedFrame f;
+  f.width = 320;
+  f.height = 240;
+  f.spacing_x_mm = f.spacing_y_mm = 0.25;
+  f.pixels.assign(320 * 240, 0);
+  for (int r = 0; r < 240; ++r)
+    for (int c = 0; c < 320; ++c) f.pixels[static_cast<std::size_t>(r * 320 + c)] = static_cast<std::uint8_t>((c + r) % 200);
+  EXPECT_FALSE(sonospine::scan::onScannerGrid(f));
+  const sonospine::imaging::Image8 im = sonospine::scan::toScannerImage(f);
+  ASSERT_EQ(im.width, 640);
+  ASSERT_EQ(im.height, 480);
+  for (int r = 0; r < 239; r += 17)
+    for (int c = 0; c < 319; c += 13) EXPECT_EQ(im.at(2 * c, 2 * r), (c + r) % 200) << c << "," << r;
+  // A narrower frame (40 mm wide) centred on the centre line: black beyond its edges.
+  f.width = 160;
+  f.pixels.assign(160 * 240, 99);
+  const sonospine::imaging::Image8 narrow = sonospine::scan::toScannerImage(f);
+  EXPECT_EQ(narrow.at(320, 100), 99);
+  EXPECT_EQ(narrow.at(320 - 158, 100), 99);
+  EXPECT_EQ(narrow.at(320 + 158, 100), 99);
+  EXPECT_EQ(narrow.at(320 - 170, 100), 0);
+  EXPECT_EQ(narrow.at(320 + 170, 100), 0);
+  // Already on the grid: the pixels unchanged.
+  f.width = 640;
+  f.height = 480;
+  f.spacing_x_mm = f.spacing_y_mm = 0.125;
+  f.pixels = servedPixels(7);
+  EXPECT_TRUE(sonospine::scan::toScannerImage(f).pixels == f.pixels);
+}
