@@ -20,6 +20,21 @@ if(NOT rc EQUAL 1 OR NOT err MATCHES "--robot needs --ft")
   message(FATAL_ERROR "missing --ft: exit ${rc}, stderr: ${err}")
 endif()
 
+# --igtl-port without --ultrasound: the hardware scan has no B-mode frames of its own.
+execute_process(COMMAND "${BIN}" scan --robot xarm://127.0.0.1 --ft /dev/null --mode velocity --cloud "${WORK}/back.pcd"
+                        --camera-pose ${POSE} --path-range -0.03,0.03,0.334 --igtl-port 0 --out "${WORK}/x"
+                ERROR_VARIABLE err RESULT_VARIABLE rc TIMEOUT 20)
+if(NOT rc EQUAL 1 OR NOT err MATCHES "on hardware they come from --ultrasound")
+  message(FATAL_ERROR "--igtl-port without --ultrasound: exit ${rc}, stderr: ${err}")
+endif()
+# --ultrasound where no server listens: a clear error before the sensor or the arm is touched.
+execute_process(COMMAND "${BIN}" scan --robot xarm://127.0.0.1 --ft /dev/null --mode velocity --cloud "${WORK}/back.pcd"
+                        --camera-pose ${POSE} --path-range -0.03,0.03,0.334 --ultrasound igtl://127.0.0.1:1 --out "${WORK}/x"
+                ERROR_VARIABLE err RESULT_VARIABLE rc TIMEOUT 20)
+if(NOT rc EQUAL 1 OR NOT err MATCHES "--ultrasound: no OpenIGTLink server at 127.0.0.1:1")
+  message(FATAL_ERROR "--ultrasound without a server: exit ${rc}, stderr: ${err}")
+endif()
+
 execute_process(COMMAND "${FT300_EMU}" --run "${XARM_EMU}" --run "${BIN}" scan
                         --robot "xarm://127.0.0.1:{command_port}?report={realtime_port}" --ft {device} --mode velocity
                         --cloud "${WORK}/back.pcd" --camera-pose ${POSE} --path-range -0.03,0.03,0.334 --out "${WORK}/out"

@@ -10,14 +10,20 @@
 #include <atomic>
 #include <chrono>
 #include <cmath>
+#include <filesystem>
 #include <memory>
 #include <thread>
+
+#include "../stream/igtl_test_server.hpp"
 
 #include "emulators/ft300_emulator.hpp"
 #include "emulators/xarm_emulator.hpp"
 #include "sonospine/robot/ft300.hpp"
 #include "sonospine/robot/xarm_client.hpp"
+#include "sonospine/io/sequence_file.hpp"
 #include "sonospine/scan/hardware_scan_io.hpp"
+#include "sonospine/scan/received_ultrasound.hpp"
+#include "sonospine/scan/scan_imaging.hpp"
 #include "sonospine/scan/scan_session.hpp"
 #include "sonospine/scan/twin_scan_io.hpp"
 #include "sonospine/sim/subject.hpp"
@@ -203,6 +209,56 @@ TEST(HardwareScan, ShortSessionOnTheEmulatorsSweepsAtTheCommandRate) {
   EXPECT_LT(skin.maxForce(), 25.0);      // ... and not beyond the force limit
   // Stopped at the end: the emulator executes no velocity.
   for (double v : after.qd_rad_per_s) EXPECT_EQ(v, 0.0);
+}
+
+// Frames from an OpenIGTLink sender during the sweep on the real-time loop:
+// recorded with the served poses, and taking them never slows the loop.
+TEST(HardwareScan, ReceivedUltrasoundIsRecordedWithoutSlowingTheLoop) {
+  Rig rig;
+  SpringSkin skin(rig, 2500.0);
+  igtl_test::Sender sender;
+  stream::IgtlClientConfig cc;
+  cc.port = sender.port();
+  stream::IgtlClient client(cc);
+  client.start();
+  ASSERT_TRUE(client.waitConnected(5.0));
+  const std::filesystem::path out = std::filesystem::path(::testing::TempDir()) / "hardware_ultrasound";
+  scan::ScanImagingConfig ic;
+  ic.detector = "classical";
+  scan::ScanImaging imaging(out, ic);
+  scan::ReceivedUltrasound received(client, imaging);  // frame_wait_s 0: never waits
+
+  scan::HardwareScanIo io(rig.twin->robotModel(), *rig.arm, *rig.ft);
+  io.start();
+  scan::ScanPlanner planner(*rig.path, scan::SweepConfig{0.003, 8.0});
+  scan::ScanSession session(rig.twin->robotModel(), io, planner, lfd::ImpedanceSchedule::constant(), sessionConfig());
+  scan::SessionHooks hooks;
+  double worst_image_ms = 0.0;
+  hooks.on_image = [&](double t, const Eigen::Matrix3d&, const Eigen::Vector3d&, double f) {
+    const auto w0 = std::chrono::steady_clock::now();
+    auto obs = received.onFrame(t, f);
+    worst_image_ms = std::max(worst_image_ms, std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - w0).count());
+    return obs;
+  };
+  const scan::ScanResult r = session.run(hooks);
+  io.finish();
+  client.stop();
+  const scan::ImagingOutputs im = imaging.finish();
+  for (const auto& e : r.figures.events) {
+    if (e.cause.rfind("notice", 0) != 0) ADD_FAILURE() << "event at " << e.t << " s: " << e.cause << " -> " << e.action;
+  }
+  EXPECT_FALSE(r.figures.aborted);
+  std::cerr << received.counters().recorded << " frames recorded, " << received.counters().missing
+            << " periods without a frame; slowest image period " << worst_image_ms << " ms\n";
+  EXPECT_GE(received.counters().recorded, 8u) << "a 1 s sweep at 10 fps";
+  EXPECT_LT(worst_image_ms, 60.0) << "copy, record and detect; never a wait for the network";
+  const io::SequenceReadResult seq = io::readSequenceFile(im.sequence);
+  ASSERT_EQ(seq.frames.size(), received.counters().recorded);
+  for (const imaging::TrackedFrame& f : seq.frames) {
+    const int n = igtl_test::frameNumber(f.image.pixels);
+    EXPECT_TRUE(f.image.pixels == igtl_test::servedPixels(n));
+    EXPECT_LT((f.probe_to_tracker - igtl_test::servedPose(n)).cwiseAbs().maxCoeff(), 1e-3);
+  }
 }
 
 TEST(HardwareScan, LostConnectionMidScanEndsTheSessionWithASafetyEventAndTheArmStill) {

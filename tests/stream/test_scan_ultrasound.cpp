@@ -24,67 +24,14 @@ using namespace std::chrono_literals;
 
 namespace {
 
-constexpr int kW = 640, kH = 480;
+using igtl_test::kH;
+using igtl_test::kW;
+using igtl_test::Sender;
+using igtl_test::servedPixels;
+using igtl_test::servedPose;
+using igtl_test::servedTime;
 
-/// Frame n: its number in the first two pixels, a pattern that changes with n elsewhere.
-std::vector<std::uint8_t> servedPixels(int n) {
-  std::vector<std::uint8_t> px(kW * kH);
-  for (std::size_t i = 0; i < px.size(); ++i) px[i] = static_cast<std::uint8_t>((i % kW + 3 * (i / kW) + 5 * static_cast<std::size_t>(n)) % 251);
-  px[0] = static_cast<std::uint8_t>(n & 0xff);
-  px[1] = static_cast<std::uint8_t>(n >> 8);
-  return px;
-}
-
-int frameNumber(const sonospine::imaging::Image8& im) { return im.pixels[0] | (im.pixels[1] << 8); }
-
-/// Probe down (z_E = -z), moving along +y by 0.5 mm a frame, tilted a little (mm).
-Eigen::Matrix4d servedPose(int n) {
-  Eigen::Matrix4d T = Eigen::Matrix4d::Identity();
-  const Eigen::Matrix3d down = Eigen::Vector3d(1.0, -1.0, -1.0).asDiagonal();
-  T.topLeftCorner<3, 3>() = Eigen::AngleAxisd(0.05 + 0.001 * n, Eigen::Vector3d::UnitY()).toRotationMatrix() * down;
-  T.topRightCorner<3, 1>() = Eigen::Vector3d(400.0, -150.0 + 0.5 * n, 110.0);
-  return T;
-}
-
-double servedTime(int n) { return 5000.0 + 0.05 * n; }
-
-/// Sends frame pairs (IMAGE Image_Reference, TRANSFORM ProbeToReference) every 50 ms
-/// until stopped, or until `stop_after` says so (then it disconnects).
-class Sender {
- public:
-  explicit Sender(std::function<bool()> stop_after = {}) : stop_after_(std::move(stop_after)) {
-    thread_ = std::thread([this] { run(); });
-  }
-  ~Sender() {
-    stop_ = true;
-    thread_.join();
-  }
-  int port() const { return server_.port(); }
-  int sent() const { return sent_; }
-  bool stoppedEarly() const { return stopped_early_; }
-
- private:
-  void run() {
-    if (!server_.accept(60000)) return;
-    for (int n = 1; !stop_ && n < 60000; ++n) {
-      if (stop_after_ && stop_after_()) {
-        stopped_early_ = true;
-        server_.dropClient();
-        return;
-      }
-      auto image = igtl_test::imageMessage("Image_Reference", kW, kH, servedPixels(n), 0.125, 0.125, Eigen::Matrix4d::Identity(), servedTime(n));
-      auto probe = igtl_test::transformMessage("ProbeToReference", servedPose(n), servedTime(n));
-      if (!server_.send(image) || !server_.send(probe)) return;
-      sent_ = n;
-      std::this_thread::sleep_for(50ms);
-    }
-  }
-  igtl_test::TestServer server_;
-  std::function<bool()> stop_after_;
-  std::thread thread_;
-  std::atomic<bool> stop_{false}, stopped_early_{false};
-  std::atomic<int> sent_{0};
-};
+int frameNumber(const sonospine::imaging::Image8& im) { return igtl_test::frameNumber(im.pixels); }
 
 int runScan(int port, const std::filesystem::path& out) {
   const pid_t child = ::fork();
