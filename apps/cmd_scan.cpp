@@ -121,6 +121,16 @@ nlohmann::json ultrasoundJson(const ScanOptions& o, const stream::IgtlClient& cl
           {"disconnects", n.disconnects}};
 }
 
+/// One line on stderr after the scan: how the received stream went.
+void reportUltrasound(const stream::IgtlClient& client, const scan::ReceivedUltrasound& source) {
+  const scan::ReceivedUltrasoundCounters r = source.counters();
+  const stream::IgtlClientCounters n = client.counters();
+  std::cerr << "ultrasound: " << r.recorded << " frames recorded (" << r.resampled << " resampled), " << r.missing
+            << " image periods without a new frame; " << n.bad << " bad messages, " << n.rejected << " rejected images, "
+            << n.disconnects << " disconnects" << (client.lastError().empty() ? "" : "; last problem: " + client.lastError())
+            << "\n";
+}
+
 scan::ScanImagingConfig imagingConfig(const ScanOptions& o) {
   scan::ScanImagingConfig ic;
   ic.detector = o.detector;
@@ -369,6 +379,7 @@ int runHardwareScan(const ScanOptions& o) {
                          {"force_samples", n.force_samples}};
   if (imaging) {
     summary["ultrasound"] = ultrasoundJson(o, *ultrasound, *received);
+    reportUltrasound(*ultrasound, *received);
     std::cerr << "reconstructing the volume from " << result.figures.frames << " frames ...\n";
     const scan::ImagingOutputs im = imaging->finish();
     summary["curvature"].update(im.curvature);
@@ -470,7 +481,10 @@ int runScan(const ScanOptions& o) {
   summary["safety"]["truth"] = scan::truthSafetyJson(result, truth_io, sc.force_N,
                                                      std::min(cfg.safety.force_limit_N, cfg.force_max_N),
                                                      faults.empty() ? std::nan("") : injector.firstStart());
-  if (received) summary["ultrasound"] = ultrasoundJson(o, *ultrasound, *received);
+  if (received) {
+    summary["ultrasound"] = ultrasoundJson(o, *ultrasound, *received);
+    reportUltrasound(*ultrasound, *received);
+  }
   if (imaging) {
     std::cerr << "reconstructing the volume from " << result.figures.frames << " frames ...\n";
     const scan::ImagingOutputs im = imaging->finish();

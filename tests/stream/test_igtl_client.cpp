@@ -228,6 +228,51 @@ TEST(IgtlClient, MalformedShortAndCrcBrokenMessagesAreCountedAndSkipped) {
   EXPECT_EQ(c.client.counters().connections, 2u);
 }
 
+namespace {
+
+/// The OpenIGTLink 3 form (header version 2) of a packed version-1 message:
+/// a 12-byte extended header, the content, an empty meta data header (2 bytes).
+std::vector<unsigned char> asVersion2(igtl::MessageBase* msg) {
+  const std::size_t content = static_cast<std::size_t>(msg->GetPackBodySize());
+  const unsigned char ext[12] = {0, 12, 0, 2, 0, 0, 0, 0, 0, 0, 0, 42};  // sizes 12, 2 and 0; message id 42
+  std::vector<unsigned char> out(IGTL_HEADER_SIZE + sizeof ext + content + 2, 0);  // ends with the meta data header: 0 entries
+  std::memcpy(out.data(), msg->GetPackPointer(), IGTL_HEADER_SIZE);
+  std::memcpy(out.data() + IGTL_HEADER_SIZE, ext, sizeof ext);
+  std::memcpy(out.data() + IGTL_HEADER_SIZE + sizeof ext, msg->GetPackBodyPointer(), content);
+  const std::uint64_t n = out.size() - IGTL_HEADER_SIZE;
+  const std::uint64_t crc = crc64(out.data() + IGTL_HEADER_SIZE, n, 0);
+  out[0] = 0;
+  out[1] = 2;
+  for (int i = 0; i < 8; ++i) {
+    out[42 + i] = static_cast<unsigned char>(n >> (56 - 8 * i));
+    out[50 + i] = static_cast<unsigned char>(crc >> (56 - 8 * i));
+  }
+  return out;
+}
+
+}  // namespace
+
+TEST(IgtlClient, HeaderVersion2MessagesAreReadToo) {
+  Connected c;
+  auto image = igtl_test::imageMessage("Image_Reference", 64, 48, pixelsOf(4, 64, 48), 0.2, 0.25, imageMatrixOf(4, 64, 48, 0.2, 0.25), 3.0);
+  auto probe = igtl_test::transformMessage("ProbeToReference", poseOf(4), 3.0);
+  std::vector<unsigned char> v2 = asVersion2(image);
+  c.server.sendRaw(v2.data(), v2.size());
+  v2 = asVersion2(probe);
+  c.server.sendRaw(v2.data(), v2.size());
+  const std::optional<ReceivedFrame> f = c.client.waitFrame(3.0);
+  ASSERT_TRUE(f);
+  EXPECT_TRUE(f->pixels == pixelsOf(4, 64, 48));
+  EXPECT_EQ(f->pose_source, PoseSource::Transform);
+  expectFloatEqual(f->probe_to_reference, poseOf(4));
+  // A version-2 message with a broken CRC is bad.
+  v2 = asVersion2(probe);
+  v2[IGTL_HEADER_SIZE + 20] ^= 1;
+  c.server.sendRaw(v2.data(), v2.size());
+  ASSERT_TRUE(waitUntil([&] { return c.client.counters().bad == 1; }));
+  EXPECT_NE(c.client.lastError().find("CRC"), std::string::npos) << c.client.lastError();
+}
+
 TEST(IgtlClient, RejectedImageTypeSaysWhy) {
   Connected c;
   c.server.send(igtl_test::imageMessage("Image_Reference", 8, 8, std::vector<std::uint8_t>(8 * 8 * 4, 1), 1.0, 1.0,

@@ -294,6 +294,42 @@ void IgtlClient::loop() {
   changed_.notify_all();
 }
 
+namespace {
+
+void putBigEndian64(unsigned char* p, std::uint64_t v) {
+  for (int i = 0; i < 8; ++i) p[i] = static_cast<unsigned char>(v >> (56 - 8 * i));
+}
+
+/// OpenIGTLink 3 (header version 2): the body is an extended header, the
+/// content and the meta data, all under the header's CRC. Checks the CRC and
+/// leaves the content with a version-1 header (its size and CRC), which
+/// OpenIGTLink 1.11 unpacks; an empty string when fine, else what is wrong.
+std::string unwrapVersion2(unsigned char* header, std::vector<unsigned char>& body) {
+  if (crc64(body.data(), body.size(), 0) != bigEndian64(header + 50)) return "failed its CRC check";
+  if (body.size() < 12) return "has no room for its extended header";
+  const std::size_t ext = (std::size_t{body[0]} << 8) | body[1];
+  const std::size_t meta_header = (std::size_t{body[2]} << 8) | body[3];
+  const std::size_t meta = (std::size_t{body[4]} << 24) | (std::size_t{body[5]} << 16) | (std::size_t{body[6]} << 8) | body[7];
+  if (ext < 12 || ext + meta_header + meta > body.size()) return "has an extended header or meta data larger than its body";
+  body = std::vector<unsigned char>(body.begin() + static_cast<std::ptrdiff_t>(ext),
+                                    body.end() - static_cast<std::ptrdiff_t>(meta_header + meta));
+  header[0] = 0;
+  header[1] = IGTL_HEADER_VERSION;
+  putBigEndian64(header + 42, body.size());
+  putBigEndian64(header + 50, crc64(body.data(), body.size(), 0));
+  return "";
+}
+
+/// The message's body from `body`, unpacked with the CRC check; false when the check fails.
+bool unpackChecked(igtl::MessageBase* msg, igtl::MessageHeader* header, const std::vector<unsigned char>& body) {
+  msg->SetMessageHeader(header);
+  msg->AllocatePack();
+  if (!body.empty()) std::memcpy(msg->GetPackBodyPointer(), body.data(), body.size());
+  return (msg->Unpack(1) & igtl::MessageHeader::UNPACK_BODY) != 0;
+}
+
+}  // namespace
+
 bool IgtlClient::handleMessage() {
   const std::string where = cfg_.host + ":" + std::to_string(cfg_.port);
   igtl::MessageHeader::Pointer header = igtl::MessageHeader::New();
@@ -308,72 +344,69 @@ bool IgtlClient::handleMessage() {
   const std::string type = headerText(raw + 2, IGTL_HEADER_TYPE_SIZE);
   const std::string device = headerText(raw + 14, IGTL_HEADER_NAME_SIZE);
   const std::uint64_t body_size = bigEndian64(raw + 42);
+  const std::string what = "OpenIGTLink: " + type + " '" + device + "'";
   {
     std::lock_guard<std::mutex> lock(mutex_);
     ++counters_.messages;
   }
   if (body_size > cfg_.max_body_bytes) {
-    countBad("OpenIGTLink " + where + ": " + type + " '" + device + "' announces a body of " + std::to_string(body_size) +
-             " bytes (limit " + std::to_string(cfg_.max_body_bytes) + "); the stream cannot be trusted, reconnecting");
+    countBad(what + " from " + where + " announces a body of " + std::to_string(body_size) + " bytes (limit " +
+             std::to_string(cfg_.max_body_bytes) + "); the stream cannot be trusted, reconnecting");
     return false;
   }
-  const auto skip = [&](bool counted_bad) {
-    if (!counted_bad) {
+  const bool image = type == "IMAGE" && device == cfg_.image_device;
+  const bool transform = type == "TRANSFORM";
+  if (!image && !transform) {
+    {
       std::lock_guard<std::mutex> lock(mutex_);
       ++counters_.skipped;
     }
     return skipBytes(body_size) == Read::Ok;
-  };
-  const bool image = type == "IMAGE" && device == cfg_.image_device;
-  const bool transform = type == "TRANSFORM";
-  if (!image && !transform) return skip(false);
-  if (version != IGTL_HEADER_VERSION) {
-    countRejected("OpenIGTLink " + where + ": " + type + " '" + device + "' has header version " + std::to_string(version) +
-                  " (only version 1, OpenIGTLink protocol 2, is read)");
-    return skip(true);
+  }
+  std::vector<unsigned char> body(body_size);
+  if (readFully(body.data(), body.size()) != Read::Ok) {
+    countBad(what + " cut short (connection closed mid-message)");
+    return false;
+  }
+  if (version == 2) {
+    if (const std::string why = unwrapVersion2(raw, body); !why.empty()) {
+      countBad(what + " (header version 2) " + why);
+      return true;
+    }
+  } else if (version != IGTL_HEADER_VERSION) {
+    countRejected(what + " has header version " + std::to_string(version) + " (versions 1 and 2 are read)");
+    return true;
   }
   header->Unpack();
 
   if (transform) {
-    if (body_size != IGTL_TRANSFORM_SIZE) {
-      countBad("OpenIGTLink: TRANSFORM '" + device + "' body of " + std::to_string(body_size) + " bytes (expected 48)");
-      return skip(true);
+    if (body.size() != IGTL_TRANSFORM_SIZE) {
+      countBad(what + " body of " + std::to_string(body.size()) + " bytes (expected 48)");
+      return true;
     }
     igtl::TransformMessage::Pointer msg = igtl::TransformMessage::New();
-    msg->SetMessageHeader(header);
-    msg->AllocatePack();
-    if (readFully(msg->GetPackBodyPointer(), body_size) != Read::Ok) {
-      countBad("OpenIGTLink: TRANSFORM '" + device + "' cut short (connection closed mid-message)");
-      return false;
-    }
-    if (!(msg->Unpack(1) & igtl::MessageHeader::UNPACK_BODY)) {
-      countBad("OpenIGTLink: TRANSFORM '" + device + "' failed its CRC check");
+    if (!unpackChecked(msg, header, body)) {
+      countBad(what + " failed its CRC check");
       return true;
     }
     igtl::Matrix4x4 m;
     msg->GetMatrix(m);
     const ReceivedTransform t{timeStampOf(msg), toEigen(m)};
     if (!finite(t.matrix) || !std::isfinite(t.t_s)) {
-      countBad("OpenIGTLink: TRANSFORM '" + device + "' has non-finite values");
+      countBad(what + " has non-finite values");
       return true;
     }
     acceptTransform(device, t);
     return true;
   }
 
-  if (body_size < IGTL_IMAGE_HEADER_SIZE) {
-    countBad("OpenIGTLink: IMAGE '" + device + "' body of " + std::to_string(body_size) + " bytes, shorter than its own header");
-    return skip(true);
+  if (body.size() < IGTL_IMAGE_HEADER_SIZE) {
+    countBad(what + " body of " + std::to_string(body.size()) + " bytes, shorter than its own header");
+    return true;
   }
   igtl::ImageMessage::Pointer msg = igtl::ImageMessage::New();
-  msg->SetMessageHeader(header);
-  msg->AllocatePack();
-  if (readFully(msg->GetPackBodyPointer(), body_size) != Read::Ok) {
-    countBad("OpenIGTLink: IMAGE '" + device + "' cut short (connection closed mid-message)");
-    return false;
-  }
-  if (!(msg->Unpack(1) & igtl::MessageHeader::UNPACK_BODY)) {
-    countBad("OpenIGTLink: IMAGE '" + device + "' failed its CRC check");
+  if (!unpackChecked(msg, header, body)) {
+    countBad(what + " failed its CRC check");
     return true;
   }
   int dims[3], sub[3], off[3];
@@ -383,20 +416,20 @@ bool IgtlClient::handleMessage() {
   const std::uint64_t scalar_bytes = igtl_get_scalar_size(scalar);
   const std::uint64_t pixel_bytes = std::uint64_t(sub[0]) * std::uint64_t(sub[1]) * std::uint64_t(sub[2]) *
                                     std::uint64_t(std::max(components, 0)) * scalar_bytes;
-  if (body_size < IGTL_IMAGE_HEADER_SIZE + pixel_bytes) {
-    countBad("OpenIGTLink: IMAGE '" + device + "' body of " + std::to_string(body_size) + " bytes is too short for its " +
-             std::to_string(sub[0]) + " x " + std::to_string(sub[1]) + " x " + std::to_string(sub[2]) + " pixels");
+  if (body.size() < IGTL_IMAGE_HEADER_SIZE + pixel_bytes) {
+    countBad(what + " body of " + std::to_string(body.size()) + " bytes is too short for its " + std::to_string(sub[0]) + " x " +
+             std::to_string(sub[1]) + " x " + std::to_string(sub[2]) + " pixels");
     return true;
   }
   if (scalar != igtl::ImageMessage::TYPE_UINT8 || components != 1) {
-    countRejected("OpenIGTLink: IMAGE '" + device + "' has scalar type " + std::to_string(scalar) + " with " +
-                  std::to_string(components) + " component(s); only uint8 grey frames (type 3, 1 component) are used");
+    countRejected(what + " has scalar type " + std::to_string(scalar) + " with " + std::to_string(components) +
+                  " component(s); only uint8 grey frames (type 3, 1 component) are used");
     return true;
   }
   if (dims[2] != 1 || dims[0] < 1 || dims[1] < 1 || sub[0] != dims[0] || sub[1] != dims[1] || sub[2] != dims[2]) {
-    countRejected("OpenIGTLink: IMAGE '" + device + "' is " + std::to_string(dims[0]) + " x " + std::to_string(dims[1]) + " x " +
-                  std::to_string(dims[2]) + " (sub-volume " + std::to_string(sub[0]) + " x " + std::to_string(sub[1]) + " x " +
-                  std::to_string(sub[2]) + "); only whole 2D frames are used");
+    countRejected(what + " is " + std::to_string(dims[0]) + " x " + std::to_string(dims[1]) + " x " + std::to_string(dims[2]) +
+                  " (sub-volume " + std::to_string(sub[0]) + " x " + std::to_string(sub[1]) + " x " + std::to_string(sub[2]) +
+                  "); only whole 2D frames are used");
     return true;
   }
   float spacing[3];
@@ -413,7 +446,7 @@ bool IgtlClient::handleMessage() {
   f.image_to_reference = toEigen(m);
   if (!(f.spacing_x_mm > 0.0) || !(f.spacing_y_mm > 0.0) || !std::isfinite(f.spacing_x_mm) || !std::isfinite(f.spacing_y_mm) ||
       !finite(f.image_to_reference) || !std::isfinite(f.t_s)) {
-    countBad("OpenIGTLink: IMAGE '" + device + "' has a non-positive or non-finite spacing, matrix or time stamp");
+    countBad(what + " has a non-positive or non-finite spacing, matrix or time stamp");
     return true;
   }
   const auto* px = static_cast<const std::uint8_t*>(msg->GetScalarPointer());

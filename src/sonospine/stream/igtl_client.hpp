@@ -14,7 +14,9 @@
 //              also in a short history, to pose each image by time stamp.
 //   others     skipped (body read and discarded), counted.
 //
-// A message whose header or body does not make sense (a body too short for
+// Header version 1 (OpenIGTLink protocol 2) and 2 (OpenIGTLink 3: the
+// extended header and meta data around the content are checked and dropped)
+// are read. A message whose header or body does not make sense (a body too short for
 // its content, a failed CRC, an absurd size) is counted as bad and dropped;
 // where the stream cannot be resynchronised (absurd body size) the
 // connection is closed. A lost connection is reported by state() and
