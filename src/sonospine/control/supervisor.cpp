@@ -290,7 +290,7 @@ void Supervisor::checkForceConsistency(double t, double sensed, double applied, 
     if (cons_bad_since_ < 0.0) cons_bad_since_ = t;
     if (t - cons_bad_since_ > cfg_.consistency_time_s) {
       raise(t, Fault::ForceInconsistent,
-            fmt("F/T disagrees with the applied force by %.1f N (sensor bias drift?), applied %.1f N", drift, cons_applied_));
+            fmt("F/T disagrees with the force from the joint torques by %.1f N (sensor bias drift?), that force %.1f N", drift, cons_applied_));
     }
   } else {
     cons_bad_since_ = -1.0;

@@ -33,7 +33,7 @@ enum class Fault {
   ForceRate,           ///< sensed force rising faster than the rate limit, above the reference
   ForceAboveReference, ///< sensed force above the reference by the margin for too long
   ForceStream,         ///< F/T: no accepted sample for more than 3 periods (dropout, stale, NaN, implausible)
-  ForceInconsistent,   ///< F/T disagrees with the force the arm applies (drifting bias)
+  ForceInconsistent,   ///< F/T disagrees with the force from the joint torques (drifting bias)
   JointStream,         ///< joint state rejected (NaN, implausible, inconsistent) or frozen for more than 3 periods
   JointLimit,          ///< a joint within the margin of its position limit
   JointSpeed,          ///< a joint faster than the allowed share of its speed limit
@@ -174,7 +174,7 @@ class Supervisor {
   /// The force reference and the filtered sensed force; `sweeping` arms the
   /// lost-contact watchdog.
   void checkContact(double t, double sensed_N, double force_ref_N, bool sweeping);
-  /// F/T against the force the arm applies. `calibrate`: record the baseline
+  /// F/T against an independent contact force (the joint-torque estimate). `calibrate`: record the baseline
   /// (settled contact); `armed`: trip on a drift from it.
   void checkForceConsistency(double t, double sensed_N, double applied_N, bool calibrate, bool armed);
   /// The fast channel, once per period: the observer's contact force (tared;

@@ -139,13 +139,14 @@ ScanResult ScanSession::run(const ImageCallback& on_image, const ProgressCallbac
 
 namespace {
 
-/// Velocity mode: the arm's servo overcomes the joint friction of the
-/// description (MJCF frictionloss), so the observer subtracts it; a torque-
-/// controlled drive compensates its own (torque mode: as configured).
+/// The joint friction the observer subtracts: velocity mode, the arm's servo
+/// overcomes the description's (MJCF frictionloss); torque mode, the share a
+/// torque-controlled drive leaves after compensating its own.
 control::ContactForceObserverConfig observerConfig(const ScanSessionConfig& cfg, const robot::RobotModel& model) {
   control::ContactForceObserverConfig c = cfg.force_observer;
-  if (cfg.mode == control::ActuationMode::Velocity && c.friction_Nm.isZero()) {
-    for (int i = 0; i < robot::kDof && i < model.mj()->nv; ++i) c.friction_Nm[i] = model.mj()->dof_frictionloss[i];
+  if (c.friction_Nm.isZero()) {
+    const double share = cfg.mode == control::ActuationMode::Velocity ? 1.0 : cfg.torque_drive_friction_share;
+    for (int i = 0; i < robot::kDof && i < model.mj()->nv; ++i) c.friction_Nm[i] = share * model.mj()->dof_frictionloss[i];
   }
   return c;
 }
@@ -300,10 +301,14 @@ ScanResult ScanSession::run(const SessionHooks& hooks) {
     state = sup.screenJointState(t, io_.jointState());
     const bool joint_ok = sup.jointStateValid(t);  // false: the pose is unknown, hold only
     const bool contact_phase = phase == Phase::Settle || phase == Phase::Sweep || phase == Phase::Release;
+    // The force the watchdogs judge against: the reference, except in the
+    // scan's own release, where the force follows the falling reference with
+    // the loop's lag (soft tissue in velocity mode): the level it fell from.
+    const double watch_ref = !contact_phase ? 0.0 : (phase == Phase::Release && !aborting ? f_d : f_ref);
 
     sup.expectForce(true);
     if (auto s = io_.takeForceSample()) {
-      if (sup.screenForceSample(t, s->arrival_s, s->force_N - tare_offset, s->valid, contact_phase ? f_ref : 0.0)) {
+      if (sup.screenForceSample(t, s->arrival_s, s->force_N - tare_offset, s->valid, watch_ref)) {
         f_raw = s->force_N;
         const double h = std::max(1e-4, s->arrival_s - last_sample_t);
         last_sample_t = s->arrival_s;
@@ -325,10 +330,6 @@ ScanResult ScanSession::run(const SessionHooks& hooks) {
     // Watchdogs of this period.
     sup.checkPeriod(t, terms.p_E);
     sup.checkContact(t, f_meas, f_ref, phase == Phase::Sweep && !aborting);
-    if (torque_mode && ctl == &contact_ctl && !aborting) {
-      sup.checkForceConsistency(t, f_meas, applied_force_N, phase == Phase::Settle && settled_since >= 0,
-                                phase == Phase::Sweep);
-    }
     if (!stop_seen && (stop_.load() || (hooks.stop_requested && hooks.stop_requested(t)))) {
       stop_seen = true;
       sup.operatorStop(t, stop_.load() ? "stop command" : "stop request");
@@ -546,9 +547,9 @@ ScanResult ScanSession::run(const SessionHooks& hooks) {
       estimate_tare_sum += observer.normalForce_N();
       ++estimate_tare_n;
     }
-    sup.checkForceEstimate(t, phase > Phase::Tare ? f_estimate : std::nan(""), contact_phase ? f_ref : 0.0);
-    // Velocity mode: the F/T against the estimate (torque mode: against the QP's force, above).
-    if (!torque_mode && contact && !aborting && std::isfinite(f_estimate)) {
+    sup.checkForceEstimate(t, phase > Phase::Tare ? f_estimate : std::nan(""), watch_ref);
+    // The F/T against the force the joints feel (a drifting bias).
+    if (contact && !aborting && std::isfinite(f_estimate)) {
       sup.checkForceConsistency(t, f_meas, f_estimate, phase == Phase::Settle && settled_since >= 0, phase == Phase::Sweep);
     }
     const control::QpStatus status = (hooks.qp_fault && hooks.qp_fault(t)) ? control::QpStatus::MaxIterations : out.status;

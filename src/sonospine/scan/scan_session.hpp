@@ -52,6 +52,10 @@ struct ScanSessionConfig {
   /// The contact force from the joint torques (back-ends that report them):
   /// the supervisor's fast force channel, logged as force_estimate_N.
   control::ContactForceObserverConfig force_observer{};
+  /// Torque mode: the joint friction a torque-controlled drive leaves after
+  /// compensating its own, as a share of the description's (the twin's drive
+  /// model: sim::TwinConfig::torque_mode_friction_fraction).
+  double torque_drive_friction_share = 0.1;
   double workspace_margin_m = 0.08;
   double workspace_below_m = 0.04;
   double workspace_above_m = 0.15;
