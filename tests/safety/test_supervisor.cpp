@@ -190,8 +190,8 @@ TEST(Supervisor, FastChannelTakesTheSensorLevelAndTripsBeforeTheSensor) {
   ASSERT_TRUE(sensor_only.faulted());
   EXPECT_EQ(fast.fault(), Fault::ForceRate);
   EXPECT_NE(fast.events().front().cause.find("joint torques"), std::string::npos) << fast.events().front().cause;
-  // 2.5 N above the reference after 8.3 ms, seen 4 ms late, plus the rate window.
-  EXPECT_LT(fast.faultTime(), 1.0 + 0.0083 + 0.004 + 0.003);
+  // The margin above the reference is reached after margin / 300 N/s, seen 4 ms late, plus 3 ms.
+  EXPECT_LT(fast.faultTime(), 1.0 + SupervisorConfig{}.estimate_rate_above_ref_N / 300.0 + 0.004 + 0.003);
   EXPECT_LT(fast.faultTime(), sensor_only.faultTime() - 0.015);
   EXPECT_TRUE(std::isnan(sensor_only.fastForce())) << "switched off: no channel";
 }
