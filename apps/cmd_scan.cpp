@@ -57,6 +57,7 @@ struct ScanOptions {
   std::vector<double> path_range;  // --path-range Y_START,Y_END,X_GUESS (m, base frame)
   std::string robot;             // --robot xarm://HOST[:PORT]
   std::string ft;                // --ft /dev/ttyUSB0
+  bool xarm_torques = false;     // --xarm-torques: the report's joint torques feed the force estimate
   int igtl_port = -1;            // --igtl-port 18944: live IMAGE + TRANSFORM (OpenIGTLink)
   std::string ultrasound;        // --ultrasound igtl://HOST[:PORT]: frames and probe poses from a PLUS server
 };
@@ -349,7 +350,9 @@ int runHardwareScan(const ScanOptions& o) {
   std::cerr << "xArm " << arm.version() << "; FT300 " << ft.info().serial << "\n";
 
   std::filesystem::create_directories(out);
-  scan::HardwareScanIo io(model, arm, ft);
+  scan::HardwareScanIoConfig io_cfg;
+  io_cfg.use_reported_torques = o.xarm_torques;
+  scan::HardwareScanIo io(model, arm, ft, io_cfg);
   io.start();
   scan::ScanSession session(model, io, planner, schedule, cfg);
   Progress progress;
@@ -557,6 +560,9 @@ void addScanCommand(CLI::App& app, CommandContext& ctx) {
       ->delimiter(',');
   cmd->add_option("--robot", o->robot, "Scan on the real arm: xarm://HOST[:PORT][?report=PORT] (needs --mode velocity, --ft, --cloud; images from --ultrasound)");
   cmd->add_option("--ft", o->ft, "FT300 serial port for --robot, e.g. /dev/ttyUSB0");
+  cmd->add_flag("--xarm-torques", o->xarm_torques,
+                "With --robot: estimate the contact force from the xArm's reported joint torques too (the fast overload "
+                "channel and the F/T consistency check; check the estimate against the F/T first, docs/safety.md)");
   cmd->add_option("--igtl-port", o->igtl_port, "Serve live OpenIGTLink IMAGE and TRANSFORM messages on this TCP port (e.g. 18944)")
       ->check(CLI::Range(0, 65535));
   cmd->add_option("--ultrasound", o->ultrasound,

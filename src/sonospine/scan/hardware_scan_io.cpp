@@ -64,7 +64,7 @@ void HardwareScanIo::finish() noexcept {
 robot::RobotState HardwareScanIo::jointState() const { return fresh_ ? state_ : nanState(); }
 
 std::optional<robot::VecN> HardwareScanIo::jointTorque() const {
-  if (!fresh_) return std::nullopt;
+  if (!cfg_.use_reported_torques || !fresh_) return std::nullopt;
   return tau_;
 }
 

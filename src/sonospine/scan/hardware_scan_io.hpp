@@ -41,6 +41,12 @@ struct HardwareScanIoConfig {
   double command_duration_s = 0.05;    ///< deadman of each velocity command
   double report_wait_s = 0.05;         ///< step() waits this long at most for a fresh report
   sim::ToolLoad tool{};                ///< what hangs below the sensor (probe and holder)
+  /// Hand the report's estimated joint torques to the session (its
+  /// joint-torque force estimate: the fast overload channel and the F/T
+  /// consistency check). Off by default: UFACTORY calls the estimate rough,
+  /// for protection and not for control; turn it on once the estimate has
+  /// been checked against the F/T on the arm (docs/safety.md).
+  bool use_reported_torques = false;
 };
 
 struct HardwareScanIoCounters {
@@ -66,7 +72,8 @@ class HardwareScanIo final : public ScanIo {
   double time() const override { return t_; }
   double controlPeriod_s() const override { return cfg_.control_period_s; }
   robot::RobotState jointState() const override;
-  /// The report's estimated joint torques ("rough", from the motor currents).
+  /// The report's estimated joint torques ("rough", from the motor currents),
+  /// when use_reported_torques is set.
   std::optional<robot::VecN> jointTorque() const override;
   std::optional<ForceSample> takeForceSample() override;
   /// Velocity only; torque mode throws std::invalid_argument (the xArm has no torque streaming here).
