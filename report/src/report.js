@@ -251,7 +251,7 @@ function buildPlots(d) {
     {
       id: "force",
       title: "Contact force",
-      caption: "True contact force of the twin and the low-pass filtered F/T sensor reading against the reference, with the \u00b11 N band.",
+      caption: "True contact force of the twin, the low-pass filtered F/T sensor reading and the estimate from the joint torques (the supervisor's fast channel) against the reference, with the \u00b11 N band.",
       y: "force (N)",
       height: 280,
       series: [
@@ -260,6 +260,7 @@ function buildPlots(d) {
         { label: "reference", values: s.force_ref_N, colour: COLOURS.reference, dash: [6, 4] },
         { label: "true", values: s.force_true_N, colour: COLOURS.actual },
         { label: "sensor (filtered)", values: s.force_sensor_N, colour: COLOURS.sensor, width: 1.2 },
+        { label: "from the joint torques", values: s.force_estimate_N, colour: COLOURS.second, width: 1 },
       ],
       bands: [{ series: [1, 2], fill: COLOURS.band }],
     },

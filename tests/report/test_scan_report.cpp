@@ -192,7 +192,7 @@ TEST(ScanReport, EmbeddedDataCannotEndItsScriptElement) {
   EXPECT_EQ(count(html, "/*SONOSPINE_SCAN_DATA*/"), 0u);
   const json back = embeddedData(html);
   EXPECT_EQ(back["summary"]["subject"], hostile);
-  EXPECT_EQ(back, d);
+  EXPECT_EQ(back, d) << json::diff(back, d).dump().substr(0, 400);
   EXPECT_THROW(scan::renderReport(d, "<html>no marker</html>"), std::runtime_error);
   EXPECT_THROW(scan::renderReport(d, "/*SONOSPINE_SCAN_DATA*/ /*SONOSPINE_SCAN_DATA*/"), std::runtime_error);
 }

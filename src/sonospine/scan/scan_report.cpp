@@ -106,7 +106,7 @@ nlohmann::json reportData(const nlohmann::json& summary, const std::vector<LogRo
                          "y_mm",     "z_mm",         "x_ref_mm",       "y_ref_mm",          "z_ref_mm",
                          "ax_deg",   "ay_deg",       "az_deg",         "ax_ref_deg",        "ay_ref_deg",
                          "az_ref_deg", "kp_x",       "kp_y",           "kp_rot",            "lateral_offset_mm",
-                         "confidence", "lateral_error_mm", "orientation_error_deg"};
+                         "confidence", "lateral_error_mm", "orientation_error_deg", "force_estimate_N"};
   constexpr std::size_t kSeries = std::size(names);
   std::vector<nlohmann::json> cols(kSeries, nlohmann::json::array());
   for (const std::size_t i : rows) {
@@ -134,9 +134,11 @@ nlohmann::json reportData(const nlohmann::json& summary, const std::vector<LogRo
                                r.lateral_offset_mm,
                                r.confidence,
                                r.lateral_error_mm,
-                               r.orientation_error_deg};
-    const double scale[kSeries] = {1e4, 1e4, 1e4, 1e4, 1e3, 1e3, 1e3, 1e3, 1e3, 1e3, 1e3, 1e3,
-                                   1e3, 1e3, 1e3, 1e3, 1e2, 1e2, 1e2, 1e3, 1e4, 1e3, 1e3};
+                               r.orientation_error_deg,
+                               r.force_estimate_N};
+    constexpr double scale[] = {1e4, 1e4, 1e4, 1e4, 1e3, 1e3, 1e3, 1e3, 1e3, 1e3, 1e3, 1e3,
+                                1e3, 1e3, 1e3, 1e3, 1e2, 1e2, 1e2, 1e3, 1e4, 1e3, 1e3, 1e4};
+    static_assert(std::size(scale) == kSeries, "one rounding scale per series");
     for (std::size_t k = 0; k < kSeries; ++k) cols[k].push_back(rounded(v[k], scale[k]));
   }
   nlohmann::json series = nlohmann::json::object();
