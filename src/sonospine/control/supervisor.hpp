@@ -17,8 +17,8 @@
 // RetractPlan that the session follows. Single-sample glitches that the
 // scan can ride through are "notices": logged, never a fault (docs/safety.md).
 #include <Eigen/Core>
-#include <string>
 #include <limits>
+#include <string>
 #include <vector>
 
 #include "sonospine/control/qp_solver.hpp"
@@ -72,7 +72,7 @@ struct SupervisorConfig {
   // Fast channel: the contact force estimated from the joint torques
   // (ContactForceObserver, no F/T lag), brought to the F/T's level by a slow
   // offset (F/T - estimate). It trips the hard limit and the rate watchdog
-  // 10-30 ms before the F/T can (a cough on a stiff back).
+  // 10-20 ms before the F/T can (a cough on a stiff back).
   bool check_force_estimate = true;
   double estimate_offset_filter_s = 0.3;      ///< time constant of the offset ...
   double estimate_steady_rate_N_per_s = 20.0; ///< ... learnt only while the estimate changes slower than this
@@ -80,7 +80,7 @@ struct SupervisorConfig {
   double estimate_rate_limit_N_per_s = 120.0; ///< rising faster than this over ...
   double estimate_rate_window_s = 0.01;       ///< ... this window ...
   double estimate_rate_above_ref_N = 1.5;     ///< ... while above the reference by this much: ForceRate
-  // F/T against the force the arm applies (torque mode: the QP's contact force).
+  // F/T against the contact force from the joint torques (the fast channel's estimate, before its offset).
   bool check_force_consistency = true;
   double consistency_tolerance_N = 3.0;    ///< change of (applied - sensed) from its baseline ...
   double consistency_time_s = 0.2;         ///< ... sustained this long
@@ -174,8 +174,8 @@ class Supervisor {
   /// The force reference and the filtered sensed force; `sweeping` arms the
   /// lost-contact watchdog.
   void checkContact(double t, double sensed_N, double force_ref_N, bool sweeping);
-  /// F/T against an independent contact force (the joint-torque estimate). `calibrate`: record the baseline
-  /// (settled contact); `armed`: trip on a drift from it.
+  /// F/T against an independent contact force (the joint-torque estimate).
+  /// `calibrate`: record the baseline (settled contact); `armed`: trip on a drift from it.
   void checkForceConsistency(double t, double sensed_N, double applied_N, bool calibrate, bool armed);
   /// The fast channel, once per period: the observer's contact force (tared;
   /// NaN when there is none this period) against the force reference.
