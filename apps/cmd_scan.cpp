@@ -154,6 +154,24 @@ nlohmann::json imagingJson(const scan::ScanImaging& imaging, const scan::Imaging
 }
 
 /// --igtl-port: the server, and a frame callback that publishes each B-mode frame (never blocks).
+/// The end of every scan: the volume and curvature from the frames (when
+/// there are images) into the summary, then summary.json and log.csv.
+void writeScanFiles(const std::filesystem::path& out, nlohmann::json& summary, scan::ScanImaging* imaging,
+                    const scan::ScanResult& result) {
+  if (imaging) {
+    std::cerr << "reconstructing the volume from " << result.figures.frames << " frames ...\n";
+    const scan::ImagingOutputs im = imaging->finish();
+    summary["curvature"].update(im.curvature);
+    summary["imaging"] = imagingJson(*imaging, im);
+  }
+  {
+    std::ofstream f(out / "summary.json");
+    f << summary.dump(2) << "\n";
+    if (!f) throw std::runtime_error((out / "summary.json").string() + ": write failed");
+  }
+  scan::writeLogCsv(out / "log.csv", result.log);
+}
+
 std::unique_ptr<stream::IgtlServer> startIgtl(const ScanOptions& o) {
   if (o.igtl_port < 0) return nullptr;
   stream::IgtlServerConfig c;
@@ -383,17 +401,8 @@ int runHardwareScan(const ScanOptions& o) {
   if (imaging) {
     summary["ultrasound"] = ultrasoundJson(o, *ultrasound, *received);
     reportUltrasound(*ultrasound, *received);
-    std::cerr << "reconstructing the volume from " << result.figures.frames << " frames ...\n";
-    const scan::ImagingOutputs im = imaging->finish();
-    summary["curvature"].update(im.curvature);
-    summary["imaging"] = imagingJson(*imaging, im);
   }
-  {
-    std::ofstream f(out / "summary.json");
-    f << summary.dump(2) << "\n";
-    if (!f) throw std::runtime_error((out / "summary.json").string() + ": write failed");
-  }
-  scan::writeLogCsv(out / "log.csv", result.log);
+  writeScanFiles(out, summary, imaging.get(), result);
   std::cout << "hardware scan: " << n.commands_sent << " velocity commands, " << result.figures.events.size()
             << " safety events" << (io.failure().empty() ? "" : "; link: " + io.failure()) << "\nwrote "
             << (out / "summary.json").string() << ", " << (out / "log.csv").string() << "\n";
@@ -488,18 +497,7 @@ int runScan(const ScanOptions& o) {
     summary["ultrasound"] = ultrasoundJson(o, *ultrasound, *received);
     reportUltrasound(*ultrasound, *received);
   }
-  if (imaging) {
-    std::cerr << "reconstructing the volume from " << result.figures.frames << " frames ...\n";
-    const scan::ImagingOutputs im = imaging->finish();
-    summary["curvature"].update(im.curvature);
-    summary["imaging"] = imagingJson(*imaging, im);
-  }
-  {
-    std::ofstream f(out / "summary.json");
-    f << summary.dump(2) << "\n";
-    if (!f) throw std::runtime_error((out / "summary.json").string() + ": write failed");
-  }
-  scan::writeLogCsv(out / "log.csv", result.log);
+  writeScanFiles(out, summary, imaging.get(), result);
   writePathCsv(out / "path.csv", path, *anatomy);
   const std::filesystem::path report = scan::writeScanReport(out, summary, result.log);  // DIR/report.html
   std::cout << "subject " << subject.name << ", " << o.mode << " mode, " << sc.force_N << " N, sweep "
