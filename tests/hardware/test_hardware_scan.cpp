@@ -156,6 +156,26 @@ bool hasEvent(const scan::ScanFigures& fig, const std::string& what) {
 
 }  // namespace
 
+TEST(HardwareScan, ReportedJointTorquesReachTheSessionOnlyWhenAskedFor) {
+  // Off by default (the xArm's estimate is rough): no joint-torque force estimate.
+  {
+    Rig rig;
+    scan::HardwareScanIo io(rig.twin->robotModel(), *rig.arm, *rig.ft);
+    io.start();
+    EXPECT_FALSE(io.jointTorque().has_value());
+  }
+  // --xarm-torques: the report's torques as the emulator sends them.
+  Rig rig;
+  scan::HardwareScanIoConfig cfg;
+  cfg.use_reported_torques = true;
+  scan::HardwareScanIo io(rig.twin->robotModel(), *rig.arm, *rig.ft, cfg);
+  io.start();
+  const std::optional<robot::VecN> tau = io.jointTorque();
+  ASSERT_TRUE(tau.has_value());
+  const emulators::XArmEmulatorConfig sent;
+  for (int i = 0; i < robot::kDof; ++i) EXPECT_NEAR((*tau)[i], sent.tau_Nm[i], 1e-5) << "joint " << i + 1;
+}
+
 TEST(HardwareScan, ShortSessionOnTheEmulatorsSweepsAtTheCommandRate) {
   Rig rig;
   SpringSkin skin(rig, 2500.0);
