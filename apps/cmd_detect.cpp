@@ -1,6 +1,6 @@
-// sonospine detect: the spinous process in a B-mode frame as JSON, or, with
-// --eval DIR (a synth-us folder), the accuracy table of the heatmap network
-// and the classical detector (docs/ultrasound.md, "Evaluation").
+// sonospine detect PATH: the spinous process in one B-mode frame as JSON, or,
+// for a synth-us folder, every frame's detection (DIR/detections.csv) and the
+// accuracy figures (DIR/detect_metrics.json, printed), docs/ultrasound.md.
 #include <opencv2/core/utility.hpp>
 #include <opencv2/imgcodecs.hpp>
 
@@ -98,23 +98,35 @@ nlohmann::json detectionJson(const SpinousDetection& d) {
           {"confidence", d.confidence}};
 }
 
-nlohmann::json statsJson(const DetectionStats& s) {
+/// DIR/detect_metrics.json: the figures of one detector over a folder.
+nlohmann::json metricsJson(const DetectionStats& s) {
   auto num = [](double x) { return std::isfinite(x) ? nlohmann::json(x) : nlohmann::json(nullptr); };
   return {{"detector", s.detector},
           {"frames", s.frames},
-          {"visible", s.visible},
-          {"invisible", s.invisible},
+          {"visible_frames", s.visible},
+          {"invisible_frames", s.invisible},
           {"median_error_mm", num(s.median_error_mm)},
           {"p95_error_mm", num(s.p95_error_mm)},
           {"median_lateral_error_mm", num(s.median_lateral_error_mm)},
           {"p95_lateral_error_mm", num(s.p95_lateral_error_mm)},
           {"detection_rate", s.detection_rate},
           {"false_positive_rate", s.false_positive_rate},
-          {"mean_ms", s.mean_ms}};
+          {"ms_per_frame", s.mean_ms}};
 }
 
+std::string csvNum(double x) {
+  if (!std::isfinite(x)) return "";
+  std::ostringstream o;
+  o.precision(6);
+  o << x;
+  return o.str();
+}
+
+/// Runs `det` on every frame of the folder, writing one row per frame to `csv`.
 DetectionStats evaluate(perception::SpinousDetector& det, const std::filesystem::path& dir,
-                        const std::vector<Label>& labels) {
+                        const std::vector<Label>& labels, std::ostream& csv) {
+  const double mm = det.geometry().pixel_mm;
+  csv << "image,visible,true_u,true_v,detected,u,v,lateral_offset_mm,confidence,error_mm,ms\n";
   perception::DetectionEvaluator ev(det.geometry());
   for (const Label& l : labels) {
     const cv::Mat img = readGrey(dir / l.image);
@@ -122,6 +134,11 @@ DetectionStats evaluate(perception::SpinousDetector& det, const std::filesystem:
     const SpinousDetection d = det.detect(img);
     const double ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
     ev.add(l.visible, l.u, l.v, d, ms);
+    const double error_mm = l.visible && d.detected ? std::hypot(d.u - l.u, d.v - l.v) * mm : std::nan("");
+    csv << l.image << ',' << (l.visible ? 1 : 0) << ',' << (l.visible ? csvNum(l.u) : "") << ','
+        << (l.visible ? csvNum(l.v) : "") << ',' << (d.detected ? 1 : 0) << ',' << csvNum(d.u) << ',' << csvNum(d.v)
+        << ',' << csvNum(d.lateral_offset_mm) << ',' << csvNum(d.confidence) << ',' << csvNum(error_mm) << ','
+        << csvNum(ms) << '\n';
   }
   return ev.stats(det.name());
 }
@@ -137,78 +154,67 @@ std::string fmtNum(double x, const char* f = "%.2f") {
 
 void addDetectCommand(CLI::App& app, CommandContext& ctx) {
   struct Opts {
-    std::string image;
+    std::string path;
     std::string model = perception::defaultDetectorModelPath().string();
-    bool classical = false;
-    std::string eval;
-    std::string json_out;
+    std::string detector = "network";
     int threads = 1;
   };
   auto opts = std::make_shared<Opts>();
   CLI::App* cmd = app.add_subcommand(
-      "detect", "Spinous process in a B-mode frame (JSON), or --eval DIR: accuracy of both detectors on a synth-us folder");
-  cmd->add_option("image", opts->image, "Grey PNG frame, 640x480");
+      "detect",
+      "Spinous process in a B-mode frame (JSON), or in every frame of a synth-us folder: "
+      "DIR/detections.csv and DIR/detect_metrics.json");
+  cmd->add_option("path", opts->path, "Grey PNG frame (640x480), or a synth-us folder (labels.csv)")->required();
   cmd->add_option("--model", opts->model, "ONNX heatmap model (settings: the .json beside it)")->capture_default_str();
-  cmd->add_flag("--classical", opts->classical, "Use the classical bone-echo-and-shadow detector");
-  cmd->add_option("--eval", opts->eval, "synth-us folder: print the accuracy table of both detectors");
-  cmd->add_option("--json", opts->json_out, "With --eval: also write the table as JSON to this file");
+  cmd->add_option("--detector", opts->detector, "network (the heatmap model) or classical (bone echo and shadow)")
+      ->capture_default_str()
+      ->check(CLI::IsMember({"network", "classical"}));
   cmd->add_option("--threads", opts->threads, "OpenCV threads (timings are per frame on this many)")
       ->capture_default_str()
       ->check(CLI::Range(1, 256));
   cmd->callback([opts, &ctx] {
-    if (opts->eval.empty() == opts->image.empty()) {
-      std::cerr << "error: detect needs either an IMAGE or --eval DIR\n";
-      ctx.exit_code = 2;
-      return;
-    }
     cv::setNumThreads(opts->threads);
     try {
-      if (!opts->image.empty()) {
-        std::unique_ptr<perception::SpinousDetector> det;
-        if (opts->classical) det = std::make_unique<perception::ClassicalDetector>();
-        else det = std::make_unique<perception::HeatmapDetector>(opts->model);
-        const cv::Mat img = readGrey(opts->image);
+      const bool network = opts->detector == "network";
+      std::unique_ptr<perception::SpinousDetector> det;
+      if (network) det = std::make_unique<perception::HeatmapDetector>(opts->model);
+      else det = std::make_unique<perception::ClassicalDetector>();
+      const std::filesystem::path path = opts->path;
+      if (!std::filesystem::is_directory(path)) {
+        const cv::Mat img = readGrey(path);
         const auto t0 = std::chrono::steady_clock::now();
         const SpinousDetection d = det->detect(img);
         const double ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
         nlohmann::json j = detectionJson(d);
-        j["image"] = opts->image;
+        j["image"] = opts->path;
         j["detector"] = det->name();
-        if (!opts->classical) j["model"] = opts->model;
+        if (network) j["model"] = opts->model;
         j["ms"] = ms;
         std::cout << j.dump(2) << "\n";
         return;
       }
-      const std::filesystem::path dir = opts->eval;
-      const std::vector<Label> labels = readLabels(dir);
-      std::vector<DetectionStats> rows;
-      if (!opts->classical) {
-        perception::HeatmapDetector net(opts->model);
-        rows.push_back(evaluate(net, dir, labels));
-      }
-      perception::ClassicalDetector classical;
-      rows.push_back(evaluate(classical, dir, labels));
+      const std::vector<Label> labels = readLabels(path);
+      const std::filesystem::path csv_file = path / "detections.csv", json_file = path / "detect_metrics.json";
+      std::ofstream csv(csv_file);
+      if (!csv) throw std::runtime_error(csv_file.string() + ": cannot write");
+      const DetectionStats s = evaluate(*det, path, labels, csv);
+      csv.close();
+      if (!csv) throw std::runtime_error(csv_file.string() + ": write failed");
+      nlohmann::json j = metricsJson(s);
+      j["folder"] = path.string();
+      if (network) j["model"] = opts->model;
+      std::ofstream out(json_file);
+      if (!out) throw std::runtime_error(json_file.string() + ": cannot write");
+      out << j.dump(2) << "\n";
 
-      std::printf("detect --eval %s: %zu frames, %d with a visible spinous process\n", dir.string().c_str(),
-                  labels.size(), rows.front().visible);
-      std::printf("%-10s %12s %10s %14s %14s %12s %10s\n", "detector", "median (mm)", "p95 (mm)", "lateral med.",
-                  "detection (%)", "false pos. (%)", "ms/frame");
-      for (const DetectionStats& s : rows) {
-        std::printf("%-10s %12s %10s %14s %14s %12s %10s\n", s.detector.c_str(), fmtNum(s.median_error_mm).c_str(),
-                    fmtNum(s.p95_error_mm).c_str(), fmtNum(s.median_lateral_error_mm).c_str(),
-                    fmtNum(100.0 * s.detection_rate, "%.1f").c_str(),
-                    fmtNum(100.0 * s.false_positive_rate, "%.1f").c_str(), fmtNum(s.mean_ms).c_str());
-      }
-      if (!opts->json_out.empty()) {
-        nlohmann::json j;
-        j["folder"] = dir.string();
-        j["frames"] = labels.size();
-        if (!opts->classical) j["model"] = opts->model;
-        for (const DetectionStats& s : rows) j["detectors"].push_back(statsJson(s));
-        std::ofstream out(opts->json_out);
-        if (!out) throw std::runtime_error(opts->json_out + ": cannot write");
-        out << j.dump(2) << "\n";
-      }
+      std::printf("detect %s (%s): %d frames, %d with a visible spinous process\n", path.string().c_str(),
+                  s.detector.c_str(), s.frames, s.visible);
+      std::printf("  median_error_mm     %s\n", fmtNum(s.median_error_mm).c_str());
+      std::printf("  p95_error_mm        %s\n", fmtNum(s.p95_error_mm).c_str());
+      std::printf("  detection_rate      %s\n", fmtNum(s.detection_rate, "%.3f").c_str());
+      std::printf("  false_positive_rate %s\n", fmtNum(s.false_positive_rate, "%.3f").c_str());
+      std::printf("  ms_per_frame        %s\n", fmtNum(s.mean_ms).c_str());
+      std::printf("wrote %s, %s\n", csv_file.string().c_str(), json_file.string().c_str());
     } catch (const std::exception& e) {
       std::cerr << "error: " << e.what() << "\n";
       ctx.exit_code = 1;

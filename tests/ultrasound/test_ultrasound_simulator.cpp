@@ -167,23 +167,35 @@ TEST(UltrasoundSimulator, NoSpinousProcessBetweenLumbarVertebrae) {
   EXPECT_LT(peak, 235.0);
 }
 
-TEST(UltrasoundSimulator, FacePressedIntoBoneIsShadowFromTheSkinLine) {
+TEST(UltrasoundSimulator, APressDeeperThanTheTissueOverBonePushesTheSpine) {
   // The twin's tissue model has no bone contact: a hard press on a thin
-  // subject can put the face inside a spinous process. Those scan lines are
-  // shadow from row 0, and the spinous process is at depth 0.
+  // subject can put the face 2 mm inside a spinous process. The image shows
+  // what a real press does: the tissue over the tip squeezed to
+  // min_tissue_over_bone_mm and the spine pushed down the beam by the rest.
   const ProbePose over = probePoseOnBack(anatomy(), tipY(kL3), 0.0, 0.0, 0.0, 10.0);
   const Eigen::Vector3d tip = anatomy().vertebrae()[kL3].spinous_tip;
   ProbePose p = over;
   p.p_E = tip + 0.002 * over.R_E.col(2);  // 2 mm inside the bone
   ASSERT_LT(anatomy().boneDistance(p.p_E).distance, 0.0);
+  const double layer_mm = UltrasoundConfig{}.min_tissue_over_bone_mm;
   const SpinousGroundTruth gt = simulator().groundTruth(anatomy(), p.R_E, p.p_E, 0.0, 10.0);
   EXPECT_TRUE(gt.visible);
-  EXPECT_NEAR(gt.depth_mm, 0.0, 1e-9);
+  EXPECT_NEAR(gt.depth_mm, layer_mm, 1e-6);
+  EXPECT_NEAR(gt.bone_displacement_mm, 2.0 + layer_mm, 0.05);  // the tip is the shallowest bone
   EXPECT_NEAR(gt.lateral_mm, 0.0, 1.5);
+  EXPECT_NEAR(gt.tip_v * 0.125, layer_mm, 0.1);
   UltrasoundWorkspace ws(2);
   const UltrasoundFrame f = simulator().render(anatomy(), p.R_E, p.p_E, 0.0, 10.0, ws);
-  EXPECT_LT(columnMean(f.image, 320, 24, 300), 10.0);
+  EXPECT_NEAR(f.bone_displacement_mm, gt.bone_displacement_mm, 0.02);
+  // The brightest echo of the centre line is the tip, shadow below it.
+  cv::Point at;
+  cv::minMaxLoc(f.image(cv::Range(0, 480), cv::Range(320, 321)), nullptr, nullptr, nullptr, &at);
+  EXPECT_NEAR(at.y * 0.125, layer_mm, 0.5);
+  EXPECT_LT(columnMean(f.image, 320, static_cast<int>((layer_mm + 2.5) / 0.125), 300), 10.0);
   EXPECT_GT(columnMean(f.image, 20, 24, 300), 30.0);
+  // An ordinary press leaves the spine in place.
+  const SpinousGroundTruth normal = simulator().groundTruth(anatomy(), over.R_E, over.p_E, 0.0, 10.0);
+  EXPECT_EQ(normal.bone_displacement_mm, 0.0);
 }
 
 /// Columns whose top 40 mm are dark (no coupling).

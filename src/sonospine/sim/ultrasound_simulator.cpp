@@ -5,6 +5,7 @@
 #include <Eigen/Geometry>
 #include <algorithm>
 #include <cmath>
+#include <limits>
 #include <stdexcept>
 #include <string>
 
@@ -69,17 +70,27 @@ std::vector<float> gaussianKernel(double sigma_px) {
   return k;
 }
 
-/// How far behind the face a scan line starts: the twin's tissue model can
-/// press the face into a bone (it has no bone contact); a bone surface behind
-/// the face then means the face is inside it, and the scan line is shadow
-/// from the skin line on.
+/// How far behind the face a scan line starts: the twin's tissue model has
+/// no bone contact, so a hard press on a thin subject can put the face at or
+/// into a bone; rays from behind the face find that bone at a negative depth.
 constexpr double kBehind_m = 0.03;
 
-/// First bone along the scan line from the face point o; depth clamped at 0.
+/// First bone along the scan line from the face point o; its depth t is
+/// signed (negative: the bone surface lies behind the face).
 RayHit scanLine(const Anatomy& anatomy, const Vector3d& o, const Vector3d& dir, double depth_m, double t) {
   RayHit hit = anatomy.raycastBone(o - kBehind_m * dir, dir, kBehind_m + depth_m, t);
-  if (hit.hit) hit.t = std::max(0.0, hit.t - kBehind_m);
+  if (hit.hit) hit.t -= kBehind_m;
   return hit;
+}
+
+/// How far the spine is pushed down the beam (same unit as the depths): the
+/// soft tissue between face and bone compresses to min_layer at most, the
+/// rest of the indentation moves the spine (the body and the table give).
+template <typename T>
+double boneDisplacement(const std::vector<T>& bone_depth, double min_layer) {
+  double shallowest = std::numeric_limits<double>::infinity();
+  for (const T d : bone_depth) shallowest = std::min(shallowest, static_cast<double>(d));
+  return std::isfinite(shallowest) ? std::max(0.0, min_layer - shallowest) : 0.0;
 }
 
 }  // namespace
@@ -97,6 +108,9 @@ UltrasoundSimulator::UltrasoundSimulator(const UltrasoundConfig& config) : confi
   }
   if (!(c.dynamic_range_dB > 0.0) || !(c.white_amplitude > 0.0) || !(c.coupling_scale_mm > 0.0) || c.gel_gap_mm < 0.0) {
     throw std::invalid_argument("ultrasound: dynamic range, white level and coupling range must be positive");
+  }
+  if (!(c.min_tissue_over_bone_mm >= 0.0)) {
+    throw std::invalid_argument("ultrasound: min_tissue_over_bone_mm must be at least 0");
   }
 
   // Textures: fat (dark, with septa) and muscle (brighter, with perimysium streaks).
@@ -263,6 +277,11 @@ UltrasoundFrame UltrasoundSimulator::render(const Anatomy& anatomy, const Matrix
     }
   }
 
+  const double bone_shift_px = boneDisplacement(ws.bone, c.min_tissue_over_bone_mm / c.pixel_mm);
+  if (bone_shift_px > 0.0) {
+    for (float& z : ws.bone) z += static_cast<float>(bone_shift_px);
+  }
+
   // Layers per column: gel gap, fat (thicker away from the midline, squeezed
   // by the indentation), superficial fascia at its base, an intermuscular
   // fascia halfway down to the (smoothed) bone depth.
@@ -401,6 +420,7 @@ UltrasoundFrame UltrasoundSimulator::render(const Anatomy& anatomy, const Matrix
   frame.centre_coupling = centre_coupling;
   frame.coupled_fraction = coupled / W;
   frame.indentation_mm = e_max;
+  frame.bone_displacement_mm = bone_shift_px * c.pixel_mm;
   return frame;
 }
 
@@ -451,6 +471,15 @@ SpinousGroundTruth UltrasoundSimulator::groundTruth(const Anatomy& anatomy, cons
     solid[k] = hit.solid;
     cosi[k] = std::abs(hit.normal.dot(dir));
     if (best_col < 0 || depth[k] < depth[static_cast<size_t>(best_col)]) best_col = col;
+  }
+  // The spine pushed down the beam as render() shows it.
+  const double shift_px = boneDisplacement(any_bone, c.min_tissue_over_bone_mm / c.pixel_mm);
+  gt.bone_displacement_mm = shift_px * c.pixel_mm;
+  gt.tip_v += shift_px;
+  gt.tip_in_slice = gt.tip_in_slice && gt.tip_v <= H - 1;
+  for (size_t k = 0; k < static_cast<size_t>(W); ++k) {
+    depth[k] += shift_px;
+    any_bone[k] += shift_px;
   }
   if (best_col < 0) return gt;
   // A flat summit (the face pressed onto the bone) spans several columns: take the middle.

@@ -61,6 +61,10 @@ struct UltrasoundConfig {
   double bone_specular_exponent = 2.0;     ///< p of |cos(incidence)|^p
   double bone_diffuse = 0.08;              ///< share of the bone echo independent of incidence
   double shadow_level = 0.0008;            ///< residual echo below bone
+  /// The soft tissue between the face and a bone compresses to this at most:
+  /// a deeper press pushes the spine down the beam (the twin's tissue model
+  /// has no bone contact, so its indentation can exceed the tissue over bone).
+  double min_tissue_over_bone_mm = 1.5;
 
   // Point-spread function (Gaussian, separable). The speckle textures carry the
   // same grain; the blur shapes the echoes of interfaces.
@@ -112,6 +116,7 @@ struct UltrasoundFrame {
   double centre_coupling = 0.0;   ///< coupling of the centre column, 0..1
   double coupled_fraction = 0.0;  ///< share of columns with coupling >= 0.5
   double indentation_mm = 0.0;    ///< deepest local indentation of the face for the force
+  double bone_displacement_mm = 0.0;  ///< how far the press pushed the spine down the beam
 };
 
 /// What the image plane shows of the spinous processes at a pose.
@@ -139,6 +144,7 @@ struct SpinousGroundTruth {
   double incidence_cos = 0.0;
   double coupling = 0.0;
   double prominence_mm = kNaN;              ///< how much deeper other bone beside it lies (inf: none)
+  double bone_displacement_mm = 0.0;        ///< the spine pushed down the beam (see min_tissue_over_bone_mm)
 
   int tip_level = -1;
   double tip_u = kNaN, tip_v = kNaN;        ///< projection of the nearest tip (pixel)
