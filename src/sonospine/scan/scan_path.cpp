@@ -159,4 +159,12 @@ PathStation ScanPath::at(double s_m) const {
   return r;
 }
 
+Eigen::Vector3d ScanPath::acrossBody() const {
+  Eigen::Vector3d normal = Eigen::Vector3d::Zero();
+  for (const PathStation& st : stations_) normal += st.normal_out;
+  const Eigen::Vector3d along = stations_.back().point - stations_.front().point;
+  const Eigen::Vector3d across = normal.cross(along);
+  return across.norm() > 0.0 ? Eigen::Vector3d(across.normalized()) : Eigen::Vector3d::UnitX();
+}
+
 }  // namespace sonospine::scan

@@ -241,7 +241,9 @@ ScanResult ScanSession::run(const SessionHooks& hooks) {
   double last_sample_t = io_.time();
 
   double f_ref = 0.0, ramp_from = 0.0, settled_since = -1.0, sweep_t0 = 0.0;
-  double lateral = 0.0, next_image_t = 0.0, next_log_t = io_.time(), next_progress_t = io_.time();
+  SpineLineTracker spine_line(cfg_.spine_line);
+  const Eigen::Vector3d across_body = planner_.path().acrossBody();
+  double lateral = 0.0, lateral_integral = 0.0, next_image_t = 0.0, next_log_t = io_.time(), next_progress_t = io_.time();
   double last_offset_mm = 0.0, last_conf = 0.0;
   Vector3d hold_p = hover.p;
   Matrix3d hold_R = hover.R;
@@ -405,7 +407,19 @@ ScanResult ScanSession::run(const SessionHooks& hooks) {
       case Phase::Sweep: {
         const double ts = t - sweep_t0;
         const double progress = std::clamp(ts / sweep_T, 0.0, 1.0);
-        ref = planner_.sweepReference(ts, lateral);
+        // Laterally the reference goes to the spinous process estimated from
+        // the detections (smoothed over lateral_filter_s), plus the integral of
+        // the lateral tracking error (the skin's slope pushes the probe sideways).
+        ref = planner_.sweepReference(ts, 0.0);
+        const Eigen::Vector3d across = ref.R.col(0);
+        if (const std::optional<Eigen::Vector3d> process = spine_line.process()) {
+          const double goal = offsetLevelWith(*process, ref.p, across, across_body);
+          lateral += (1.0 - std::exp(-dt / cfg_.lateral_filter_s)) * (goal - lateral);
+        }
+        lateral_integral = std::clamp(
+            lateral_integral + dt / cfg_.lateral_integral_s * (lateral - (terms.p_E - ref.p).dot(across)),
+            -cfg_.lateral_integral_max_m, cfg_.lateral_integral_max_m);
+        ref.p += (lateral + lateral_integral) * across;
         gains = gainsAt(schedule_, progress, base_gains);
         gains.kp_posture.setZero();
         f_ref = f_d;
@@ -420,20 +434,17 @@ ScanResult ScanSession::run(const SessionHooks& hooks) {
           if (received) ++fig.frames;
           if (obs && usable) {
             last_conf = obs->confidence;
-            // Where the detection would put the probe, relative to the surface midline.
+            // The detected process in the world (the image's lateral axis is x_E).
+            const Eigen::Vector3d process = terms.p_E + obs->lateral_offset_m * terms.R_E.col(0);
             const PathStation st = planner_.path().at(planner_.config().speed_m_per_s * ts);
-            const double current = (terms.p_E - st.point).dot(ref.R.col(0));
-            const double target = current + obs->lateral_offset_m;
             // A spinous process farther than this from the midline of the back is a
             // false detection (a lamina or transverse process), not a target.
-            const bool plausible = std::abs(target) <= cfg_.max_lateral_correction_m;
+            const bool plausible = std::abs((process - st.point).dot(ref.R.col(0))) <= cfg_.max_lateral_correction_m;
             if (obs->detected && obs->confidence >= cfg_.min_confidence && plausible) {
               ++frames_detected;
               last_offset_mm = obs->lateral_offset_m * 1e3;
               centre_err.add(last_offset_mm);
-              // Move the lateral reference so the spinous process comes to the centre.
-              const double a = 1.0 - std::exp(-cfg_.image_period_s / cfg_.lateral_filter_s);
-              lateral += a * (target - lateral);
+              spine_line.add(st.s_m, process);
             }
           }
         }

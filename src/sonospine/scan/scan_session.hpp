@@ -15,6 +15,7 @@
 #include "sonospine/lfd/impedance_schedule.hpp"
 #include "sonospine/scan/scan_io.hpp"
 #include "sonospine/scan/scan_planner.hpp"
+#include "sonospine/scan/spine_line_tracker.hpp"
 
 namespace sonospine::scan {
 
@@ -62,7 +63,14 @@ struct ScanSessionConfig {
   double force_filter_hz = 5.0;            ///< low-pass of the force sensor reading
   double image_period_s = 0.1;             ///< 10 fps
   double log_period_s = 0.01;
+  /// The spinous process estimated from the accepted detections, which the
+  /// lateral reference follows with time constant lateral_filter_s.
+  SpineLineTrackerConfig spine_line{};
   double lateral_filter_s = 0.3;           ///< time constant of the lateral correction
+  /// Integral of the lateral tracking error added to the reference (time
+  /// constant, clamp): the slope of the skin under the force pushes the probe sideways.
+  double lateral_integral_s = 0.5;
+  double lateral_integral_max_m = 0.004;
   double min_confidence = 0.3;             ///< detections below this are ignored
   double max_lateral_correction_m = 0.015; ///< detections asking for more than this off the surface midline are ignored
   control::ImpedanceGains base_gains{};    ///< posture and force gains; position/orientation from the schedule
