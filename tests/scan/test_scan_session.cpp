@@ -4,6 +4,8 @@
 #include <gtest/gtest.h>
 
 #include <algorithm>
+#include <cmath>
+#include <functional>
 
 #include <filesystem>
 #include <set>
@@ -21,7 +23,22 @@ struct ShortScan {
   std::size_t frames = 0;
 };
 
-ShortScan runShortScan(const std::string& subject, control::ActuationMode mode, double sweep_s, bool images) {
+/// Perfect detections from the twin's anatomy: the spinous-process line's
+/// offset along the image's lateral axis, on frames where `seen(t)`.
+scan::ImageCallback truthDetector(const sim::Anatomy& anatomy, std::function<bool(double)> seen) {
+  return [&anatomy, seen](double t, const Eigen::Matrix3d& R, const Eigen::Vector3d& p, double) {
+    scan::FrameObservation obs;
+    if (!seen(t)) return std::optional<scan::FrameObservation>(obs);
+    const Eigen::Vector3d line(anatomy.midline(p.y()).x(), p.y(), p.z());
+    obs.detected = true;
+    obs.confidence = 1.0;
+    obs.lateral_offset_m = (line - p).dot(R.col(0));
+    return std::optional<scan::FrameObservation>(obs);
+  };
+}
+
+ShortScan runShortScan(const std::string& subject, control::ActuationMode mode, double sweep_s, bool images,
+                       const std::function<scan::ImageCallback(const sim::Anatomy&)>& detector = {}) {
   auto anatomy = std::make_shared<const sim::Anatomy>(sim::builtinSubject(subject));
   sim::TwinConfig tc;
   tc.seed = 7;
@@ -38,7 +55,9 @@ ShortScan runShortScan(const std::string& subject, control::ActuationMode mode, 
   scan::TwinScanIo io(twin);
   scan::ScanSession session(twin.robotModel(), io, planner, schedule, cfg);
   ShortScan out;
-  if (images) {
+  if (detector) {
+    out.result = session.run(detector(*anatomy));
+  } else if (images) {
     const auto dir = std::filesystem::path(::testing::TempDir()) / ("scan_" + subject);
     scan::ScanImagingConfig ic;
     ic.detector = "classical";
@@ -99,4 +118,27 @@ TEST(ScanSession, ShortVelocityModeScanWithImagesSteersOnTheSpine) {
                               defaults.admittance_min_m_per_s_per_N, defaults.admittance_max_m_per_s_per_N));
   // The sensor figures (filtered FT300) agree with the truth to within its noise.
   EXPECT_NEAR(f.sensor_rms_error_N, f.force_rms_error_N, 0.5);
+}
+
+TEST(ScanSession, DetectionsSteerTheProbeOntoTheSpinousLineAndHoldItOverGaps) {
+  // subject-6's back: the surface midline the path follows lies off its
+  // spinous-process line. With the line's true offset reported on the frames
+  // of 0.4 s out of every 1.2 s (gaps like lumbar interspaces), the probe
+  // goes onto the line and stays there between detections.
+  const ShortScan blind = runShortScan("subject-6", control::ActuationMode::Torque, 8.0, false);
+  const ShortScan steered = runShortScan("subject-6", control::ActuationMode::Torque, 8.0, false, [](const sim::Anatomy& a) {
+    return truthDetector(a, [](double t) { return std::fmod(t, 1.2) < 0.4; });
+  });
+  const double b = blind.result.figures.lateral_rms_mm, s = steered.result.figures.lateral_rms_mm;
+  EXPECT_FALSE(steered.result.figures.aborted);
+  EXPECT_GT(b, 1.0);
+  EXPECT_LT(s, 0.4 * b);
+  // From 2 s into the sweep to 2 s before its end the probe stays within 1.5 mm
+  // of the line (which curves under the straight fit through the detections).
+  double worst = 0.0;
+  const double t_end = steered.result.log.back().t;
+  for (const auto& r : steered.result.log) {
+    if (r.phase == scan::Phase::Sweep && r.t > t_end - 6.0 && r.t < t_end - 2.0) worst = std::max(worst, std::abs(r.lateral_error_mm));
+  }
+  EXPECT_LT(worst, 1.5) << "blind " << b << " mm rms, steered " << s << " mm rms";
 }

@@ -241,8 +241,9 @@ ScanResult ScanSession::run(const SessionHooks& hooks) {
   double last_sample_t = io_.time();
 
   double f_ref = 0.0, ramp_from = 0.0, settled_since = -1.0, sweep_t0 = 0.0;
-  SpineLineTracker spine_line(cfg_.spine_line);
-  const Eigen::Vector3d across_body = planner_.path().acrossBody();
+  const ScanPath& path = planner_.path();
+  SpineLineTracker spine_line((path.at(path.length_m()).point - path.at(0.0).point).normalized(), path.acrossBody(),
+                              cfg_.spine_line);
   double lateral = 0.0, lateral_integral = 0.0, next_image_t = 0.0, next_log_t = io_.time(), next_progress_t = io_.time();
   double last_offset_mm = 0.0, last_conf = 0.0;
   Vector3d hold_p = hover.p;
@@ -412,9 +413,8 @@ ScanResult ScanSession::run(const SessionHooks& hooks) {
         // the lateral tracking error (the skin's slope pushes the probe sideways).
         ref = planner_.sweepReference(ts, 0.0);
         const Eigen::Vector3d across = ref.R.col(0);
-        if (const std::optional<Eigen::Vector3d> process = spine_line.process()) {
-          const double goal = offsetLevelWith(*process, ref.p, across, across_body);
-          lateral += (1.0 - std::exp(-dt / cfg_.lateral_filter_s)) * (goal - lateral);
+        if (const std::optional<double> goal = spine_line.offsetAt(ref.p, across)) {
+          lateral += (1.0 - std::exp(-dt / cfg_.lateral_filter_s)) * (*goal - lateral);
         }
         lateral_integral = std::clamp(
             lateral_integral + dt / cfg_.lateral_integral_s * (lateral - (terms.p_E - ref.p).dot(across)),
@@ -444,7 +444,7 @@ ScanResult ScanSession::run(const SessionHooks& hooks) {
               ++frames_detected;
               last_offset_mm = obs->lateral_offset_m * 1e3;
               centre_err.add(last_offset_mm);
-              spine_line.add(st.s_m, process);
+              spine_line.add(process);
             }
           }
         }

@@ -6,27 +6,50 @@
 
 namespace sonospine::scan {
 
-SpineLineTracker::SpineLineTracker(const SpineLineTrackerConfig& config) : config_(config) {
-  if (!(config.decay_m > 0.0)) throw std::invalid_argument("SpineLineTracker: decay_m must be positive");
+SpineLineTracker::SpineLineTracker(const Eigen::Vector3d& along, const Eigen::Vector3d& across,
+                                   const SpineLineTrackerConfig& config)
+    : along_(along.normalized()), across_(across.normalized()), config_(config) {
+  if (!(config.window_m > 0.0) || !(config.min_span_m >= 0.0) || !(config.max_slope >= 0.0) ||
+      !(config.max_extrapolation_m >= 0.0)) {
+    throw std::invalid_argument("SpineLineTracker: the window must be positive, span, slope and extrapolation at least 0");
+  }
+  if (!along_.allFinite() || !across_.allFinite() || std::abs(along_.dot(across_)) > 1e-6) {
+    throw std::invalid_argument("SpineLineTracker: the body axes must be non-zero and perpendicular");
+  }
 }
 
-void SpineLineTracker::add(double s_m, const Eigen::Vector3d& process) {
-  if (!std::isfinite(s_m) || !process.allFinite()) return;
-  const double keep = weight_ > 0.0 ? std::exp(-std::max(0.0, s_m - s_last_) / config_.decay_m) : 0.0;
-  weight_ = keep * weight_ + 1.0;
-  sum_ = keep * sum_ + process;
-  s_last_ = s_m;
+void SpineLineTracker::add(const Eigen::Vector3d& process) {
+  if (!process.allFinite()) return;
+  const double v = process.dot(along_);
+  points_.push_back({v, process.dot(across_)});
+  while (points_.front().v < v - config_.window_m) points_.pop_front();
+  fit();
 }
 
-std::optional<Eigen::Vector3d> SpineLineTracker::process() const {
-  if (weight_ <= 0.0) return std::nullopt;
-  return Eigen::Vector3d(sum_ / weight_);
+void SpineLineTracker::fit() {
+  double sv = 0, su = 0;
+  for (const Point& p : points_) {
+    sv += p.v;
+    su += p.u;
+  }
+  const double n = static_cast<double>(points_.size());
+  v_mean_ = sv / n;
+  u_mean_ = su / n;
+  double svv = 0, svu = 0;
+  for (const Point& p : points_) {
+    svv += (p.v - v_mean_) * (p.v - v_mean_);
+    svu += (p.v - v_mean_) * (p.u - u_mean_);
+  }
+  const bool spread = points_.back().v - points_.front().v >= config_.min_span_m && svv > 0.0;
+  slope_ = spread ? std::clamp(svu / svv, -config_.max_slope, config_.max_slope) : 0.0;
 }
 
-double offsetLevelWith(const Eigen::Vector3d& process, const Eigen::Vector3d& origin, const Eigen::Vector3d& across,
-                       const Eigen::Vector3d& across_body) {
-  const double c = across.dot(across_body);
-  return (process - origin).dot(across_body) / std::copysign(std::max(0.5, std::abs(c)), c);
+std::optional<double> SpineLineTracker::offsetAt(const Eigen::Vector3d& origin, const Eigen::Vector3d& axis) const {
+  if (points_.empty()) return std::nullopt;
+  const double v = std::min(origin.dot(along_), points_.back().v + config_.max_extrapolation_m);
+  const double u = u_mean_ + slope_ * (v - v_mean_);
+  const double c = axis.dot(across_);
+  return (u - origin.dot(across_)) / std::copysign(std::max(0.5, std::abs(c)), c);
 }
 
 }  // namespace sonospine::scan

@@ -1,45 +1,50 @@
 #pragma once
-// Where the spinous process is, from the detections behind the probe
-// (docs/ultrasound.md, "Steering"): the detected processes as points in the
-// world, averaged with weights that decay with the path length travelled
-// since each was seen. Over a gap between detections (a lumbar interspace,
-// lost coupling) the estimate stays where the spine was last seen, in the
-// world: a lateral offset held relative to the back's surface midline would
-// drift with the difference between that midline and the spine, which
-// scoliosis and the rib hump make several millimetres.
+// The spinous-process line ahead of the probe, from the detections behind it
+// (docs/ultrasound.md, "Steering"). Each accepted detection is a world point;
+// in body coordinates (v along the body, u across it) a straight line
+// u = a + b v through the detections of the last window_m gives the line at
+// the probe, also over the gaps between detections (lumbar interspaces, lost
+// coupling). In the body's frame, not relative to the path: the path follows
+// the back's surface midline, which scoliosis and the rib hump move several
+// millimetres off the spine, and the probe's lateral axis turns with it.
 #include <Eigen/Core>
+#include <deque>
 #include <optional>
 
 namespace sonospine::scan {
 
 struct SpineLineTrackerConfig {
-  double decay_m = 0.004;  ///< weight exp(-distance / decay_m) along the path
+  double window_m = 0.040;            ///< detections this far (along the body) behind the newest one form the line
+  double min_span_m = 0.006;          ///< a slope needs detections spread over this much (else: their mean)
+  double max_slope = 0.5;             ///< |du / dv| of the line
+  double max_extrapolation_m = 0.020; ///< beyond the newest detection the line is followed this far, then held
 };
 
 class SpineLineTracker {
  public:
-  explicit SpineLineTracker(const SpineLineTrackerConfig& config = {});
+  /// `along` and `across` (unit, perpendicular): the body's axes, e.g. from
+  /// the first to the last path station and across it in the skin's plane.
+  SpineLineTracker(const Eigen::Vector3d& along, const Eigen::Vector3d& across, const SpineLineTrackerConfig& config = {});
   const SpineLineTrackerConfig& config() const { return config_; }
 
-  /// A detected spinous process at world point `process` with the probe at
-  /// path position s_m (non-decreasing over calls).
-  void add(double s_m, const Eigen::Vector3d& process);
-  /// The estimate; nothing before the first detection.
-  std::optional<Eigen::Vector3d> process() const;
+  /// A detected spinous process at world point `process` (non-decreasing along the body over calls).
+  void add(const Eigen::Vector3d& process);
+  /// The offset d along `axis` from `origin` that puts origin + d axis on the
+  /// line across the body, with |axis . across| taken as at least 0.5;
+  /// nothing before the first detection.
+  std::optional<double> offsetAt(const Eigen::Vector3d& origin, const Eigen::Vector3d& axis) const;
+  int size() const { return static_cast<int>(points_.size()); }
 
  private:
-  SpineLineTrackerConfig config_;
-  double s_last_ = 0.0, weight_ = 0.0;
-  Eigen::Vector3d sum_ = Eigen::Vector3d::Zero();
-};
+  struct Point {
+    double v, u;
+  };
+  void fit();
 
-/// The offset d along `across` from `origin` at which the point origin + d
-/// across is level with `process` across the body: (process - origin) . b /
-/// (across . b) for b = across_body, with |across . b| taken as at least 0.5.
-/// The probe's lateral axis turns with the path, so the plain projection
-/// (process - origin) . across of a process seen some way back would pick up
-/// the distance along the body.
-double offsetLevelWith(const Eigen::Vector3d& process, const Eigen::Vector3d& origin, const Eigen::Vector3d& across,
-                       const Eigen::Vector3d& across_body);
+  Eigen::Vector3d along_, across_;
+  SpineLineTrackerConfig config_;
+  std::deque<Point> points_;
+  double v_mean_ = 0.0, u_mean_ = 0.0, slope_ = 0.0;  // the line: u = u_mean + slope (v - v_mean)
+};
 
 }  // namespace sonospine::scan

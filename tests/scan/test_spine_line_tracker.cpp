@@ -1,0 +1,85 @@
+// The spinous-process line that steers the probe laterally: a least-squares
+// line through the detections in body coordinates (analytic cases), followed
+// over gaps, and the offset along a turned probe axis that reaches it.
+#include <gtest/gtest.h>
+
+#include <cmath>
+
+#include "sonospine/scan/spine_line_tracker.hpp"
+
+using namespace sonospine::scan;
+using Eigen::Vector3d;
+
+namespace {
+const Vector3d kAlong = Vector3d::UnitY(), kAcross = Vector3d::UnitX();
+// A world point at v along and u across the body, 3 mm of height noise-free.
+Vector3d at(double v, double u, double z = 0.0) { return v * kAlong + u * kAcross + z * Vector3d::UnitZ(); }
+}  // namespace
+
+TEST(SpineLineTracker, NothingBeforeTheFirstDetectionAndBadAxesRejected) {
+  const SpineLineTracker t(kAlong, kAcross);
+  EXPECT_FALSE(t.offsetAt(Vector3d::Zero(), kAcross).has_value());
+  EXPECT_THROW(SpineLineTracker(kAlong, Vector3d(0.1, 1.0, 0.0)), std::invalid_argument);
+  SpineLineTrackerConfig bad;
+  bad.window_m = 0.0;
+  EXPECT_THROW(SpineLineTracker(kAlong, kAcross, bad), std::invalid_argument);
+}
+
+TEST(SpineLineTracker, RecoversAStraightLineAndFollowsItOverAGap) {
+  // u = 2 mm + 0.2 v, detections every 0.3 mm over 10 mm, heights varying.
+  SpineLineTracker t(kAlong, kAcross);
+  for (int i = 0; i <= 33; ++i) {
+    const double v = 0.0003 * i;
+    t.add(at(v, 0.002 + 0.2 * v, 0.004 * std::sin(i)));
+  }
+  const double v_last = 0.0003 * 33;
+  // At the newest detection and 15 mm past it (inside the 20 mm extrapolation) ...
+  for (double v : {v_last, v_last + 0.015}) {
+    const double d = *t.offsetAt(at(v, 0.0, 0.01), kAcross);
+    EXPECT_NEAR(d, 0.002 + 0.2 * v, 1e-12) << v;
+  }
+  // ... beyond it the line is held.
+  EXPECT_NEAR(*t.offsetAt(at(v_last + 0.05, 0.0), kAcross), 0.002 + 0.2 * (v_last + 0.020), 1e-12);
+  // From an origin off the line the offset is the difference.
+  EXPECT_NEAR(*t.offsetAt(at(v_last, 0.001), kAcross), 0.001 + 0.2 * v_last, 1e-12);
+}
+
+TEST(SpineLineTracker, LeastSquaresOverTheWindowOnly) {
+  SpineLineTrackerConfig cfg;
+  cfg.window_m = 0.010;
+  SpineLineTracker t(kAlong, kAcross, cfg);
+  t.add(at(0.000, 0.050));  // outside the window once the others arrive: dropped
+  t.add(at(0.012, 0.000));
+  t.add(at(0.016, 0.002));
+  t.add(at(0.020, 0.001));
+  EXPECT_EQ(t.size(), 3);
+  // Least squares through (12, 0), (16, 2), (20, 1) mm: slope 1/8, mean (16, 1).
+  EXPECT_NEAR(*t.offsetAt(at(0.024, 0.0), kAcross), 0.001 + 0.125 * 0.008, 1e-12);
+}
+
+TEST(SpineLineTracker, FewOrCloseDetectionsGiveTheirMean) {
+  SpineLineTracker t(kAlong, kAcross);
+  t.add(at(0.010, 0.003));
+  t.add(at(0.012, 0.005));  // 2 mm apart: no slope below min_span_m (6 mm)
+  EXPECT_NEAR(*t.offsetAt(at(0.030, 0.0), kAcross), 0.004, 1e-12);
+  t.add(at(0.012, std::nan("")));  // ignored
+  EXPECT_EQ(t.size(), 2);
+}
+
+TEST(SpineLineTracker, OffsetAlongATurnedProbeAxis) {
+  // The path has turned by 12 degrees: the probe's lateral axis is no longer
+  // across the body. The point level with the line lies 4 / cos(12 deg) mm
+  // along it; a plain projection of a process seen 20 mm back would be off
+  // by about 20 sin(12 deg) mm.
+  SpineLineTracker t(kAlong, kAcross);
+  t.add(at(0.180, 0.104));
+  const double phi = 12.0 * M_PI / 180.0;
+  const Vector3d axis(std::cos(phi), std::sin(phi), 0.0), origin = at(0.200, 0.100, 0.003);
+  const double d = *t.offsetAt(origin, axis);
+  EXPECT_NEAR(d, 0.004 / std::cos(phi), 1e-12);
+  EXPECT_NEAR((origin + d * axis).dot(kAcross), 0.104, 1e-12);
+  EXPECT_GT(std::abs((at(0.180, 0.104) - origin).dot(axis) - d), 0.003);
+  EXPECT_NEAR(*t.offsetAt(origin, -axis), -d, 1e-12);
+  // An axis nearly along the body is capped at |axis . across| = 0.5.
+  EXPECT_NEAR(*t.offsetAt(origin, Vector3d(0.1, 0.995, 0.0).normalized()), 0.004 / 0.5, 1e-12);
+}
