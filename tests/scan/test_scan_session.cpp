@@ -135,10 +135,17 @@ TEST(ScanSession, DetectionsSteerTheProbeOntoTheSpinousLineAndHoldItOverGaps) {
   EXPECT_LT(s, 0.4 * b);
   // From 2 s into the sweep to 2 s before its end the probe stays within 1.5 mm
   // of the line (which curves under the straight fit through the detections).
-  double worst = 0.0;
-  const double t_end = steered.result.log.back().t;
+  double sweep_t0 = 1e9, sweep_t1 = -1e9;
   for (const auto& r : steered.result.log) {
-    if (r.phase == scan::Phase::Sweep && r.t > t_end - 6.0 && r.t < t_end - 2.0) worst = std::max(worst, std::abs(r.lateral_error_mm));
+    if (r.phase != scan::Phase::Sweep) continue;
+    sweep_t0 = std::min(sweep_t0, r.t);
+    sweep_t1 = std::max(sweep_t1, r.t);
+  }
+  double worst = 0.0;
+  for (const auto& r : steered.result.log) {
+    if (r.phase == scan::Phase::Sweep && r.t > sweep_t0 + 2.0 && r.t < sweep_t1 - 2.0) {
+      worst = std::max(worst, std::abs(r.lateral_error_mm));
+    }
   }
   EXPECT_LT(worst, 1.5) << "blind " << b << " mm rms, steered " << s << " mm rms";
 }
