@@ -3,6 +3,7 @@
 // advance at the sweep speed with z_E along the inward normal.
 #include <gtest/gtest.h>
 
+#include <cmath>
 #include <random>
 
 #include "sonospine/scan/scan_planner.hpp"
@@ -74,4 +75,21 @@ TEST(ScanPath, UncoveredRangeIsAClearError) {
   ScanPathConfig cfg;
   cfg.end_y_m = 0.6;  // beyond the cloud
   EXPECT_THROW((void)ScanPath::fromSurface(surface(), cfg), std::runtime_error);
+}
+
+TEST(ScanPath, AcrossBodyIsPerpendicularToTheSweepAndTheSkin) {
+  // A path that wanders sideways along a back rising towards the neck: the
+  // axis across the body ignores the wander and is horizontal for level skin.
+  std::vector<Eigen::Vector3d> points, normals;
+  for (int i = 0; i <= 40; ++i) {
+    const double y = -0.2 + 0.01 * i;
+    points.emplace_back(0.4 + 0.004 * std::sin(10.0 * y), y, 0.1 + 0.05 * y);
+    normals.emplace_back(Eigen::Vector3d(0.0, -0.05, 1.0).normalized());
+  }
+  const ScanPath path = ScanPath::fromStations(points, normals);
+  const Eigen::Vector3d across = path.acrossBody();
+  const Eigen::Vector3d along = (points.back() - points.front()).normalized();
+  EXPECT_NEAR(across.norm(), 1.0, 1e-12);
+  EXPECT_NEAR(across.dot(along), 0.0, 1e-12);
+  EXPECT_NEAR(std::abs(across.x()), 1.0, 1e-3);
 }
