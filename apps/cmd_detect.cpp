@@ -131,7 +131,12 @@ DetectionStats evaluate(perception::SpinousDetector& det, const std::filesystem:
   for (const Label& l : labels) {
     const cv::Mat img = readGrey(dir / l.image);
     const auto t0 = std::chrono::steady_clock::now();
-    const SpinousDetection d = det.detect(img);
+    SpinousDetection d;
+    try {
+      d = det.detect(img);
+    } catch (const std::exception& e) {
+      throw std::runtime_error((dir / l.image).string() + ": " + e.what());
+    }
     const double ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
     ev.add(l.visible, l.u, l.v, d, ms);
     const double error_mm = l.visible && d.detected ? std::hypot(d.u - l.u, d.v - l.v) * mm : std::nan("");
@@ -180,6 +185,7 @@ void addDetectCommand(CLI::App& app, CommandContext& ctx) {
       if (network) det = std::make_unique<perception::HeatmapDetector>(opts->model);
       else det = std::make_unique<perception::ClassicalDetector>();
       const std::filesystem::path path = opts->path;
+      if (!std::filesystem::exists(path)) throw std::runtime_error(path.string() + ": no such frame or folder");
       if (!std::filesystem::is_directory(path)) {
         const cv::Mat img = readGrey(path);
         const auto t0 = std::chrono::steady_clock::now();
@@ -195,6 +201,7 @@ void addDetectCommand(CLI::App& app, CommandContext& ctx) {
       }
       const std::vector<Label> labels = readLabels(path);
       const std::filesystem::path csv_file = path / "detections.csv", json_file = path / "detect_metrics.json";
+      std::filesystem::remove(json_file);  // a failed run leaves no figures of an earlier one
       std::ofstream csv(csv_file);
       if (!csv) throw std::runtime_error(csv_file.string() + ": cannot write");
       const DetectionStats s = evaluate(*det, path, labels, csv);
@@ -206,6 +213,8 @@ void addDetectCommand(CLI::App& app, CommandContext& ctx) {
       std::ofstream out(json_file);
       if (!out) throw std::runtime_error(json_file.string() + ": cannot write");
       out << j.dump(2) << "\n";
+      out.close();
+      if (!out) throw std::runtime_error(json_file.string() + ": write failed");
 
       std::printf("detect %s (%s): %d frames, %d with a visible spinous process\n", path.string().c_str(),
                   s.detector.c_str(), s.frames, s.visible);

@@ -12,7 +12,7 @@ using Eigen::Vector3d;
 
 namespace {
 const Vector3d kAlong = Vector3d::UnitY(), kAcross = Vector3d::UnitX();
-// A world point at v along and u across the body, 3 mm of height noise-free.
+// A world point at v along and u across the body, at height z.
 Vector3d at(double v, double u, double z = 0.0) { return v * kAlong + u * kAcross + z * Vector3d::UnitZ(); }
 }  // namespace
 
@@ -82,4 +82,20 @@ TEST(SpineLineTracker, OffsetAlongATurnedProbeAxis) {
   EXPECT_NEAR(*t.offsetAt(origin, -axis), -d, 1e-12);
   // An axis nearly along the body is capped at |axis . across| = 0.5.
   EXPECT_NEAR(*t.offsetAt(origin, Vector3d(0.1, 0.995, 0.0).normalized()), 0.004 / 0.5, 1e-12);
+}
+
+TEST(SpineLineTracker, ADetectionSteppingBackKeepsTheWindowByDistance) {
+  // When the probe's axis turns, a detection can lie a little behind the
+  // previous one along the body; the window is measured from the farthest.
+  SpineLineTrackerConfig cfg;
+  cfg.window_m = 0.010;
+  SpineLineTracker t(kAlong, kAcross, cfg);
+  t.add(at(0.000, 0.020));
+  t.add(at(0.012, 0.000));
+  t.add(at(0.011, 0.000));  // a step back
+  t.add(at(0.020, 0.000));
+  EXPECT_EQ(t.size(), 3);   // the first is 20 mm behind the farthest: dropped
+  EXPECT_NEAR(*t.offsetAt(at(0.025, 0.0), kAcross), 0.0, 1e-12);
+  t.add(at(0.019, 0.002));  // behind the farthest: the line is still followed from 20 mm
+  EXPECT_EQ(t.size(), 4);
 }

@@ -6,6 +6,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <cstdlib>
 #include <filesystem>
 #include <fstream>
 #include <nlohmann/json.hpp>
@@ -100,11 +101,20 @@ TEST_F(DetectCli, FolderGivesPerFrameDetectionsAndMetrics) {
     ASSERT_GT(invisible, 0);
     EXPECT_NEAR(m.at("detection_rate").get<double>(), static_cast<double>(hits) / visible, 1e-12);
     EXPECT_NEAR(m.at("false_positive_rate").get<double>(), static_cast<double>(false_pos) / invisible, 1e-12);
+    // The metrics' median and 95th percentile (linear between order
+    // statistics) of the per-frame errors.
+    if (detector == "network") {
+      ASSERT_GT(hits, 0);
+    }
     std::sort(errors.begin(), errors.end());
+    auto quantile = [&](double q) {
+      const double pos = q * static_cast<double>(errors.size() - 1);
+      const std::size_t i = static_cast<std::size_t>(pos);
+      return i + 1 < errors.size() ? errors[i] + (pos - static_cast<double>(i)) * (errors[i + 1] - errors[i]) : errors[i];
+    };
     if (!errors.empty()) {
-      const double median = m.at("median_error_mm").get<double>();
-      EXPECT_GE(median, errors.front());
-      EXPECT_LE(median, errors.back());
+      EXPECT_NEAR(m.at("median_error_mm").get<double>(), quantile(0.5), 1e-4);
+      EXPECT_NEAR(m.at("p95_error_mm").get<double>(), quantile(0.95), 1e-4);
     }
     EXPECT_GT(m.at("ms_per_frame").get<double>(), 0.0);
   }
@@ -113,7 +123,7 @@ TEST_F(DetectCli, FolderGivesPerFrameDetectionsAndMetrics) {
 TEST_F(DetectCli, BadInputsGiveClearErrors) {
   CommandResult r = run("detect '" + (dir_ / "nothing.png").string() + "'", dir_);
   EXPECT_EQ(r.code, 1);
-  EXPECT_NE(r.err.find("no such image file"), std::string::npos) << r.err;
+  EXPECT_NE(r.err.find("nothing.png: no such frame or folder"), std::string::npos) << r.err;
 
   fs::create_directories(dir_ / "empty");
   r = run("detect '" + (dir_ / "empty").string() + "'", dir_);
@@ -126,6 +136,18 @@ TEST_F(DetectCli, BadInputsGiveClearErrors) {
 
   r = run("detect '" + (dir_ / "empty").string() + "' --detector neural", dir_);
   EXPECT_NE(r.code, 0);
+  EXPECT_NE(r.err.find("neural"), std::string::npos) << r.err;
+
+  // A frame of the wrong size is named in the error.
+  const fs::path frames = dir_ / "frames";
+  ASSERT_EQ(run("synth-us --subject subject-4 --n 2 --seed 7102 --out '" + frames.string() + "'", dir_).code, 0);
+  ASSERT_EQ(run("detect '" + frames.string() + "'", dir_).code, 0);
+  ASSERT_TRUE(fs::exists(frames / "detect_metrics.json"));
+  std::ofstream(frames / "frame_00001.png", std::ios::trunc) << "not a png";
+  r = run("detect '" + frames.string() + "'", dir_);
+  EXPECT_EQ(r.code, 1);
+  EXPECT_NE(r.err.find("frame_00001.png"), std::string::npos) << r.err;
+  EXPECT_FALSE(fs::exists(frames / "detect_metrics.json"));  // no figures of the earlier run left behind
 }
 
 }  // namespace

@@ -4,6 +4,7 @@
 #include <chrono>
 #include <cmath>
 #include <cstdio>
+#include <stdexcept>
 #include <string>
 
 #include <mujoco/mujoco.h>
@@ -69,7 +70,14 @@ class StiffnessFit {
 
 ScanSession::ScanSession(const robot::RobotModel& model, ScanIo& io, const ScanPlanner& planner,
                          const lfd::ImpedanceSchedule& schedule, const ScanSessionConfig& cfg)
-    : model_(model), io_(io), planner_(planner), schedule_(schedule), cfg_(cfg) {}
+    : model_(model), io_(io), planner_(planner), schedule_(schedule), cfg_(cfg) {
+  if (!(cfg.lateral_filter_s > 0.0) || !(cfg.lateral_integral_s > 0.0) || !(cfg.lateral_integral_max_m >= 0.0) ||
+      !(cfg.max_lateral_correction_m >= 0.0)) {
+    throw std::invalid_argument(
+        "ScanSessionConfig: lateral_filter_s and lateral_integral_s must be positive, lateral_integral_max_m and "
+        "max_lateral_correction_m at least 0");
+  }
+}
 
 namespace {
 
@@ -414,7 +422,8 @@ ScanResult ScanSession::run(const SessionHooks& hooks) {
         ref = planner_.sweepReference(ts, 0.0);
         const Eigen::Vector3d across = ref.R.col(0);
         if (const std::optional<double> goal = spine_line.offsetAt(ref.p, across)) {
-          lateral += (1.0 - std::exp(-dt / cfg_.lateral_filter_s)) * (*goal - lateral);
+          const double bounded = std::clamp(*goal, -cfg_.max_lateral_correction_m, cfg_.max_lateral_correction_m);
+          lateral += (1.0 - std::exp(-dt / cfg_.lateral_filter_s)) * (bounded - lateral);
         }
         lateral_integral = std::clamp(
             lateral_integral + dt / cfg_.lateral_integral_s * (lateral - (terms.p_E - ref.p).dot(across)),
@@ -436,10 +445,10 @@ ScanResult ScanSession::run(const SessionHooks& hooks) {
             last_conf = obs->confidence;
             // The detected process in the world (the image's lateral axis is x_E).
             const Eigen::Vector3d process = terms.p_E + obs->lateral_offset_m * terms.R_E.col(0);
-            const PathStation st = planner_.path().at(planner_.config().speed_m_per_s * ts);
+            const PathStation st = path.at(planner_.config().speed_m_per_s * ts);
             // A spinous process farther than this from the midline of the back is a
             // false detection (a lamina or transverse process), not a target.
-            const bool plausible = std::abs((process - st.point).dot(ref.R.col(0))) <= cfg_.max_lateral_correction_m;
+            const bool plausible = std::abs((process - st.point).dot(across)) <= cfg_.max_lateral_correction_m;
             if (obs->detected && obs->confidence >= cfg_.min_confidence && plausible) {
               ++frames_detected;
               last_offset_mm = obs->lateral_offset_m * 1e3;

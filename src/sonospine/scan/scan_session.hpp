@@ -68,11 +68,14 @@ struct ScanSessionConfig {
   SpineLineTrackerConfig spine_line{};
   double lateral_filter_s = 0.3;           ///< time constant of the lateral correction
   /// Integral of the lateral tracking error added to the reference (time
-  /// constant, clamp): the slope of the skin under the force pushes the probe sideways.
+  /// constant, clamp; a clamp of 0 turns it off): the slope of the skin under
+  /// the force pushes the probe sideways.
   double lateral_integral_s = 0.5;
   double lateral_integral_max_m = 0.004;
   double min_confidence = 0.3;             ///< detections below this are ignored
-  double max_lateral_correction_m = 0.015; ///< detections asking for more than this off the surface midline are ignored
+  /// Detections farther than this from the surface midline are ignored, and
+  /// the lateral reference stays within it (plus the integral below).
+  double max_lateral_correction_m = 0.015;
   control::ImpedanceGains base_gains{};    ///< posture and force gains; position/orientation from the schedule
   /// Velocity mode: the admittance gain is scheduled by the tissue stiffness k
   /// measured while the force ramps up after contact (slope of force against

@@ -27,11 +27,12 @@ class SpineLineTracker {
   SpineLineTracker(const Eigen::Vector3d& along, const Eigen::Vector3d& across, const SpineLineTrackerConfig& config = {});
   const SpineLineTrackerConfig& config() const { return config_; }
 
-  /// A detected spinous process at world point `process` (non-decreasing along the body over calls).
+  /// A detected spinous process at world point `process` (in sweep order).
   void add(const Eigen::Vector3d& process);
   /// The offset d along `axis` from `origin` that puts origin + d axis on the
   /// line across the body, with |axis . across| taken as at least 0.5;
-  /// nothing before the first detection.
+  /// nothing before the first detection. The line is followed up to
+  /// max_extrapolation_m past the farthest detection, then held.
   std::optional<double> offsetAt(const Eigen::Vector3d& origin, const Eigen::Vector3d& axis) const;
   int size() const { return static_cast<int>(points_.size()); }
 
@@ -44,6 +45,7 @@ class SpineLineTracker {
   Eigen::Vector3d along_, across_;
   SpineLineTrackerConfig config_;
   std::deque<Point> points_;
+  double v_newest_ = 0.0;                             // the largest v seen
   double v_mean_ = 0.0, u_mean_ = 0.0, slope_ = 0.0;  // the line: u = u_mean + slope (v - v_mean)
 };
 
