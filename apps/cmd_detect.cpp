@@ -114,6 +114,19 @@ nlohmann::json metricsJson(const DetectionStats& s) {
           {"ms_per_frame", s.mean_ms}};
 }
 
+/// One detection and its time (ms); errors name the frame.
+SpinousDetection timedDetect(perception::SpinousDetector& det, const std::filesystem::path& file, double& ms) {
+  const cv::Mat img = readGrey(file);
+  const auto t0 = std::chrono::steady_clock::now();
+  try {
+    const SpinousDetection d = det.detect(img);
+    ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
+    return d;
+  } catch (const std::exception& e) {
+    throw std::runtime_error(file.string() + ": " + e.what());
+  }
+}
+
 std::string csvNum(double x) {
   if (!std::isfinite(x)) return "";
   std::ostringstream o;
@@ -125,21 +138,12 @@ std::string csvNum(double x) {
 /// Runs `det` on every frame of the folder, writing one row per frame to `csv`.
 DetectionStats evaluate(perception::SpinousDetector& det, const std::filesystem::path& dir,
                         const std::vector<Label>& labels, std::ostream& csv) {
-  const double mm = det.geometry().pixel_mm;
   csv << "image,visible,true_u,true_v,detected,u,v,lateral_offset_mm,confidence,error_mm,ms\n";
   perception::DetectionEvaluator ev(det.geometry());
   for (const Label& l : labels) {
-    const cv::Mat img = readGrey(dir / l.image);
-    const auto t0 = std::chrono::steady_clock::now();
-    SpinousDetection d;
-    try {
-      d = det.detect(img);
-    } catch (const std::exception& e) {
-      throw std::runtime_error((dir / l.image).string() + ": " + e.what());
-    }
-    const double ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
-    ev.add(l.visible, l.u, l.v, d, ms);
-    const double error_mm = l.visible && d.detected ? std::hypot(d.u - l.u, d.v - l.v) * mm : std::nan("");
+    double ms = 0.0;
+    const SpinousDetection d = timedDetect(det, dir / l.image, ms);
+    const double error_mm = ev.add(l.visible, l.u, l.v, d, ms);
     csv << l.image << ',' << (l.visible ? 1 : 0) << ',' << (l.visible ? csvNum(l.u) : "") << ','
         << (l.visible ? csvNum(l.v) : "") << ',' << (d.detected ? 1 : 0) << ',' << csvNum(d.u) << ',' << csvNum(d.v)
         << ',' << csvNum(d.lateral_offset_mm) << ',' << csvNum(d.confidence) << ',' << csvNum(error_mm) << ','
@@ -187,10 +191,8 @@ void addDetectCommand(CLI::App& app, CommandContext& ctx) {
       const std::filesystem::path path = opts->path;
       if (!std::filesystem::exists(path)) throw std::runtime_error(path.string() + ": no such frame or folder");
       if (!std::filesystem::is_directory(path)) {
-        const cv::Mat img = readGrey(path);
-        const auto t0 = std::chrono::steady_clock::now();
-        const SpinousDetection d = det->detect(img);
-        const double ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
+        double ms = 0.0;
+        const SpinousDetection d = timedDetect(*det, path, ms);
         nlohmann::json j = detectionJson(d);
         j["image"] = opts->path;
         j["detector"] = det->name();

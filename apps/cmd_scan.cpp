@@ -153,7 +153,6 @@ nlohmann::json imagingJson(const scan::ScanImaging& imaging, const scan::Imaging
           {"reconstruction_s", im.reconstruction_s}};
 }
 
-/// --igtl-port: the server, and a frame callback that publishes each B-mode frame (never blocks).
 /// The end of every scan: the volume and curvature from the frames (when
 /// there are images) into the summary, then summary.json and log.csv.
 void writeScanFiles(const std::filesystem::path& out, nlohmann::json& summary, scan::ScanImaging* imaging,
@@ -172,6 +171,7 @@ void writeScanFiles(const std::filesystem::path& out, nlohmann::json& summary, s
   scan::writeLogCsv(out / "log.csv", result.log);
 }
 
+/// --igtl-port: the server, and a frame callback that publishes each B-mode frame (never blocks).
 std::unique_ptr<stream::IgtlServer> startIgtl(const ScanOptions& o) {
   if (o.igtl_port < 0) return nullptr;
   stream::IgtlServerConfig c;

@@ -77,7 +77,7 @@ TEST(ScanPath, UncoveredRangeIsAClearError) {
   EXPECT_THROW((void)ScanPath::fromSurface(surface(), cfg), std::runtime_error);
 }
 
-TEST(ScanPath, AcrossBodyIsPerpendicularToTheSweepAndTheSkin) {
+TEST(ScanPath, BodyAxesFollowTheSweepAndTheSkin) {
   // A path that wanders sideways along a back rising towards the neck: the
   // axis across the body ignores the wander and is horizontal for level skin.
   std::vector<Eigen::Vector3d> points, normals;
@@ -89,6 +89,7 @@ TEST(ScanPath, AcrossBodyIsPerpendicularToTheSweepAndTheSkin) {
   const ScanPath path = ScanPath::fromStations(points, normals);
   const Eigen::Vector3d across = path.acrossBody();
   const Eigen::Vector3d along = (points.back() - points.front()).normalized();
+  EXPECT_LT((path.alongBody() - along).norm(), 1e-12);
   EXPECT_NEAR(across.norm(), 1.0, 1e-12);
   EXPECT_NEAR(across.dot(along), 0.0, 1e-12);
   EXPECT_NEAR(std::abs(across.x()), 1.0, 1e-3);

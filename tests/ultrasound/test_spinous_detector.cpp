@@ -4,6 +4,8 @@
 // subjects and seeds not used for training.
 #include <gtest/gtest.h>
 
+#include <cmath>
+
 #include <opencv2/imgproc.hpp>
 
 #include <chrono>
@@ -195,3 +197,24 @@ TEST(SpinousDetectors, AccuracyOnHeldOutSubjects) {
 }
 
 }  // namespace
+
+TEST(DetectionEvaluator, CountsFramesAndReturnsEachFramesError) {
+  perception::DetectionEvaluator ev;  // 0.125 mm per pixel
+  perception::SpinousDetection hit;
+  hit.detected = true;
+  hit.u = 323.0;
+  hit.v = 104.0;
+  EXPECT_DOUBLE_EQ(ev.add(true, 320.0, 100.0, hit, 1.0), 5.0 * 0.125);  // 3-4-5 pixels
+  perception::SpinousDetection miss = hit;
+  miss.detected = false;
+  EXPECT_TRUE(std::isnan(ev.add(true, 320.0, 100.0, miss, 3.0)));   // visible, not detected
+  EXPECT_TRUE(std::isnan(ev.add(false, 0.0, 0.0, hit, 2.0)));       // a false positive
+  EXPECT_TRUE(std::isnan(ev.add(false, 0.0, 0.0, miss, 2.0)));
+  const perception::DetectionStats s = ev.stats("x");
+  EXPECT_EQ(s.frames, 4);
+  EXPECT_DOUBLE_EQ(s.detection_rate, 0.5);
+  EXPECT_DOUBLE_EQ(s.false_positive_rate, 0.5);
+  EXPECT_DOUBLE_EQ(s.median_error_mm, 0.625);
+  EXPECT_DOUBLE_EQ(s.median_lateral_error_mm, 3.0 * 0.125);
+  EXPECT_DOUBLE_EQ(s.mean_ms, 2.0);
+}

@@ -483,20 +483,21 @@ SpinousDetection ClassicalDetector::detect(const cv::Mat& image) {
 // ---------------------------------------------------------------------------
 // Evaluation
 
-void DetectionEvaluator::add(bool visible, double u, double v, const SpinousDetection& d, double ms) {
+double DetectionEvaluator::add(bool visible, double u, double v, const SpinousDetection& d, double ms) {
   ++frames_;
   ms_ += ms;
   if (!visible) {
     ++invisible_;
     if (d.detected) ++false_positives_;
-    return;
+    return std::numeric_limits<double>::quiet_NaN();
   }
   ++visible_;
-  if (!d.detected) return;
+  if (!d.detected) return std::numeric_limits<double>::quiet_NaN();
   ++hits_;
   const double du = d.u - u, dv = d.v - v;
   errors_.push_back(std::hypot(du, dv) * geometry_.pixel_mm);
   lateral_errors_.push_back(std::abs(du) * geometry_.pixel_mm);
+  return errors_.back();
 }
 
 namespace {

@@ -155,7 +155,8 @@ class DetectionEvaluator {
  public:
   explicit DetectionEvaluator(const ImageGeometry& geometry = {}) : geometry_(geometry) {}
   /// One frame: the truth (visible, pixel) and the detection with its time.
-  void add(bool visible, double u, double v, const SpinousDetection& d, double ms);
+  /// Returns the frame's error in mm (NaN unless visible and detected).
+  double add(bool visible, double u, double v, const SpinousDetection& d, double ms);
   DetectionStats stats(const std::string& detector) const;
 
  private:

@@ -1,5 +1,6 @@
 #include "sonospine/scan/scan_path.hpp"
 
+#include <Eigen/Geometry>
 #include <algorithm>
 #include <cmath>
 #include <optional>
@@ -159,12 +160,17 @@ PathStation ScanPath::at(double s_m) const {
   return r;
 }
 
+Eigen::Vector3d ScanPath::alongBody() const {
+  const Eigen::Vector3d along = stations_.back().point - stations_.front().point;
+  return along.norm() > 0.0 ? Eigen::Vector3d(along.normalized()) : stations_.front().tangent;
+}
+
 Eigen::Vector3d ScanPath::acrossBody() const {
   Eigen::Vector3d normal = Eigen::Vector3d::Zero();
   for (const PathStation& st : stations_) normal += st.normal_out;
-  const Eigen::Vector3d along = stations_.back().point - stations_.front().point;
+  const Eigen::Vector3d along = alongBody();
   const Eigen::Vector3d across = normal.cross(along);
-  return across.norm() > 0.0 ? Eigen::Vector3d(across.normalized()) : Eigen::Vector3d::UnitX();
+  return across.norm() > 0.0 ? Eigen::Vector3d(across.normalized()) : Eigen::Vector3d(along.unitOrthogonal());
 }
 
 }  // namespace sonospine::scan

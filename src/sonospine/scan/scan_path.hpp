@@ -41,8 +41,10 @@ class ScanPath {
   const std::vector<PathStation>& stations() const { return stations_; }
   /// Linearly interpolated station at arc length s (clamped to the path).
   PathStation at(double s_m) const;
-  /// Unit vector across the body: perpendicular to the line from the first to
-  /// the last station and to the stations' mean outward normal.
+  /// Unit vector along the body: from the first to the last station.
+  Eigen::Vector3d alongBody() const;
+  /// Unit vector across the body: perpendicular to alongBody() and to the
+  /// stations' mean outward normal.
   Eigen::Vector3d acrossBody() const;
 
  private:

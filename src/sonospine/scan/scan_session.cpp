@@ -250,8 +250,7 @@ ScanResult ScanSession::run(const SessionHooks& hooks) {
 
   double f_ref = 0.0, ramp_from = 0.0, settled_since = -1.0, sweep_t0 = 0.0;
   const ScanPath& path = planner_.path();
-  SpineLineTracker spine_line((path.at(path.length_m()).point - path.at(0.0).point).normalized(), path.acrossBody(),
-                              cfg_.spine_line);
+  SpineLineTracker spine_line(path.alongBody(), path.acrossBody(), cfg_.spine_line);
   double lateral = 0.0, lateral_integral = 0.0, next_image_t = 0.0, next_log_t = io_.time(), next_progress_t = io_.time();
   double last_offset_mm = 0.0, last_conf = 0.0;
   Vector3d hold_p = hover.p;
@@ -420,13 +419,13 @@ ScanResult ScanSession::run(const SessionHooks& hooks) {
         // the detections (smoothed over lateral_filter_s), plus the integral of
         // the lateral tracking error (the skin's slope pushes the probe sideways).
         ref = planner_.sweepReference(ts, 0.0);
-        const Eigen::Vector3d across = ref.R.col(0);
-        if (const std::optional<double> goal = spine_line.offsetAt(ref.p, across)) {
+        const Eigen::Vector3d midline = ref.p, across = ref.R.col(0);
+        if (const std::optional<double> goal = spine_line.offsetAt(midline, across)) {
           const double bounded = std::clamp(*goal, -cfg_.max_lateral_correction_m, cfg_.max_lateral_correction_m);
           lateral += (1.0 - std::exp(-dt / cfg_.lateral_filter_s)) * (bounded - lateral);
         }
         lateral_integral = std::clamp(
-            lateral_integral + dt / cfg_.lateral_integral_s * (lateral - (terms.p_E - ref.p).dot(across)),
+            lateral_integral + dt / cfg_.lateral_integral_s * (lateral - (terms.p_E - midline).dot(across)),
             -cfg_.lateral_integral_max_m, cfg_.lateral_integral_max_m);
         ref.p += (lateral + lateral_integral) * across;
         gains = gainsAt(schedule_, progress, base_gains);
@@ -445,10 +444,9 @@ ScanResult ScanSession::run(const SessionHooks& hooks) {
             last_conf = obs->confidence;
             // The detected process in the world (the image's lateral axis is x_E).
             const Eigen::Vector3d process = terms.p_E + obs->lateral_offset_m * terms.R_E.col(0);
-            const PathStation st = path.at(planner_.config().speed_m_per_s * ts);
             // A spinous process farther than this from the midline of the back is a
             // false detection (a lamina or transverse process), not a target.
-            const bool plausible = std::abs((process - st.point).dot(across)) <= cfg_.max_lateral_correction_m;
+            const bool plausible = std::abs((process - midline).dot(across)) <= cfg_.max_lateral_correction_m;
             if (obs->detected && obs->confidence >= cfg_.min_confidence && plausible) {
               ++frames_detected;
               last_offset_mm = obs->lateral_offset_m * 1e3;

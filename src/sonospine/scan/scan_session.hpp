@@ -74,7 +74,7 @@ struct ScanSessionConfig {
   double lateral_integral_max_m = 0.004;
   double min_confidence = 0.3;             ///< detections below this are ignored
   /// Detections farther than this from the surface midline are ignored, and
-  /// the lateral reference stays within it (plus the integral below).
+  /// the lateral reference stays within it (plus the lateral integral).
   double max_lateral_correction_m = 0.015;
   control::ImpedanceGains base_gains{};    ///< posture and force gains; position/orientation from the schedule
   /// Velocity mode: the admittance gain is scheduled by the tissue stiffness k

@@ -14,16 +14,16 @@
 namespace sonospine::scan {
 
 struct SpineLineTrackerConfig {
-  double window_m = 0.040;            ///< detections this far (along the body) behind the newest one form the line
+  double window_m = 0.040;            ///< detections this far (along the body) behind the farthest one form the line
   double min_span_m = 0.006;          ///< a slope needs detections spread over this much (else: their mean)
   double max_slope = 0.5;             ///< |du / dv| of the line
-  double max_extrapolation_m = 0.020; ///< beyond the newest detection the line is followed this far, then held
+  double max_extrapolation_m = 0.020; ///< beyond the farthest detection the line is followed this far, then held
 };
 
 class SpineLineTracker {
  public:
-  /// `along` and `across` (unit, perpendicular): the body's axes, e.g. from
-  /// the first to the last path station and across it in the skin's plane.
+  /// `along` and `across` (unit, perpendicular): the body's axes, e.g.
+  /// ScanPath::alongBody() and acrossBody().
   SpineLineTracker(const Eigen::Vector3d& along, const Eigen::Vector3d& across, const SpineLineTrackerConfig& config = {});
   const SpineLineTrackerConfig& config() const { return config_; }
 
