@@ -211,6 +211,27 @@ TEST(AnalyseLine, SmallCompensatoryCurveKeepsItSingle) {
     EXPECT_NEAR(r.curves[static_cast<std::size_t>(r.primary)].apex_row, 300, 15);
 }
 
+TEST(AnalyseLine, CurveEndsAtTheTopOfASmallFirstRise) {
+  // The tangent rises from 10 to 14 degrees over the first 100 mm (less than
+  // the hysteresis), then falls linearly to -14 at 400 mm: the curve's upper
+  // end is the most tilted row, at 100 mm, and its angle is 28 degrees (not
+  // the 24 from the first row).
+  const auto tangent = [](double y) { return y <= 100.0 ? 10.0 + 4.0 * y / 100.0 : 14.0 - 28.0 * (y - 100.0) / 300.0; };
+  std::vector<double> cols(800);
+  double x = 60.0;
+  for (int r = 0; r < 800; ++r) {
+    cols[static_cast<std::size_t>(r)] = x / 0.5;
+    x += 0.5 * std::tan(tangent(r * 0.5 + 0.25) / kDeg);
+  }
+  CurveConfig cfg;
+  ASSERT_GT(cfg.hysteresis_deg, 4.0);
+  const CurveResult r = analyseLine(cols, 0.5, 0.5, cfg);
+  ASSERT_TRUE(r.valid) << r.reason;
+  const CurveSegment& c = r.curves[static_cast<std::size_t>(r.primary)];
+  EXPECT_NEAR(c.upper_row, 200, 20);
+  EXPECT_NEAR(r.spa_deg, 28.0, 1.5);
+}
+
 TEST(AnalyseLine, StraightLineHasNoStructuralCurve) {
   const CurveResult r = analyseLine(lineOf(600, [](double y) { return 50.0 + 0.05 * y; }), 0.5, 0.5);
   if (r.valid) {

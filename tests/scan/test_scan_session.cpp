@@ -12,6 +12,7 @@
 
 #include "sonospine/scan/scan_imaging.hpp"
 #include "sonospine/scan/scan_session.hpp"
+#include "sonospine/scan/cloud_input.hpp"
 #include "sonospine/scan/twin_scan_io.hpp"
 
 using namespace sonospine;
@@ -44,7 +45,13 @@ ShortScan runShortScan(const std::string& subject, control::ActuationMode mode, 
   tc.seed = 7;
   tc.mode = mode == control::ActuationMode::Torque ? sim::ActuationMode::Torque : sim::ActuationMode::Velocity;
   sim::Twin twin(tc, anatomy);
-  const scan::ScanPath path = scan::planPathOnTwin(twin);
+  // The short scans start over L5's process (the default range starts lower,
+  // between L5 and S1): the scenarios below are set up on the lumbar spine.
+  scan::ScanPathConfig range = scan::pathRangeFromAnatomy(*anatomy);
+  const sim::Vertebra& l5 = anatomy->vertebrae()[static_cast<std::size_t>(sim::levelIndex("L5"))];
+  range.start_y_m = l5.skin_above_tip.y();
+  range.midline_guess_x_m = l5.skin_above_tip.x();
+  const scan::ScanPath path = scan::planPathOnTwin(twin, range);
   const scan::ScanPlanner planner(path, scan::SweepConfig{0.003, 10.0});
   scan::placeProbeAboveStart(twin, path, 0.05);
   scan::ScanSessionConfig cfg;

@@ -78,6 +78,25 @@ std::vector<double> smoothFinite(const std::vector<double>& v, double sigma_px) 
   return out;
 }
 
+/// A profile per row from estimates at some rows (NaN elsewhere): linear
+/// between estimates at most `max_gap` rows apart, then smoothed (sigma in rows).
+std::vector<double> profileFromSteps(const std::vector<double>& at_steps, int max_gap, double sigma_px) {
+  std::vector<double> v(at_steps.size(), kNaN);
+  int prev = -1;
+  for (int r = 0; r < static_cast<int>(v.size()); ++r) {
+    const double x = at_steps[static_cast<std::size_t>(r)];
+    if (!std::isfinite(x)) continue;
+    v[static_cast<std::size_t>(r)] = x;
+    if (prev >= 0 && r - prev <= max_gap)
+      for (int q = prev + 1; q < r; ++q) {
+        const double f = static_cast<double>(q - prev) / (r - prev);
+        v[static_cast<std::size_t>(q)] = (1 - f) * at_steps[static_cast<std::size_t>(prev)] + f * x;
+      }
+    prev = r;
+  }
+  return smoothFinite(v, sigma_px);
+}
+
 /// Bone depth at a continuous pixel position: bilinear when the four
 /// neighbours are known, else the nearest pixel; NaN outside or unknown.
 double sampleDepth(const BoneSurface& bone, double c, double r) {
@@ -210,33 +229,34 @@ double traceSlope(std::vector<Eigen::Vector2d>& p, double reject_mm, std::size_t
   return slope;
 }
 
-/// Slope dZ/dX, in a slice Y = const, of the posterior face of a lamina
-/// (side +1: towards +X) of roof angle alpha, for a vertebra with the axes of
-/// vertebraAxes(phi, beta) rotated by theta.
-double laminaSlope(double side, double alpha, double theta, const Eigen::Vector3d& x0, const Eigen::Vector3d& z0) {
+/// Slope dZ/ds, along the horizontal direction `dir` of a depth slice, of
+/// the posterior face of a lamina (side +1: towards +X) of roof angle alpha,
+/// for a vertebra with the axes of vertebraAxes(phi, beta) rotated by theta.
+double laminaSlope(double side, double alpha, double theta, const Eigen::Vector3d& x0, const Eigen::Vector3d& z0,
+                   const Eigen::Vector3d& dir) {
   const Eigen::Vector3d xa = std::cos(theta) * x0 - std::sin(theta) * z0, za = std::sin(theta) * x0 + std::cos(theta) * z0;
   const Eigen::Vector3d n = side * std::sin(alpha) * xa + std::cos(alpha) * za;
-  return -n.x() / n.z();
+  return -n.dot(dir) / n.z();
 }
 
-/// Rotation from the laminae in one row (a single instant of the sweep, so
-/// breathing, which shifts whole rows, does not enter): the traces of the
-/// flat left and right posterior faces have slopes that fix the roof angle
-/// and the rotation (with the vertebra's coronal and sagittal tilt). Points
-/// (X, Y, Z) of the row; NaN when either trace is not seen well enough.
-double laminaRotation(const std::vector<Eigen::Vector3d>& row, const Eigen::Vector3d& tip, const PlaneFit& fit, double phi,
-                      double beta, const CobbEstimateConfig& cfg) {
+/// Rotation from the laminae in one depth slice across the vertebra: the
+/// traces of the flat left and right posterior faces have slopes that fix
+/// the roof angle and the rotation (with the vertebra's coronal and sagittal
+/// tilt). `slice`: points (X, Y, Z) along the horizontal direction `dir`
+/// (unit, Z = 0); NaN when either trace is not seen well enough.
+double laminaRotation(const std::vector<Eigen::Vector3d>& slice, const Eigen::Vector3d& dir, const Eigen::Vector3d& tip,
+                      const PlaneFit& fit, double phi, double beta, const CobbEstimateConfig& cfg) {
   Eigen::Vector3d x0, z0;
   vertebraAxes(fit.phi, beta, x0, z0);
   const Eigen::Vector3d n = std::cos(fit.theta) * x0 - std::sin(fit.theta) * z0;
   const Eigen::Vector3d zaxis = std::sin(fit.theta) * x0 + std::cos(fit.theta) * z0;
   const Eigen::Vector3d a = tip + fit.offset_mm * x0;
   std::vector<Eigen::Vector2d> left, right;
-  for (const Eigen::Vector3d& p : row) {
+  for (const Eigen::Vector3d& p : slice) {
     const double u = (p - a).dot(n), v = (p - a).dot(zaxis);
     if (v > -cfg.lamina_min_depth_mm || v < -cfg.lamina_max_depth_mm) continue;
     if (std::abs(u) < cfg.lamina_inner_mm || std::abs(u) > cfg.lamina_outer_mm) continue;
-    (u < 0 ? left : right).emplace_back(p.x(), p.z());
+    (u < 0 ? left : right).emplace_back(p.dot(dir), p.z());
   }
   const std::size_t min_points = 8;
   const double sl = traceSlope(left, 0.6, min_points), sr = traceSlope(right, 0.6, min_points);
@@ -256,7 +276,7 @@ double laminaRotation(const std::vector<Eigen::Vector3d>& row, const Eigen::Vect
   const double deg = 1.0 / kDeg;
   double best = std::numeric_limits<double>::infinity(), bt = kNaN, ba = kNaN;
   const auto consider = [&](double th, double al) {
-    const double el = laminaSlope(-1.0, al, th, x0, z0) - sl, er = laminaSlope(1.0, al, th, x0, z0) - sr;
+    const double el = laminaSlope(-1.0, al, th, x0, z0, dir) - sl, er = laminaSlope(1.0, al, th, x0, z0, dir) - sr;
     const double c = el * el + er * er;
     if (c < best) {
       best = c;
@@ -305,6 +325,36 @@ std::pair<double, double> spinousBand(const BoneSurface& bone, const CoronalImag
   const double tip = tips[tips.size() / 4];
   const double start = std::max(min_start_mm, tip - above_mm);
   return {start, std::max(start, tip + below_mm)};
+}
+
+CurveResult keepTipDetections(const CurveResult& spinous, const BoneSurface& bone, const CoronalImage& cor,
+                              const CurveConfig& curve, double margin_mm) {
+  const int h = bone.height;
+  if (!spinous.valid || !(cor.band_end_mm > cor.band_start_mm) || bone.empty() || bone.width != cor.image.width ||
+      h != cor.image.height || spinous.detected_col.size() != static_cast<std::size_t>(h) ||
+      cor.skin_depth_mm.size() != bone.depth_mm.size())
+    return spinous;
+  std::vector<double> kept = spinous.detected_col;
+  int dropped = 0, left = 0;
+  for (int r = 0; r < h; ++r) {
+    double& c = kept[static_cast<std::size_t>(r)];
+    if (!std::isfinite(c)) continue;
+    const int col = std::clamp(static_cast<int>(std::lround(c)), 0, bone.width - 1);
+    const std::size_t p = static_cast<std::size_t>(r) * static_cast<std::size_t>(bone.width) + static_cast<std::size_t>(col);
+    const double below_skin = static_cast<double>(bone.depth_mm[p]) - static_cast<double>(cor.skin_depth_mm[p]);
+    if (std::isfinite(below_skin) && below_skin > cor.band_end_mm + margin_mm) {
+      c = kNaN;
+      ++dropped;
+    } else {
+      ++left;
+    }
+  }
+  if (dropped == 0 || left < 3) return spinous;
+  CurveResult res = analyseLine(kept, cor.column_spacing_mm, cor.row_spacing_mm, curve);
+  if (!res.valid) return spinous;
+  res.detected_fraction = spinous.detected_fraction;
+  res.line_contrast = spinous.line_contrast;
+  return res;
 }
 
 CobbEstimateConfig scaledToHeight(CobbEstimateConfig cfg, double height_m) {
@@ -390,11 +440,11 @@ CobbEstimate estimateCobb(const CoronalImage& cor, const BoneSurface& bone_in, c
   // Coronal tilt of the vertebrae: from the spinous-process line in the first
   // pass, then from the body line (the two differ where the rotation changes).
   std::vector<double> tangent = spinous.tangent_deg;
-  std::vector<Eigen::Vector3d> pts, pts_full;
+  std::vector<Eigen::Vector3d> pts, slice;
   CurveResult body;
   for (int pass = 0; pass < std::max(1, cfg.passes); ++pass) {
-    // 2. Rotation every step along the line.
-    std::vector<double> theta_s(static_cast<std::size_t>(h), kNaN), resid(static_cast<std::size_t>(h), kNaN);
+    // 2. Rotation and the plane's lateral offset every step along the line.
+    std::vector<double> theta_s(static_cast<std::size_t>(h), kNaN), offset_s(theta_s), resid(theta_s);
     for (int r0 = 0; r0 < h; r0 += step_r) {
       const double xl = spinous.line_col[static_cast<std::size_t>(r0)];
       const double dt = tip_depth[static_cast<std::size_t>(r0)];
@@ -418,20 +468,24 @@ CobbEstimate estimateCobb(const CoronalImage& cor, const BoneSurface& bone_in, c
       if (!std::isfinite(fit.theta) || !std::isfinite(fit.rms_mm)) continue;
       double th = fit.theta;
       if (cfg.lamina_refine) {
-        // Median of the single-row estimates in the window.
+        // Median of the estimates from slices across the vertebra (along its
+        // lateral axis, which the fitted plane's coronal tilt turns away from
+        // the rows: a row would cut the left and right laminae of a tilted
+        // vertebra at different heights), one slice through each row of the window.
+        const Eigen::Vector3d across(std::cos(fit.phi), -std::sin(fit.phi), 0.0);
         std::vector<double> ths;
         for (int r = std::max(0, r0 - wr); r <= std::min(h - 1, r0 + wr); ++r) {
           const double xr = spinous.line_col[static_cast<std::size_t>(r)];
           if (!std::isfinite(xr)) continue;
-          pts_full.clear();
-          const int cc = static_cast<int>(std::lround(xr));
-          for (int c = std::max(0, cc - reach_c); c <= std::min(bone.width - 1, cc + reach_c); ++c) {
-            const double z = bone.at(c, r);
-            if (std::isfinite(z)) pts_full.emplace_back(c * sc, -r * sr, -z);
+          slice.clear();
+          for (double u = -cfg.lateral_reach_mm; u <= cfg.lateral_reach_mm + 1e-9; u += sc) {
+            const Eigen::Vector3d q = Eigen::Vector3d(xr * sc, -r * sr, 0.0) + u * across;
+            const double z = sampleDepth(bone, q.x() / sc, -q.y() / sr);
+            if (std::isfinite(z)) slice.emplace_back(q.x(), q.y(), -z);
           }
           // The plane's anchor moved to this row along the vertebra's cranial direction.
           const Eigen::Vector3d tip_r(xr * sc, -r * sr, tip.z());
-          const double tl = laminaRotation(pts_full, tip_r, fit, -tg / kDeg, beta[static_cast<std::size_t>(r0)], cfg);
+          const double tl = laminaRotation(slice, across, tip_r, fit, -tg / kDeg, beta[static_cast<std::size_t>(r0)], cfg);
           if (std::isfinite(tl)) ths.push_back(tl);
         }
         if (ths.size() >= 3) {
@@ -440,38 +494,31 @@ CobbEstimate estimateCobb(const CoronalImage& cor, const BoneSurface& bone_in, c
         }
       }
       theta_s[static_cast<std::size_t>(r0)] = th;
+      offset_s[static_cast<std::size_t>(r0)] = fit.offset_mm;
       est.plane_tilt_deg[static_cast<std::size_t>(r0)] = -fit.phi * kDeg;
       resid[static_cast<std::size_t>(r0)] = fit.rms_mm;
     }
-    // Per row: linear between the estimates, then smoothed.
-    std::vector<double> theta(static_cast<std::size_t>(h), kNaN);
-    int prev = -1;
-    for (int r = 0; r < h; ++r) {
-      if (!std::isfinite(theta_s[static_cast<std::size_t>(r)])) continue;
-      theta[static_cast<std::size_t>(r)] = theta_s[static_cast<std::size_t>(r)];
-      est.residual_mm[static_cast<std::size_t>(r)] = resid[static_cast<std::size_t>(r)];
-      if (prev >= 0 && r - prev <= 3 * step_r)
-        for (int q = prev + 1; q < r; ++q) {
-          const double f = static_cast<double>(q - prev) / (r - prev);
-          theta[static_cast<std::size_t>(q)] = (1 - f) * theta_s[static_cast<std::size_t>(prev)] + f * theta_s[static_cast<std::size_t>(r)];
-        }
-      prev = r;
-    }
-    theta = smoothFinite(theta, cfg.rotation_smoothing_mm / sr);
-    // 3. Body centres: L below each detected tip along the rotated posterior axis.
+    for (int r = 0; r < h; ++r) est.residual_mm[static_cast<std::size_t>(r)] = resid[static_cast<std::size_t>(r)];
+    const std::vector<double> theta = profileFromSteps(theta_s, 3 * step_r, cfg.rotation_smoothing_mm / sr);
+    const std::vector<double> offset = profileFromSteps(offset_s, 3 * step_r, cfg.rotation_smoothing_mm / sr);
+    // 3. Body centres: L below each plane's anchor (beside the tip by the
+    //    offset: the plane of the vertebra whose arch lies at a row need not
+    //    pass through the process seen there, which in the thorax belongs to
+    //    the vertebra above) along the rotated posterior axis.
     std::vector<double> brow, bcol;
     for (int r = 0; r < h; ++r) {
       const double xc = spinous.line_col[static_cast<std::size_t>(r)];
-      const double th = theta[static_cast<std::size_t>(r)], dt = tip_depth[static_cast<std::size_t>(r)];
+      const double th = theta[static_cast<std::size_t>(r)], off = offset[static_cast<std::size_t>(r)];
+      const double dt = tip_depth[static_cast<std::size_t>(r)];
       double tg = tangent[static_cast<std::size_t>(r)];
       if (!std::isfinite(tg)) tg = spinous.tangent_deg[static_cast<std::size_t>(r)];
-      if (!std::isfinite(xc) || !std::isfinite(th) || !std::isfinite(dt) || !std::isfinite(tg)) continue;
-      // centre = tip - L (sin(theta) x0 + cos(theta) z0) + (caudal offset of the tip) t: the parts
+      if (!std::isfinite(xc) || !std::isfinite(th) || !std::isfinite(off) || !std::isfinite(dt) || !std::isfinite(tg)) continue;
+      // centre = tip + off x0 - L (sin(theta) x0 + cos(theta) z0) + (caudal offset of the tip) t: the parts
       // along z0 and t only slide the point along the line (z0 leans along the line's direction
       // by the sagittal tilt), so the centre line is the tip line moved by L sin(theta) along -x0.
       Eigen::Vector3d x0, z0;
       vertebraAxes(-tg / kDeg, 0.0, x0, z0);
-      const Eigen::Vector3d b = Eigen::Vector3d(xc * sc, -r * sr, -dt) - cfg.process_length_mm * std::sin(th) * x0;
+      const Eigen::Vector3d b = Eigen::Vector3d(xc * sc, -r * sr, -dt) + (off - cfg.process_length_mm * std::sin(th)) * x0;
       brow.push_back(-b.y() / sr);
       bcol.push_back(b.x() / sc);
     }

@@ -80,14 +80,23 @@ bool localFit(const std::vector<double>& t, const std::vector<double>& x, const 
 std::vector<int> turningRows(const std::vector<double>& tan, int first, int last, double hysteresis) {
   std::vector<int> turns{first};
   int extreme = first, dir = 0;
+  int hi = first, lo = first;  // running maximum and minimum before the first direction is known
   for (int r = first + 1; r <= last; ++r) {
     const double v = tan[static_cast<std::size_t>(r)];
     if (std::isnan(v)) continue;
     if (dir == 0) {
-      // Follow the running extreme from the start until the profile leaves it by the hysteresis.
-      const double base = tan[static_cast<std::size_t>(turns.back())];
-      if (std::abs(v - base) > hysteresis) {
-        dir = v > base ? 1 : -1;
+      // Until the profile leaves its running maximum or minimum by the
+      // hysteresis, the direction is open. When it does, that extreme is a
+      // turning point (unless it is the first row): a profile that first
+      // rises a little and then falls a lot ends its curve at the top of the rise.
+      if (v > tan[static_cast<std::size_t>(hi)]) hi = r;
+      if (v < tan[static_cast<std::size_t>(lo)]) lo = r;
+      const bool falls = v < tan[static_cast<std::size_t>(hi)] - hysteresis;
+      const bool rises = v > tan[static_cast<std::size_t>(lo)] + hysteresis;
+      if (falls || rises) {
+        const int from = falls ? hi : lo;
+        if (from != first) turns.push_back(from);
+        dir = falls ? -1 : 1;
         extreme = r;
       }
       continue;

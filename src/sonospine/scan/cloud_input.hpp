@@ -51,9 +51,12 @@ std::vector<Eigen::Vector3d> toCamera(const std::vector<Eigen::Vector3d>& points
 ScanPath planPathFromCloud(const std::vector<Eigen::Vector3d>& points_base, const Eigen::Vector3d& viewpoint,
                            const ScanPathConfig& cfg);
 
-/// The sweep range on a simulated subject: from the skin above the L5 to
-/// above the T1 spinous process, starting the midline search at the L5
-/// (what planPathOnTwin uses).
+/// The sweep range on a simulated subject: from the skin midway between the
+/// L5 and S1 spinous processes to above the T1 process, starting the midline
+/// search there (what planPathOnTwin uses). It starts below L5 because a
+/// lumbar curve often ends at L5, whose tilt needs the whole vertebra (its
+/// body lies caudal of its process); not lower, because the sacrum's crest
+/// can lie well beside L5's process, which the steering would have to chase.
 ScanPathConfig pathRangeFromAnatomy(const sim::Anatomy& anatomy);
 /// The twin's planning camera (a 424 x 240 RealSense mode, as planPathOnTwin
 /// uses) and its pose in I.

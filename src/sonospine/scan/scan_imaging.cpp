@@ -88,7 +88,7 @@ CurvatureMeasurement measureCurvature(const imaging::Volume& volume, const Curva
   }
   if (o.first_bone) m.coronal = imaging::projectFirstBone(volume, cc, o.bone);
   else if (o.auto_band) m.coronal = imaging::projectCoronal(volume, cc);
-  m.spinous = imaging::measureCurve(m.coronal, o.curve);
+  m.spinous = imaging::keepTipDetections(imaging::measureCurve(m.coronal, o.curve), m.bone, m.coronal, o.curve);
   m.estimate = imaging::estimateCobb(m.coronal, m.bone, m.spinous, o.cobb);
 
   nlohmann::json& j = m.json;

@@ -41,6 +41,10 @@ std::optional<TruthSample> TwinScanIo::truth() const {
 ScanPath planPathOnTwin(sim::Twin& twin) {
   const sim::Anatomy* anatomy = twin.anatomy();
   if (anatomy == nullptr) throw std::runtime_error("scan path: the twin has no subject");
+  return planPathOnTwin(twin, pathRangeFromAnatomy(*anatomy));
+}
+
+ScanPath planPathOnTwin(sim::Twin& twin, const ScanPathConfig& range) {
   sim::DepthCameraConfig camera = twin.config().camera;
   camera.width = 424;
   camera.height = 240;
@@ -48,7 +52,7 @@ ScanPath planPathOnTwin(sim::Twin& twin) {
   perception::BackSurfaceConfig bc;
   bc.viewpoint = cloud.camera_position;
   const perception::BackSurface surface = perception::BackSurface::fromCloud(cloud.points, bc);
-  return ScanPath::fromSurface(surface, pathRangeFromAnatomy(*anatomy));
+  return ScanPath::fromSurface(surface, range);
 }
 
 void placeProbeAboveStart(sim::Twin& twin, const ScanPath& path, double height_m) {

@@ -32,9 +32,11 @@ class TwinScanIo final : public ScanIo {
 };
 
 /// Perception on the twin: one depth image of the back (a 424 x 240
-/// RealSense mode), the filtered surface, and the midline path from the L5 to
-/// the T1 spinous process.
+/// RealSense mode), the filtered surface, and the midline path over the
+/// range of pathRangeFromAnatomy() (from between L5 and S1 to T1).
 ScanPath planPathOnTwin(sim::Twin& twin);
+/// The same over a given sweep range.
+ScanPath planPathOnTwin(sim::Twin& twin, const ScanPathConfig& range);
 
 /// Resets the twin with frame E `height_m` above the start of the path,
 /// normal to the skin; throws when the arm cannot reach it.
