@@ -44,15 +44,21 @@ TEST(Twin, WholeSpineIsReachableWithTheProbeNormalToTheSkin) {
   for (size_t si = 0; si < subjects.size(); ++si) {
     const Subject& s = subjects[si];
     const Anatomy a(s);
-    for (int i = 0; i < kNumVertebrae; ++i) {
+    // The skin over every tip T1..L5, and midway between the L5 and S1 tips (where the sweep starts).
+    const auto& vs = a.vertebrae();
+    std::vector<Vector3d> over;
+    for (int i = 0; i < kNumVertebrae; ++i) over.push_back(vs[static_cast<size_t>(i)].skin_above_tip);
+    over.push_back(0.5 * (vs[static_cast<size_t>(levelIndex("L5"))].skin_above_tip + vs[static_cast<size_t>(levelIndex("S1"))].skin_above_tip));
+    for (size_t i = 0; i < over.size(); ++i) {
       for (double dx : {-0.03, 0.0, 0.03}) {
         for (double depth : {0.0, 0.015}) {
-          const Vector3d& p = a.vertebrae()[static_cast<size_t>(i)].skin_above_tip;
+          const Vector3d& p = over[i];
           const SkinSample sk = a.skin(p.x() + dx, p.y(), 0.0);
           const Vector3d target = Vector3d(p.x() + dx, p.y(), sk.z) - depth * sk.normal();
           const Matrix3d R = probeOrientationOnSkin(sk.normal());
           const IkResult r = solveProbeIk(model, ws, R, target, probeDownSeed());
-          ASSERT_TRUE(r.converged) << s.name << " " << levelName(i) << " dx " << dx << ": " << r.position_error_m
+          ASSERT_TRUE(r.converged) << s.name << " " << (i < kNumVertebrae ? levelName(static_cast<int>(i)) : "L5/S1")
+                                   << " dx " << dx << ": " << r.position_error_m
                                    << " m, " << r.orientation_error_rad << " rad";
           Matrix3d R_E;
           Vector3d p_E;

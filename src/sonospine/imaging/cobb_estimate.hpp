@@ -68,13 +68,16 @@ struct CobbEstimateConfig {
   /// point below the seen surface (possibly hidden by other bone) weighs this much.
   double residual_cap_mm = 2.0;
   double hidden_weight = 0.25;
-  /// Smoothing along the spine of the rotation (Gaussian sigma, mm) and of the
-  /// sagittal profile of the tips (local linear fit, sigma mm). The body line
-  /// moves by L sin(theta), so a rotation error that changes by 2 degrees
-  /// between neighbouring vertebrae already tilts it by some 3 degrees: the
-  /// rotation is smoothed over a few vertebrae (a scoliotic rotation changes
-  /// over the whole curve, 5 to 8 vertebrae).
-  double rotation_smoothing_mm = 30.0;
+  /// Smoothing along the spine of the rotation and the plane's offset
+  /// (Gaussian sigma, mm) and of the sagittal profile of the tips (local
+  /// linear fit, sigma mm). The body line moves by L sin(theta), so a rotation
+  /// error that changes by 2 degrees between neighbouring vertebrae already
+  /// tilts it by some 3 degrees: the rotation is smoothed over about a
+  /// vertebra's height either way (a scoliotic rotation changes over the whole
+  /// curve, 5 to 8 vertebrae). More smoothing flattens the apical rotation: at
+  /// 30 mm, lumbar-right-32's L2 reads -5.9 degrees against -9.6 on the
+  /// anatomy itself (-6.6 at 20 mm).
+  double rotation_smoothing_mm = 20.0;
   double sagittal_smoothing_mm = 20.0;
   /// Breathing moves the whole back (skin and spine) up and down while the
   /// probe sweeps, which waves the volume along the sweep. Each row's depths
