@@ -553,7 +553,7 @@ void addScanCommand(CLI::App& app, CommandContext& ctx) {
   cloud->needs(pose);
   pose->needs(cloud);
   cmd->add_option("--path-range", o->path_range, "Sweep from Y_START to Y_END with the midline near X_GUESS (m, base frame); "
-                                                 "default on the twin: L5 to T1")
+                                                 "default on the twin: from midway between the L5 and S1 processes to T1")
       ->expected(3)
       ->delimiter(',');
   cmd->add_option("--robot", o->robot, "Scan on the real arm: xarm://HOST[:PORT][?report=PORT] (needs --mode velocity, --ft, --cloud; images from --ultrasound)");

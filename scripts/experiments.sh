@@ -3,7 +3,7 @@
 #   phantom at 7 N and 15 N with weights [0.1, 1, 1.5, 2];
 #   subject-1 .. subject-6 at 10 N with weights [0.1, 1, 1.5, 5];
 #   models/subjects/examples/heavy-lumbar.yaml (outside the built-ins' ranges) at its default force;
-#   both actuation modes. Full sweeps, L5 to T1, with the ultrasound frames and detector steering.
+#   both actuation modes. Full sweeps (from between L5 and S1 to T1) with the ultrasound frames and detector steering.
 #   torque mode also with the impedance learned from 5 expert demonstrations of the phantom,
 #   once with K chosen by BIC and once with K = 4 (the paper's choice).
 # Usage: scripts/experiments.sh [--no-images] [OUT_DIR]   (default out/experiments; --no-images:

@@ -311,3 +311,41 @@ TEST(SpinousBand, BoneAtTheSkinIsNotATip) {
   // Counting the echo at the skin, the band would hold only the first 12 mm.
   EXPECT_NEAR(spinousBand(bone, cor, 3.0, 12.0, 2.0, 0.0).second, 12.25, 1e-4);
 }
+
+TEST(KeepTipDetections, DropsDetectionsOnBoneBelowTheBand) {
+  // A straight line of tips 12 mm below the skin (band 4 to 19 mm) on rows
+  // 0-349; on rows 350-399 the detections step 10 mm sideways onto bone 50 mm
+  // below the skin (the line has left the processes).
+  const int w = 200, h = 400;
+  CoronalImage cor;
+  cor.image = Image8(w, h, 100);
+  cor.column_spacing_mm = cor.row_spacing_mm = 0.5;
+  cor.skin_depth_mm.assign(static_cast<std::size_t>(w * h), 10.0f);
+  cor.band_start_mm = 4.0;
+  cor.band_end_mm = 19.0;
+  BoneSurface bone;
+  bone.width = w;
+  bone.height = h;
+  bone.depth_mm.assign(static_cast<std::size_t>(w * h), 22.0f);
+  std::vector<double> detected(static_cast<std::size_t>(h));
+  for (int r = 0; r < h; ++r) {
+    const bool tip = r < 350;
+    const int c = tip ? 100 : 120;
+    detected[static_cast<std::size_t>(r)] = c;
+    bone.depth_mm[static_cast<std::size_t>(r * w + c)] = tip ? 22.0f : 60.0f;
+  }
+  const CurveConfig cfg;
+  const CurveResult line = analyseLine(detected, 0.5, 0.5, cfg);
+  ASSERT_TRUE(line.valid) << line.reason;
+  const CurveResult kept = keepTipDetections(line, bone, cor, cfg);
+  ASSERT_TRUE(kept.valid) << kept.reason;
+  for (int r = 0; r < h; ++r) EXPECT_EQ(std::isfinite(kept.detected_col[static_cast<std::size_t>(r)]), r < 350) << r;
+  // The line keeps to the tips: straight, at column 100, and it ends with them.
+  for (int r = 0; r < 350; ++r) EXPECT_NEAR(kept.line_col[static_cast<std::size_t>(r)], 100.0, 1e-6) << r;
+  EXPECT_FALSE(std::isfinite(kept.line_col[380]));
+  EXPECT_GT(line.spa_deg, 5.0);  // the step read as a curve before
+  // Unknown band (0, 0): nothing is dropped.
+  cor.band_end_mm = 0.0;
+  const CurveResult same = keepTipDetections(line, bone, cor, cfg);
+  EXPECT_TRUE(std::isfinite(same.detected_col[380]));
+}

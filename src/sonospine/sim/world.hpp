@@ -10,8 +10,9 @@
 //   - the midpoint in y of the T1 and L5 tips is kSpineCentreY_m,
 //   - the highest spinous-process tip lies fat_thickness below z = kSkinTopZ_m
 //     (so the top of the back, exhaled, is there), a little below the base.
-// With these, frame E reaches every point of the back from L5 to T1 with the
-// probe normal to the skin (tests/sim: WholeSpineIsReachable...).
+// With these, frame E reaches every point of the back from below L5 (midway to
+// S1, where the sweep starts) to T1 with the probe normal to the skin
+// (tests/sim: WholeSpineIsReachable...).
 namespace sonospine::sim {
 
 inline constexpr double kMidlineX_m = 0.40;
