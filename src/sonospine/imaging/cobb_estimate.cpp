@@ -515,7 +515,7 @@ CobbEstimate estimateCobb(const CoronalImage& cor, const BoneSurface& bone_in, c
       if (!std::isfinite(xc) || !std::isfinite(th) || !std::isfinite(off) || !std::isfinite(dt) || !std::isfinite(tg)) continue;
       // centre = tip + off x0 - L (sin(theta) x0 + cos(theta) z0) + (caudal offset of the tip) t: the parts
       // along z0 and t only slide the point along the line (z0 leans along the line's direction
-      // by the sagittal tilt), so the centre line is the tip line moved by L sin(theta) along -x0.
+      // by the sagittal tilt), so the centre line is the tip line moved by off - L sin(theta) along x0.
       Eigen::Vector3d x0, z0;
       vertebraAxes(-tg / kDeg, 0.0, x0, z0);
       const Eigen::Vector3d b = Eigen::Vector3d(xc * sc, -r * sr, -dt) + (off - cfg.process_length_mm * std::sin(th)) * x0;

@@ -9,9 +9,10 @@
 // the vertebra's mid-sagittal plane, so the rotation can be read from the
 // bone surface the ultrasound sees: for each stretch of the spine the plane
 // through the spinous-process line whose mirror image of the surface best
-// matches the surface gives theta. The vertebral-body centre lies L below the
-// tip along that plane's posterior axis; its line is measured as the
-// spinous-process line is.
+// matches the surface gives theta (refined from the slopes of the laminae).
+// The vertebral-body centre lies in that plane, L below the tip's depth along
+// the plane's posterior axis; its line is measured as the spinous-process
+// line is.
 #include <string>
 #include <utility>
 #include <vector>
