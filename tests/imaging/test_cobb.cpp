@@ -142,7 +142,7 @@ TEST(CobbEstimate, RecoversTheTwinsAxialRotationAndBodyLine) {
   EXPECT_GE(r.rotated, 4);
   EXPECT_LT(r.max_rotation_error_deg, 3.5);
   EXPECT_LT(r.max_tilt_error_deg, 5.0);
-  EXPECT_NEAR(r.estimated_deg, a.trueCobb_deg(), 5.0);
+  EXPECT_NEAR(r.estimated_deg, a.trueCobb_deg(), 3.0);
 }
 
 TEST(CobbEstimate, InvalidWithoutASpinousLine) {
@@ -344,8 +344,16 @@ TEST(KeepTipDetections, DropsDetectionsOnBoneBelowTheBand) {
   for (int r = 0; r < 350; ++r) EXPECT_NEAR(kept.line_col[static_cast<std::size_t>(r)], 100.0, 1e-6) << r;
   EXPECT_FALSE(std::isfinite(kept.line_col[380]));
   EXPECT_GT(line.spa_deg, 5.0);  // the step read as a curve before
+  EXPECT_NEAR(kept.detected_fraction, line.detected_fraction * 350.0 / 400.0, 1e-12);
+  // Bone 2 mm below the band (within the 3 mm margin) is kept.
+  for (int r = 350; r < h; ++r) bone.depth_mm[static_cast<std::size_t>(r * w + 120)] = 10.0f + 19.0f + 2.0f;
+  const CurveResult near = keepTipDetections(line, bone, cor, cfg);
+  EXPECT_TRUE(std::isfinite(near.detected_col[380]));
+  EXPECT_DOUBLE_EQ(near.spa_deg, line.spa_deg);
   // Unknown band (0, 0): nothing is dropped.
+  for (int r = 350; r < h; ++r) bone.depth_mm[static_cast<std::size_t>(r * w + 120)] = 60.0f;
   cor.band_end_mm = 0.0;
   const CurveResult same = keepTipDetections(line, bone, cor, cfg);
   EXPECT_TRUE(std::isfinite(same.detected_col[380]));
+  EXPECT_DOUBLE_EQ(same.spa_deg, line.spa_deg);
 }

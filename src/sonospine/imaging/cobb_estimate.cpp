@@ -327,36 +327,6 @@ std::pair<double, double> spinousBand(const BoneSurface& bone, const CoronalImag
   return {start, std::max(start, tip + below_mm)};
 }
 
-CurveResult keepTipDetections(const CurveResult& spinous, const BoneSurface& bone, const CoronalImage& cor,
-                              const CurveConfig& curve, double margin_mm) {
-  const int h = bone.height;
-  if (!spinous.valid || !(cor.band_end_mm > cor.band_start_mm) || bone.empty() || bone.width != cor.image.width ||
-      h != cor.image.height || spinous.detected_col.size() != static_cast<std::size_t>(h) ||
-      cor.skin_depth_mm.size() != bone.depth_mm.size())
-    return spinous;
-  std::vector<double> kept = spinous.detected_col;
-  int dropped = 0, left = 0;
-  for (int r = 0; r < h; ++r) {
-    double& c = kept[static_cast<std::size_t>(r)];
-    if (!std::isfinite(c)) continue;
-    const int col = std::clamp(static_cast<int>(std::lround(c)), 0, bone.width - 1);
-    const std::size_t p = static_cast<std::size_t>(r) * static_cast<std::size_t>(bone.width) + static_cast<std::size_t>(col);
-    const double below_skin = static_cast<double>(bone.depth_mm[p]) - static_cast<double>(cor.skin_depth_mm[p]);
-    if (std::isfinite(below_skin) && below_skin > cor.band_end_mm + margin_mm) {
-      c = kNaN;
-      ++dropped;
-    } else {
-      ++left;
-    }
-  }
-  if (dropped == 0 || left < 3) return spinous;
-  CurveResult res = analyseLine(kept, cor.column_spacing_mm, cor.row_spacing_mm, curve);
-  if (!res.valid) return spinous;
-  res.detected_fraction = spinous.detected_fraction;
-  res.line_contrast = spinous.line_contrast;
-  return res;
-}
-
 CobbEstimateConfig scaledToHeight(CobbEstimateConfig cfg, double height_m) {
   cfg.process_length_mm *= height_m / 1.70;
   return cfg;
@@ -472,14 +442,18 @@ CobbEstimate estimateCobb(const CoronalImage& cor, const BoneSurface& bone_in, c
         // lateral axis, which the fitted plane's coronal tilt turns away from
         // the rows: a row would cut the left and right laminae of a tilted
         // vertebra at different heights), one slice through each row of the window.
+        // A turned slice spans a few seconds of the sweep (its rows), so breathing
+        // enters, less the motion correction of step 0. The slopes are modelled
+        // with the line's coronal tilt: with the plane's fitted tilt instead,
+        // subject-3's lumbar curve reads too little rotation and its double curve single.
         const Eigen::Vector3d across(std::cos(fit.phi), -std::sin(fit.phi), 0.0);
         std::vector<double> ths;
         for (int r = std::max(0, r0 - wr); r <= std::min(h - 1, r0 + wr); ++r) {
           const double xr = spinous.line_col[static_cast<std::size_t>(r)];
           if (!std::isfinite(xr)) continue;
           slice.clear();
-          for (double u = -cfg.lateral_reach_mm; u <= cfg.lateral_reach_mm + 1e-9; u += sc) {
-            const Eigen::Vector3d q = Eigen::Vector3d(xr * sc, -r * sr, 0.0) + u * across;
+          for (int k = -reach_c; k <= reach_c; ++k) {
+            const Eigen::Vector3d q = Eigen::Vector3d(xr * sc, -r * sr, 0.0) + (k * sc) * across;
             const double z = sampleDepth(bone, q.x() / sc, -q.y() / sr);
             if (std::isfinite(z)) slice.emplace_back(q.x(), q.y(), -z);
           }

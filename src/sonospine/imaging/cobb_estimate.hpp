@@ -35,17 +35,6 @@ namespace sonospine::imaging {
 std::pair<double, double> spinousBand(const BoneSurface& bone, const CoronalImage& coronal, double above_mm = 3.0,
                                       double below_mm = 12.0, double min_start_mm = 2.0, double min_tip_mm = 2.0);
 
-/// The spinous-process line without the detections that are not on a tip:
-/// rows whose bone, at the detected column, lies more than `margin_mm` below
-/// the coronal image's projection band (the band holds the tips; a deeper
-/// echo on the line is a lamina, a transverse process or the sacrum, seen
-/// where the tracked line has left the processes, as at the lower end of the
-/// sweep). The kept detections are analysed again with `curve`; the line's
-/// contrast and detected fraction are kept. Returns `spinous` unchanged when
-/// the band is unknown or nothing is dropped.
-CurveResult keepTipDetections(const CurveResult& spinous, const BoneSurface& bone, const CoronalImage& coronal,
-                              const CurveConfig& curve, double margin_mm = 3.0);
-
 struct CobbEstimateConfig {
   /// Distance from the spinous-process tip to the vertebral-body centre, mm
   /// (the twin's adult spine of 1.70 m: 54 mm thoracic to 63 mm lumbar; it
@@ -98,7 +87,7 @@ struct CobbEstimateConfig {
   int passes = 1;
   /// Analysis of the vertebral-body line (curves); its smoothing is
   /// body_smoothing_mm (the centres come from the smoothed tip line, shifted
-  /// by the smoothed rotation).
+  /// by the smoothed plane offset minus L sin(rotation)).
   CurveConfig curve;
   double body_smoothing_mm = 10.0;
 };
@@ -124,7 +113,7 @@ struct CobbEstimate {
 };
 
 /// The Cobb estimate from the bone surface and the spinous-process line
-/// (measureCurve() of the same coronal image). Invalid (with a reason) when
+/// (measureCurve() of the same coronal image, through keepTipDetections()). Invalid (with a reason) when
 /// the spinous line is invalid or too little of the arch is seen.
 CobbEstimate estimateCobb(const CoronalImage& coronal, const BoneSurface& bone, const CurveResult& spinous,
                           const CobbEstimateConfig& config = {});

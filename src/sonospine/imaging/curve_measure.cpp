@@ -155,7 +155,61 @@ void classify(CurveResult& res, const CurveConfig& cfg, double row_spacing_mm, c
   res.primary = m;
 }
 
+/// analyseLine() of the detections, then once more without the detections
+/// farther than cfg.refit_deviation_mm from the smoothed line.
+CurveResult fitDetections(const std::vector<double>& detections, double sc, double sr, const CurveConfig& cfg) {
+  CurveResult res = analyseLine(detections, sc, sr, cfg);
+  if (!res.valid || !(cfg.refit_deviation_mm > 0.0)) return res;
+  std::vector<double> kept = detections;
+  int dropped = 0, left = 0;
+  for (std::size_t r = 0; r < kept.size(); ++r) {
+    const double v = kept[r], l = res.line_col[r];
+    if (!std::isfinite(v)) continue;
+    if (!std::isfinite(l) || std::abs(v - l) * sc > cfg.refit_deviation_mm) {
+      kept[r] = kNaN;
+      ++dropped;
+    } else {
+      ++left;
+    }
+  }
+  if (dropped > 0 && left >= 3) {
+    CurveResult again = analyseLine(kept, sc, sr, cfg);
+    if (again.valid) res = std::move(again);
+  }
+  return res;
+}
+
 }  // namespace
+
+CurveResult keepTipDetections(const CurveResult& spinous, const BoneSurface& bone, const CoronalImage& cor,
+                              const CurveConfig& cfg, double margin_mm) {
+  const int h = bone.height;
+  if (!spinous.valid || !(cor.band_end_mm > cor.band_start_mm) || bone.empty() || bone.width != cor.image.width ||
+      h != cor.image.height || spinous.detected_col.size() != static_cast<std::size_t>(h) ||
+      cor.skin_depth_mm.size() != bone.depth_mm.size())
+    return spinous;
+  std::vector<double> kept = spinous.detected_col;
+  int dropped = 0, left = 0;
+  for (int r = 0; r < h; ++r) {
+    double& c = kept[static_cast<std::size_t>(r)];
+    if (!std::isfinite(c)) continue;
+    const int col = std::clamp(static_cast<int>(std::lround(c)), 0, bone.width - 1);
+    const std::size_t p = static_cast<std::size_t>(r) * static_cast<std::size_t>(bone.width) + static_cast<std::size_t>(col);
+    const double below_skin = static_cast<double>(bone.depth_mm[p]) - static_cast<double>(cor.skin_depth_mm[p]);
+    if (std::isfinite(below_skin) && below_skin > cor.band_end_mm + margin_mm) {
+      c = kNaN;
+      ++dropped;
+    } else {
+      ++left;
+    }
+  }
+  if (dropped == 0 || left < 3) return spinous;
+  CurveResult res = fitDetections(kept, cor.column_spacing_mm, cor.row_spacing_mm, cfg);
+  if (!res.valid) return spinous;
+  res.detected_fraction = spinous.detected_fraction * left / (left + dropped);
+  res.line_contrast = spinous.line_contrast;
+  return res;
+}
 
 double curveRotation(const CurveSegment& c, const std::vector<double>& rotation_deg) {
   const double q = 0.25 * (c.lower_row - c.upper_row);
@@ -440,23 +494,7 @@ CurveResult measureCurve(const CoronalImage& cor, const CurveConfig& cfg) {
     r.line_contrast = contrast_sum / n_acc;
     return r;
   }
-  CurveResult res = analyseLine(accepted, sc, sr, cfg);
-  // Second pass without the detections far from the smoothed line.
-  if (res.valid && cfg.refit_deviation_mm > 0.0) {
-    std::vector<double> kept = accepted;
-    int dropped = 0;
-    for (int r = 0; r < h; ++r) {
-      const double v = kept[static_cast<std::size_t>(r)], l = res.line_col[static_cast<std::size_t>(r)];
-      if (std::isfinite(v) && (!std::isfinite(l) || std::abs(v - l) * sc > cfg.refit_deviation_mm)) {
-        kept[static_cast<std::size_t>(r)] = kNaN;
-        ++dropped;
-      }
-    }
-    if (dropped > 0 && n_acc - dropped >= 3) {
-      CurveResult again = analyseLine(kept, sc, sr, cfg);
-      if (again.valid) res = std::move(again);
-    }
-  }
+  CurveResult res = fitDetections(accepted, sc, sr, cfg);
   res.detected_fraction = fraction;
   res.line_contrast = contrast_sum / n_acc;
   return res;

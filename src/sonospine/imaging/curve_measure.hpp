@@ -125,6 +125,18 @@ CurveResult measureCurve(const CoronalImage& coronal, const CurveConfig& config 
 CurveResult analyseLine(const std::vector<double>& detected_col, double column_spacing_mm, double row_spacing_mm,
                         const CurveConfig& config = {}, const std::vector<double>* rotation_deg = nullptr);
 
+/// The spinous-process line without the detections that are not on a tip:
+/// rows whose bone, at the detected column, lies more than `margin_mm` below
+/// the coronal image's projection band (the band holds the tips; a deeper
+/// echo on the line is a lamina, a transverse process or the sacrum, seen
+/// where the tracked line has left the processes, as at the lower end of the
+/// sweep). The kept detections are fitted again as measureCurve() fits them
+/// (smoothing, refit without outliers); the line's contrast is kept and its
+/// detected fraction scaled by the share kept. Returns `spinous` unchanged
+/// when the band is unknown, nothing is dropped, or too little is left.
+CurveResult keepTipDetections(const CurveResult& spinous, const BoneSurface& bone, const CoronalImage& coronal,
+                              const CurveConfig& config, double margin_mm = 3.0);
+
 /// Rotation towards the convexity of curve `c` (deg; mean over the middle
 /// half of its span of `rotation_deg`, sign such that a vertebra turning its
 /// body towards the bulge counts positive); NaN without rotation there.

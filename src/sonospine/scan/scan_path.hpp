@@ -13,7 +13,7 @@
 namespace sonospine::scan {
 
 struct ScanPathConfig {
-  double start_y_m = -0.22;              ///< lower end (about L5 on the twin's adult; the twin's scans start at S1), world y
+  double start_y_m = -0.22;              ///< lower end (about L5 on the twin's adult; the twin's scans start midway between L5 and S1, pathRangeFromAnatomy), world y
   double end_y_m = 0.22;                 ///< neck end (about T1), world y
   double midline_guess_x_m = 0.40;       ///< where to start looking for the midline at the waist
   double search_halfwidth_m = 0.06;      ///< lateral search range around the guess
