@@ -289,18 +289,32 @@ TEST(AnalyseLine, UnrotatedSecondCurveIsCompensatory) {
   EXPECT_TRUE(analyseLine(line, 0.5, 0.5, {}, &unknown).double_curve());
 }
 
+namespace {
+
+/// A w x h coronal grid of 0.5 mm pixels, all with data, the skin 10 mm below
+/// the first depth layer and bone `bone_mm` deep everywhere.
+struct FlatView {
+  CoronalImage cor;
+  BoneSurface bone;
+  FlatView(int w, int h, float bone_mm) {
+    cor.image = Image8(w, h, 100);
+    cor.column_spacing_mm = cor.row_spacing_mm = 0.5;
+    cor.skin_depth_mm.assign(static_cast<std::size_t>(w * h), 10.0f);
+    bone.width = w;
+    bone.height = h;
+    bone.depth_mm.assign(static_cast<std::size_t>(w * h), bone_mm);
+  }
+};
+
+}  // namespace
+
 TEST(SpinousBand, BoneAtTheSkinIsNotATip) {
   // Every row: a tip 7 mm below the skin, and beside it an "echo" 0.25 mm below
   // the skin (the shadow under a probe edge without contact starts at the skin).
   const int w = 100, h = 100;
-  CoronalImage cor;
-  cor.image = Image8(w, h, 100);
-  cor.column_spacing_mm = cor.row_spacing_mm = 0.5;
-  cor.skin_depth_mm.assign(static_cast<std::size_t>(w * h), 10.0f);
-  BoneSurface bone;
-  bone.width = w;
-  bone.height = h;
-  bone.depth_mm.assign(static_cast<std::size_t>(w * h), 30.0f);
+  FlatView v(w, h, 30.0f);
+  const CoronalImage& cor = v.cor;
+  BoneSurface& bone = v.bone;
   for (int r = 0; r < h; ++r) {
     for (int c = 40; c < 45; ++c) bone.depth_mm[static_cast<std::size_t>(r * w + c)] = 10.25f;
     bone.depth_mm[static_cast<std::size_t>(r * w + 50)] = 17.0f;
@@ -317,16 +331,11 @@ TEST(KeepTipDetections, DropsDetectionsOnBoneBelowTheBand) {
   // 0-349; on rows 350-399 the detections step 10 mm sideways onto bone 50 mm
   // below the skin (the line has left the processes).
   const int w = 200, h = 400;
-  CoronalImage cor;
-  cor.image = Image8(w, h, 100);
-  cor.column_spacing_mm = cor.row_spacing_mm = 0.5;
-  cor.skin_depth_mm.assign(static_cast<std::size_t>(w * h), 10.0f);
+  FlatView v(w, h, 22.0f);
+  CoronalImage& cor = v.cor;
+  BoneSurface& bone = v.bone;
   cor.band_start_mm = 4.0;
   cor.band_end_mm = 19.0;
-  BoneSurface bone;
-  bone.width = w;
-  bone.height = h;
-  bone.depth_mm.assign(static_cast<std::size_t>(w * h), 22.0f);
   std::vector<double> detected(static_cast<std::size_t>(h));
   for (int r = 0; r < h; ++r) {
     const bool tip = r < 350;
