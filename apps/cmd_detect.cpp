@@ -181,10 +181,12 @@ void addDetectCommand(CLI::App& app, CommandContext& ctx) {
   cmd->add_option("--threads", opts->threads, "OpenCV threads (timings are per frame on this many)")
       ->capture_default_str()
       ->check(CLI::Range(1, 256));
-  cmd->callback([opts, &ctx] {
+  cmd->callback([opts, cmd, &ctx] {
     cv::setNumThreads(opts->threads);
     try {
       const bool network = opts->detector == "network";
+      if (!network && cmd->count("--model") > 0)
+        throw std::runtime_error("--model " + opts->model + ": the classical detector has no model (use --detector network)");
       std::unique_ptr<perception::SpinousDetector> det;
       if (network) det = std::make_unique<perception::HeatmapDetector>(opts->model);
       else det = std::make_unique<perception::ClassicalDetector>();

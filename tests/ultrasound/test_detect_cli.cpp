@@ -134,6 +134,11 @@ TEST_F(DetectCli, BadInputsGiveClearErrors) {
   EXPECT_EQ(r.code, 1);
   EXPECT_NE(r.err.find("missing.onnx"), std::string::npos) << r.err;
 
+  // A model with the classical detector would be ignored: refused instead.
+  r = run("detect '" + (dir_ / "empty").string() + "' --detector classical --model '" + (dir_ / "m.onnx").string() + "'", dir_);
+  EXPECT_EQ(r.code, 1);
+  EXPECT_NE(r.err.find("the classical detector has no model"), std::string::npos) << r.err;
+
   r = run("detect '" + (dir_ / "empty").string() + "' --detector neural", dir_);
   EXPECT_NE(r.code, 0);
   EXPECT_NE(r.err.find("neural"), std::string::npos) << r.err;
