@@ -92,8 +92,9 @@ struct TwinCobb {
   bool valid = false;
 };
 
-TwinCobb estimateOnTwin(const std::string& subject) {
-  const sim::Anatomy a(sim::builtinSubject(subject));
+TwinCobb estimateOnTwin(const sim::Subject& subject_spec) {
+  const sim::Anatomy a(subject_spec);
+  const std::string subject = subject_spec.name;
   const TwinView t = viewFromAbove(a, 0.5);
   const CurveResult spinous = analyseLine(tipLine(a, t), 0.5, 0.5);
   CobbEstimateConfig cfg = scaledToHeight({}, a.subject().height_m);  // as the scan does: the height is known
@@ -116,6 +117,8 @@ TwinCobb estimateOnTwin(const std::string& subject) {
       res.max_rotation_error_deg =
           std::max(res.max_rotation_error_deg, std::abs(e.rotation_deg[static_cast<std::size_t>(rt)] - v.axial_rotation_deg));
       ++res.rotated;
+      std::printf("  %s %s: rotation %.1f deg, true %.1f\n", subject.c_str(), sim::levelName(v.level),
+                  e.rotation_deg[static_cast<std::size_t>(rt)], v.axial_rotation_deg);
     }
     // The body line's tangent at the vertebra's centre against the vertebra's coronal tilt
     // (the tilts define the true Cobb angle; the tangent grows towards +columns going down).
@@ -134,12 +137,28 @@ TEST(CobbEstimate, RecoversTheTwinsAxialRotationAndBodyLine) {
   double max_rot = 0.0;
   for (const sim::Vertebra& v : a.vertebrae()) max_rot = std::max(max_rot, std::abs(v.axial_rotation_deg));
   ASSERT_GT(max_rot, 10.0);  // the case the estimate is for
-  const TwinCobb r = estimateOnTwin("subject-4");
+  const TwinCobb r = estimateOnTwin(sim::builtinSubject("subject-4"));
   ASSERT_TRUE(r.valid);
   std::printf("subject-4 on the anatomy: rotation error <= %.2f deg over %d vertebrae, body tilt error <= %.2f deg, "
               "SPA %.1f, estimate %.1f, true %.1f deg\n",
               r.max_rotation_error_deg, r.rotated, r.max_tilt_error_deg, r.spa_deg, r.estimated_deg, a.trueCobb_deg());
   EXPECT_GE(r.rotated, 4);
+  EXPECT_LT(r.max_rotation_error_deg, 3.5);
+  EXPECT_LT(r.max_tilt_error_deg, 5.0);
+  EXPECT_NEAR(r.estimated_deg, a.trueCobb_deg(), 3.0);
+}
+
+TEST(CobbEstimate, RecoversALumbarCurveOfASubjectFromFile) {
+  // The example subject outside the built-ins: right lumbar, 32 degrees. Its
+  // apical rotation (L2, -9.6 degrees) is the case the rotation smoothing trades against noise.
+  const sim::Subject s = sim::loadSubject(std::string(SONOSPINE_SOURCE_DIR) + "/models/subjects/examples/lumbar-right-32.yaml");
+  const sim::Anatomy a(s);
+  const TwinCobb r = estimateOnTwin(s);
+  ASSERT_TRUE(r.valid);
+  std::printf("lumbar-right-32 on the anatomy: rotation error <= %.2f deg over %d vertebrae, body tilt error <= %.2f deg, "
+              "SPA %.1f, estimate %.1f, true %.1f deg\n",
+              r.max_rotation_error_deg, r.rotated, r.max_tilt_error_deg, r.spa_deg, r.estimated_deg, a.trueCobb_deg());
+  EXPECT_GE(r.rotated, 3);
   EXPECT_LT(r.max_rotation_error_deg, 3.5);
   EXPECT_LT(r.max_tilt_error_deg, 5.0);
   EXPECT_NEAR(r.estimated_deg, a.trueCobb_deg(), 3.0);

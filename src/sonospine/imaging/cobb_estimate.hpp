@@ -66,7 +66,7 @@ struct CobbEstimateConfig {
   /// vertebra's height either way (a scoliotic rotation changes over the whole
   /// curve, 5 to 8 vertebrae). More smoothing flattens the apical rotation: at
   /// 30 mm, lumbar-right-32's L2 reads -5.9 degrees against -9.6 on the
-  /// anatomy itself (-6.6 at 20 mm).
+  /// anatomy itself, -6.6 at 20 mm (test_cobb, RecoversALumbarCurve...).
   double rotation_smoothing_mm = 20.0;
   double sagittal_smoothing_mm = 20.0;
   /// Breathing moves the whole back (skin and spine) up and down while the
