@@ -175,3 +175,35 @@ TEST(IgtlServer, ASlowClientNeverBlocksPublishAndFramesAreDropped) {
   socket->CloseSocket();
   server.stop();
 }
+
+TEST(IgtlServer, StopReturnsWhileAStalledClientKeepsItsConnection) {
+  // The sender is blocked on a full socket of a client that neither reads nor
+  // closes; stop() must not wait for the network.
+  IgtlServerConfig cfg;
+  cfg.port = 0;
+  IgtlServer server(cfg);
+  server.start();
+  igtl::ClientSocket::Pointer socket = igtl::ClientSocket::New();
+  ASSERT_EQ(socket->ConnectToServer("127.0.0.1", server.port()), 0);
+  const auto until = std::chrono::steady_clock::now() + 5s;
+  while (!server.clientConnected() && std::chrono::steady_clock::now() < until) std::this_thread::sleep_for(1ms);
+  ASSERT_TRUE(server.clientConnected());
+  const IgtlFrame f = frameNumber(1);
+  // Publish until the sender stops making progress: the loopback buffers are full.
+  std::uint64_t sent_before = 0;
+  for (int round = 0; round < 200; ++round) {
+    for (int n = 0; n < 8; ++n) server.publish(f);
+    std::this_thread::sleep_for(20ms);
+    const std::uint64_t sent = server.counters().sent;
+    if (round > 5 && sent == sent_before) break;
+    sent_before = sent;
+  }
+  ASSERT_EQ(server.counters().sent, sent_before) << "the client's buffers never filled";
+  const auto t0 = std::chrono::steady_clock::now();
+  server.stop();
+  const double stop_s = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+  std::cerr << sent_before << " frames sent before the sender stalled; stop() took " << stop_s << " s\n";
+  EXPECT_LT(stop_s, 5.0);  // a liveness bound (the sender waits in 50 ms slices), not a timing goal
+  EXPECT_FALSE(server.clientConnected());
+  socket->CloseSocket();
+}

@@ -1,24 +1,27 @@
 #include "sonospine/stream/igtl_server.hpp"
 
 #include <Eigen/Geometry>
+#include <arpa/inet.h>
 #include <igtlImageMessage.h>
-#include <igtlServerSocket.h>
 #include <igtlTransformMessage.h>
-#include <pthread.h>
+#include <netinet/in.h>
+#include <netinet/tcp.h>
+#include <poll.h>
+#include <sys/socket.h>
+#include <unistd.h>
 
-#include <csignal>
+#include <cerrno>
 #include <cmath>
 #include <cstring>
 #include <stdexcept>
 
 namespace sonospine::stream {
 
-struct IgtlServer::Sockets {
-  igtl::ServerSocket::Pointer server;
-  igtl::ClientSocket::Pointer client;
-};
-
 namespace {
+
+// The sender thread waits on the network in slices this long, so stop() is
+// never held up by a client that does not read.
+constexpr int kPollSliceMs = 50;
 
 void toIgtl(const Eigen::Matrix4d& m, igtl::Matrix4x4& out) {
   for (int r = 0; r < 4; ++r)
@@ -31,24 +34,48 @@ void stamp(igtl::MessageBase* msg, double t_s) {
   msg->SetTimeStamp(ts);
 }
 
+void closeFd(int& fd) {
+  if (fd >= 0) ::close(fd);
+  fd = -1;
+}
+
+// A non-blocking socket listening on every IPv4 address at `port` (0: an ephemeral one).
+int listenOn(int port) {
+  const int fd = ::socket(AF_INET, SOCK_STREAM | SOCK_NONBLOCK | SOCK_CLOEXEC, 0);
+  if (fd < 0) throw std::runtime_error(std::string("OpenIGTLink server: socket: ") + std::strerror(errno));
+  const int one = 1;
+  ::setsockopt(fd, SOL_SOCKET, SO_REUSEADDR, &one, sizeof one);
+  sockaddr_in a{};
+  a.sin_family = AF_INET;
+  a.sin_addr.s_addr = htonl(INADDR_ANY);
+  a.sin_port = htons(static_cast<std::uint16_t>(port));
+  if (::bind(fd, reinterpret_cast<sockaddr*>(&a), sizeof a) != 0 || ::listen(fd, 1) != 0) {
+    const std::string why = std::strerror(errno);
+    ::close(fd);
+    throw std::runtime_error("OpenIGTLink server: cannot listen on port " + std::to_string(port) + " (" + why + ")");
+  }
+  return fd;
+}
+
+int boundPort(int fd) {
+  sockaddr_in a{};
+  socklen_t len = sizeof a;
+  if (::getsockname(fd, reinterpret_cast<sockaddr*>(&a), &len) != 0) return 0;
+  return ntohs(a.sin_port);
+}
+
 }  // namespace
 
-IgtlServer::IgtlServer(IgtlServerConfig cfg) : cfg_(std::move(cfg)), sockets_(new Sockets) {
+IgtlServer::IgtlServer(IgtlServerConfig cfg) : cfg_(std::move(cfg)) {
   if (cfg_.queue_capacity == 0) throw std::invalid_argument("igtl server: the queue needs room for one frame");
 }
 
-IgtlServer::~IgtlServer() {
-  stop();
-  delete sockets_;
-}
+IgtlServer::~IgtlServer() { stop(); }
 
 void IgtlServer::start() {
   if (running_) return;
-  sockets_->server = igtl::ServerSocket::New();
-  if (sockets_->server->CreateServer(cfg_.port) < 0) {
-    throw std::runtime_error("OpenIGTLink server: cannot listen on port " + std::to_string(cfg_.port));
-  }
-  port_ = sockets_->server->GetServerPort();
+  listen_fd_ = listenOn(cfg_.port);
+  port_ = boundPort(listen_fd_);
   running_ = true;
   thread_ = std::thread([this] { loop(); });
 }
@@ -57,10 +84,8 @@ void IgtlServer::stop() {
   if (!running_.exchange(false)) return;
   cv_.notify_all();
   if (thread_.joinable()) thread_.join();
-  if (sockets_->client) sockets_->client->CloseSocket();
-  sockets_->client = nullptr;
-  if (sockets_->server) sockets_->server->CloseSocket();
-  sockets_->server = nullptr;
+  closeFd(client_fd_);
+  closeFd(listen_fd_);
   connected_ = false;
 }
 
@@ -87,25 +112,48 @@ IgtlCounters IgtlServer::counters() const {
   return counters_;
 }
 
-void IgtlServer::loop() {
-  // A client that closes its end makes send() raise SIGPIPE in this thread: keep it blocked here.
-  sigset_t set;
-  sigemptyset(&set);
-  sigaddset(&set, SIGPIPE);
-  pthread_sigmask(SIG_BLOCK, &set, nullptr);
+bool IgtlServer::acceptClient() {
+  pollfd p{listen_fd_, POLLIN, 0};
+  if (::poll(&p, 1, kPollSliceMs) <= 0) return false;
+  const int fd = ::accept4(listen_fd_, nullptr, nullptr, SOCK_NONBLOCK | SOCK_CLOEXEC);
+  if (fd < 0) return false;
+  const int one = 1;
+  ::setsockopt(fd, IPPROTO_TCP, TCP_NODELAY, &one, sizeof one);
+  client_fd_ = fd;
+  std::lock_guard<std::mutex> lock(mutex_);
+  queue_.clear();
+  ++counters_.clients;
+  connected_ = true;
+  return true;
+}
 
+IgtlServer::Sent IgtlServer::sendAll(const void* data, std::size_t n) {
+  const auto* p = static_cast<const unsigned char*>(data);
+  while (n > 0) {
+    if (!running_) return Sent::Stopped;
+    // MSG_NOSIGNAL: a client that went away is an error here, not a SIGPIPE.
+    const ssize_t k = ::send(client_fd_, p, n, MSG_NOSIGNAL);
+    if (k > 0) {
+      p += k;
+      n -= static_cast<std::size_t>(k);
+    } else if (k < 0 && (errno == EAGAIN || errno == EWOULDBLOCK)) {
+      pollfd pf{client_fd_, POLLOUT, 0};
+      ::poll(&pf, 1, kPollSliceMs);
+    } else if (k < 0 && errno == EINTR) {
+      continue;
+    } else {
+      return Sent::Closed;
+    }
+  }
+  return Sent::Ok;
+}
+
+void IgtlServer::loop() {
   igtl::ImageMessage::Pointer image = igtl::ImageMessage::New();
   igtl::TransformMessage::Pointer transform = igtl::TransformMessage::New();
   while (running_) {
-    if (!sockets_->client) {
-      igtl::ClientSocket::Pointer c = sockets_->server->WaitForConnection(100);
-      if (c.IsNotNull()) {
-        sockets_->client = c;
-        std::lock_guard<std::mutex> lock(mutex_);
-        queue_.clear();
-        ++counters_.clients;
-        connected_ = true;
-      }
+    if (client_fd_ < 0) {
+      acceptClient();
       continue;
     }
     IgtlFrame f;
@@ -136,11 +184,11 @@ void IgtlServer::loop() {
     transform->SetMatrix(m);
     stamp(transform, f.t_s);
     transform->Pack();
-    const bool ok = sockets_->client->Send(image->GetPackPointer(), static_cast<int>(image->GetPackSize())) != 0 &&
-                    sockets_->client->Send(transform->GetPackPointer(), static_cast<int>(transform->GetPackSize())) != 0;
-    if (!ok) {
-      sockets_->client->CloseSocket();
-      sockets_->client = nullptr;
+    Sent s = sendAll(image->GetPackPointer(), static_cast<std::size_t>(image->GetPackSize()));
+    if (s == Sent::Ok) s = sendAll(transform->GetPackPointer(), static_cast<std::size_t>(transform->GetPackSize()));
+    if (s == Sent::Stopped) break;
+    if (s == Sent::Closed) {
+      closeFd(client_fd_);
       std::lock_guard<std::mutex> lock(mutex_);
       connected_ = false;
       queue_.clear();

@@ -15,7 +15,9 @@
 // publish() never blocks: frames go into a bounded queue that one sender
 // thread drains; when the queue is full (a slow or stalled client) the oldest
 // frame is dropped and counted. One client at a time; a client that goes
-// away is closed and the server waits for the next.
+// away is closed and the server waits for the next. The sender never blocks
+// on the network for more than a 50 ms slice, so stop() returns promptly even
+// while a client holds its connection open without reading.
 #include <Eigen/Core>
 #include <atomic>
 #include <condition_variable>
@@ -68,15 +70,18 @@ class IgtlServer {
   IgtlCounters counters() const;
 
  private:
+  enum class Sent { Ok, Closed, Stopped };
   void loop();
+  bool acceptClient();
+  Sent sendAll(const void* data, std::size_t n);
 
   IgtlServerConfig cfg_;
   int port_ = 0;
   std::thread thread_;
   std::atomic<bool> running_{false};
   std::atomic<bool> connected_{false};
-  struct Sockets;
-  Sockets* sockets_ = nullptr;
+  int listen_fd_ = -1;  ///< owned by the sender thread while it runs
+  int client_fd_ = -1;
   mutable std::mutex mutex_;
   std::condition_variable cv_;
   std::deque<IgtlFrame> queue_;
