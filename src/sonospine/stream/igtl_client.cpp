@@ -1,4 +1,5 @@
 #include "sonospine/stream/igtl_client.hpp"
+#include "sonospine/stream/igtl_once.hpp"
 
 #include <Eigen/Geometry>
 #include <fcntl.h>
@@ -78,6 +79,7 @@ IgtlClient::~IgtlClient() { stop(); }
 
 void IgtlClient::start() {
   if (running_.exchange(true)) return;
+  detail::initialiseIgtlOnce();
   {
     std::lock_guard<std::mutex> lock(mutex_);
     state_ = IgtlLinkState::Connecting;

@@ -1,4 +1,5 @@
 #include "sonospine/stream/igtl_server.hpp"
+#include "sonospine/stream/igtl_once.hpp"
 
 #include <Eigen/Geometry>
 #include <arpa/inet.h>
@@ -74,6 +75,7 @@ IgtlServer::~IgtlServer() { stop(); }
 
 void IgtlServer::start() {
   if (running_) return;
+  detail::initialiseIgtlOnce();
   listen_fd_ = listenOn(cfg_.port);
   port_ = boundPort(listen_fd_);
   running_ = true;
