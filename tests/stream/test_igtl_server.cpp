@@ -97,6 +97,15 @@ void expectMatrix(const igtl::Matrix4x4& got, const Eigen::Matrix4d& want, doubl
     for (int c = 0; c < 4; ++c) EXPECT_NEAR(got[r][c], want(r, c), tol) << "element " << r << "," << c;
 }
 
+// A client connected to `server`, once the server has accepted it (null if it never did).
+igtl::ClientSocket::Pointer connectClient(const IgtlServer& server) {
+  igtl::ClientSocket::Pointer socket = igtl::ClientSocket::New();
+  if (socket->ConnectToServer("127.0.0.1", server.port()) != 0) return nullptr;
+  const auto until = std::chrono::steady_clock::now() + 5s;
+  while (!server.clientConnected() && std::chrono::steady_clock::now() < until) std::this_thread::sleep_for(1ms);
+  return server.clientConnected() ? socket : nullptr;
+}
+
 }  // namespace
 
 TEST(IgtlServer, ClientReceivesImagesAndTransformsAsPublished) {
@@ -105,12 +114,9 @@ TEST(IgtlServer, ClientReceivesImagesAndTransformsAsPublished) {
   IgtlServer server(cfg);
   server.start();
   ASSERT_GT(server.port(), 0);
-  igtl::ClientSocket::Pointer socket = igtl::ClientSocket::New();
-  ASSERT_EQ(socket->ConnectToServer("127.0.0.1", server.port()), 0);
+  igtl::ClientSocket::Pointer socket = connectClient(server);
+  ASSERT_TRUE(socket.IsNotNull()) << "the server did not accept the client";
   socket->SetReceiveTimeout(5000);
-  const auto until = std::chrono::steady_clock::now() + 5s;
-  while (!server.clientConnected() && std::chrono::steady_clock::now() < until) std::this_thread::sleep_for(1ms);
-  ASSERT_TRUE(server.clientConnected());
 
   for (int n = 1; n <= 3; ++n) {
     SCOPED_TRACE(n);
@@ -149,11 +155,8 @@ TEST(IgtlServer, ASlowClientNeverBlocksPublishAndFramesAreDropped) {
   cfg.queue_capacity = 4;
   IgtlServer server(cfg);
   server.start();
-  igtl::ClientSocket::Pointer socket = igtl::ClientSocket::New();
-  ASSERT_EQ(socket->ConnectToServer("127.0.0.1", server.port()), 0);
-  const auto until = std::chrono::steady_clock::now() + 5s;
-  while (!server.clientConnected() && std::chrono::steady_clock::now() < until) std::this_thread::sleep_for(1ms);
-  ASSERT_TRUE(server.clientConnected());
+  igtl::ClientSocket::Pointer socket = connectClient(server);
+  ASSERT_TRUE(socket.IsNotNull()) << "the server did not accept the client";
   // The client reads nothing: the socket buffers fill, the sender blocks in send(), publish must not.
   const IgtlFrame f = frameNumber(1);
   double worst_ms = 0;
@@ -183,11 +186,8 @@ TEST(IgtlServer, StopReturnsWhileAStalledClientKeepsItsConnection) {
   cfg.port = 0;
   IgtlServer server(cfg);
   server.start();
-  igtl::ClientSocket::Pointer socket = igtl::ClientSocket::New();
-  ASSERT_EQ(socket->ConnectToServer("127.0.0.1", server.port()), 0);
-  const auto until = std::chrono::steady_clock::now() + 5s;
-  while (!server.clientConnected() && std::chrono::steady_clock::now() < until) std::this_thread::sleep_for(1ms);
-  ASSERT_TRUE(server.clientConnected());
+  igtl::ClientSocket::Pointer socket = connectClient(server);
+  ASSERT_TRUE(socket.IsNotNull()) << "the server did not accept the client";
   const IgtlFrame f = frameNumber(1);
   // Publish until the sender stops making progress: the loopback buffers are full.
   std::uint64_t sent_before = 0;
