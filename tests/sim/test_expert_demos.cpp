@@ -4,6 +4,7 @@
 #include <gtest/gtest.h>
 
 #include "sonospine/sim/expert_demos.hpp"
+#include "sonospine/sim/ik.hpp"
 
 using namespace sonospine;
 
@@ -29,6 +30,26 @@ TEST(ExpertDemos, TwoHundredSamplesFromWaistToNeckReproducibly) {
     EXPECT_GT(d1[k].p_m(199, 1), 0.3);  // swept well up the spine along y_E
     EXPECT_TRUE(d1[k].r_rad.allFinite());
     EXPECT_NEAR(d1[k].fz_N.mean(), 10.0, 1.0);
+  }
+}
+
+TEST(ExpertDemos, CoverTheSweepRangeOfTheTwinsScans) {
+  // Progress in a learned schedule means the same place on the back as in a
+  // scan only if the demonstrations start and end where the scans do.
+  for (const char* name : {"phantom", "subject-4"}) {
+    SCOPED_TRACE(name);
+    const sim::Anatomy a(sim::builtinSubject(name));
+    const Eigen::Vector3d start = a.sweepStartSkin(), end = a.sweepEndSkin();
+    // The last sample is 199/200 of the way; the probe frame at the start is the skin's.
+    const double y_last = start.y() + (199.0 / 200.0) * (end.y() - start.y());
+    const Eigen::Vector2d line = a.midline(y_last);
+    const Eigen::Vector3d p_last(line.x(), y_last, line.y());
+    const Eigen::Vector3d p_start(start.x(), start.y(), a.midline(start.y()).y());
+    const Eigen::Matrix3d R0 = sim::probeOrientationOnSkin(a.skin(start.x(), start.y(), 0.0).normal());
+    const Eigen::Vector3d want = R0.transpose() * (p_last - p_start);
+    for (const auto& d : sim::expertDemonstrations(a, 5, 3)) {
+      EXPECT_NEAR(d.p_m(199, 1), want.y(), 0.005);  // the operator's lateral and pace noise: a few mm
+    }
   }
 }
 

@@ -214,14 +214,10 @@ ScanPath planPathFromCloud(const std::vector<Eigen::Vector3d>& points_base, cons
 }
 
 ScanPathConfig pathRangeFromAnatomy(const sim::Anatomy& anatomy) {
-  const auto& vs = anatomy.vertebrae();
-  const auto& l5 = vs[static_cast<std::size_t>(sim::levelIndex("L5"))];
-  const auto& s1 = vs[static_cast<std::size_t>(sim::levelIndex("S1"))];
-  const auto& t1 = vs[static_cast<std::size_t>(sim::levelIndex("T1"))];
-  const Eigen::Vector3d start = 0.5 * (l5.skin_above_tip + s1.skin_above_tip);
+  const Eigen::Vector3d start = anatomy.sweepStartSkin();
   ScanPathConfig pc;
   pc.start_y_m = start.y();
-  pc.end_y_m = t1.skin_above_tip.y();
+  pc.end_y_m = anatomy.sweepEndSkin().y();
   pc.midline_guess_x_m = start.x();
   return pc;
 }

@@ -444,6 +444,14 @@ double Anatomy::breathingOffset_m(double y, double t) const {
   return amp * w * 0.5 * (1.0 - std::cos(2.0 * kPi * subject_.breathing.rate_hz * t));
 }
 
+Eigen::Vector3d Anatomy::sweepStartSkin() const {
+  const auto& l5 = vertebrae_[static_cast<std::size_t>(levelIndex("L5"))];
+  const auto& s1 = vertebrae_[static_cast<std::size_t>(levelIndex("S1"))];
+  return 0.5 * (l5.skin_above_tip + s1.skin_above_tip);
+}
+
+Eigen::Vector3d Anatomy::sweepEndSkin() const { return vertebrae_[static_cast<std::size_t>(levelIndex("T1"))].skin_above_tip; }
+
 Eigen::Vector2d Anatomy::midline(double y) const {
   const double x = bounded(line_x_, y).value;
   return Eigen::Vector2d(x, skin(x, y, 0.0).z);

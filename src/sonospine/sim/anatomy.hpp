@@ -64,6 +64,12 @@ class Anatomy final : public TissueSurface {
   /// Skin height on the spinous-process line at y: (x on the line, z).
   Eigen::Vector2d midline(double y) const;
   double tableHeight_m() const { return z_table_; }
+  /// Where a sweep of the back starts and ends, on the skin: midway between the
+  /// L5 and S1 processes (so that L5, whose body lies caudal of its process, is
+  /// imaged whole) and over T1's process. The twin's scans and the expert
+  /// demonstrations both cover this range, so sweep progress means the same.
+  Eigen::Vector3d sweepStartSkin() const;
+  Eigen::Vector3d sweepEndSkin() const;
 
   /// Bone queries at time t (the spine moves with the back while breathing).
   RayHit raycastBone(const Eigen::Vector3d& origin, const Eigen::Vector3d& dir, double t_max, double t = 0.0) const;

@@ -48,9 +48,8 @@ std::vector<double> smoothNoise(std::mt19937_64& rng, int n, double dt, double t
 
 std::vector<lfd::Demonstration> expertDemonstrations(const Anatomy& anatomy, int n, std::uint64_t seed,
                                                      const ExpertDemoConfig& cfg) {
-  const auto& vs = anatomy.vertebrae();
-  const double y0 = vs[static_cast<std::size_t>(levelIndex("L5"))].skin_above_tip.y();
-  const double y1 = vs[static_cast<std::size_t>(levelIndex("T1"))].skin_above_tip.y();
+  const double y0 = anatomy.sweepStartSkin().y();
+  const double y1 = anatomy.sweepEndSkin().y();
   const int N = static_cast<int>(std::lround(cfg.duration_s / cfg.sample_period_s));
   const double dt = cfg.sample_period_s;
   std::vector<lfd::Demonstration> demos;

@@ -33,7 +33,8 @@ struct ExpertDemoConfig {
 /// it, thick fat lowers it. Exposed for tests and documentation.
 double expertVariability(const Anatomy& anatomy, double y_m, const ExpertDemoConfig& cfg);
 
-/// n demonstrations from L5 to T1, deterministic for a seed.
+/// n demonstrations over the sweep range (Anatomy::sweepStartSkin() to
+/// sweepEndSkin(), as the twin's scans), deterministic for a seed.
 std::vector<lfd::Demonstration> expertDemonstrations(const Anatomy& anatomy, int n, std::uint64_t seed,
                                                      const ExpertDemoConfig& cfg = {});
 
