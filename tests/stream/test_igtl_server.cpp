@@ -157,7 +157,7 @@ TEST(IgtlServer, ASlowClientNeverBlocksPublishAndFramesAreDropped) {
   server.start();
   igtl::ClientSocket::Pointer socket = connectClient(server);
   ASSERT_TRUE(socket.IsNotNull()) << "the server did not accept the client";
-  // The client reads nothing: the socket buffers fill, the sender blocks in send(), publish must not.
+  // The client reads nothing: the socket buffers fill and the sender waits on the socket; publish must not.
   const IgtlFrame f = frameNumber(1);
   double worst_ms = 0;
   for (int n = 0; n < 300; ++n) {
