@@ -207,3 +207,22 @@ TEST(IgtlServer, StopReturnsWhileAStalledClientKeepsItsConnection) {
   EXPECT_FALSE(server.clientConnected());
   socket->CloseSocket();
 }
+
+TEST(IgtlServer, APortInUseIsAClearError) {
+  IgtlServerConfig cfg;
+  cfg.port = 0;
+  IgtlServer first(cfg);
+  first.start();
+  IgtlServerConfig same;
+  same.port = first.port();
+  IgtlServer second(same);
+  try {
+    second.start();
+    FAIL() << "a second server listened on the same port";
+  } catch (const std::runtime_error& e) {
+    EXPECT_NE(std::string(e.what()).find("cannot listen on port " + std::to_string(first.port())), std::string::npos) << e.what();
+  }
+  EXPECT_FALSE(second.clientConnected());
+  second.stop();  // never started: a no-op
+  first.stop();
+}
