@@ -50,6 +50,7 @@ struct ScanOptions {
   double speed_mm_s = 3.0;
   std::string detector = "auto";
   bool images = true;
+  bool compress_frames = false;
   std::vector<std::string> faults;  // --fault SPEC (docs/safety.md)
   // Hardware (docs/hardware.md): the surface from a recorded cloud, the real arm and sensor.
   std::string cloud;             // --cloud back.pcd|back.ply (camera frame, m)
@@ -139,18 +140,25 @@ scan::ScanImagingConfig imagingConfig(const ScanOptions& o) {
     ic.detector = std::filesystem::exists(ic.detector_model) ? "heatmap" : "classical";
   }
   ic.seed = o.seed;
+  ic.compress_sequence = o.compress_frames;
   return ic;
 }
 
 /// summary.json "imaging" of a finished recording.
 nlohmann::json imagingJson(const scan::ScanImaging& imaging, const scan::ImagingOutputs& im) {
-  return {{"detector", imaging.detectorName()},
-          {"sequence", im.sequence.filename().string()},
-          {"volume", im.volume.filename().string()},
-          {"coronal", im.coronal.filename().string()},
-          {"coronal_raw", im.coronal_raw.filename().string()},
-          {"curvature", im.curvature_json.filename().string()},
-          {"reconstruction_s", im.reconstruction_s}};
+  nlohmann::json j = {{"detector", imaging.detectorName()},
+                      {"sequence", im.sequence.filename().string()},
+                      {"volume", im.volume.filename().string()},
+                      {"coronal", im.coronal.filename().string()},
+                      {"coronal_raw", im.coronal_raw.filename().string()},
+                      {"curvature", im.curvature_json.filename().string()},
+                      {"reconstruction_s", im.reconstruction_s},
+                      {"sequence_compressed", im.sequence_compression.has_value()}};
+  if (im.sequence_compression) {
+    j["sequence_bytes"] = im.sequence_compression->bytes_after;
+    j["sequence_uncompressed_bytes"] = im.sequence_compression->bytes_before;
+  }
+  return j;
 }
 
 /// The end of every scan: the volume and curvature from the frames (when
@@ -160,6 +168,9 @@ void writeScanFiles(const std::filesystem::path& out, nlohmann::json& summary, s
   if (imaging) {
     std::cerr << "reconstructing the volume from " << result.figures.frames << " frames ...\n";
     const scan::ImagingOutputs im = imaging->finish();
+    if (const auto& c = im.sequence_compression)
+      std::cerr << "compressed " << im.sequence.filename().string() << ": " << c->bytes_before / 1000000 << " MB -> "
+                << c->bytes_after / 1000000 << " MB\n";
     summary["curvature"].update(im.curvature);
     summary["imaging"] = imagingJson(*imaging, im);
   }
@@ -348,6 +359,8 @@ int runHardwareScan(const ScanOptions& o) {
 
   // The ultrasound server first: no frames, no scan (nothing has moved yet).
   const std::filesystem::path out(o.out);
+  if (o.compress_frames && o.ultrasound.empty())
+    throw std::invalid_argument("--compress-frames compresses the recorded frames: on hardware they come with --ultrasound");
   const std::unique_ptr<stream::IgtlClient> ultrasound = connectUltrasound(o);
   std::unique_ptr<scan::ScanImaging> imaging;
   std::unique_ptr<scan::ReceivedUltrasound> received;
@@ -441,6 +454,7 @@ int runScan(const ScanOptions& o) {
   std::filesystem::create_directories(out);
   std::unique_ptr<scan::ScanImaging> imaging;
   if (o.igtl_port >= 0 && !o.images) throw std::invalid_argument("--igtl-port streams the B-mode frames: drop --no-images");
+  if (o.compress_frames && !o.images) throw std::invalid_argument("--compress-frames compresses the recorded frames: drop --no-images");
   const std::unique_ptr<stream::IgtlClient> ultrasound = connectUltrasound(o);
   const std::unique_ptr<stream::IgtlServer> igtl = startIgtl(o);
   std::unique_ptr<scan::ReceivedUltrasound> received;
@@ -530,6 +544,8 @@ void addScanCommand(CLI::App& app, CommandContext& ctx) {
       ->check(CLI::IsMember({"auto", "heatmap", "classical", "none"}))
       ->capture_default_str();
   cmd->add_flag("!--no-images", o->images, "Skip the ultrasound frames (control only)");
+  cmd->add_flag("--compress-frames", o->compress_frames,
+                "zlib-compress scan.seq.mha at the end of the scan (PLUS's CompressedData; the default scan: 490 MB to 210 MB)");
   cmd->add_option("--out", o->out, "Output folder")->required();
   cmd->add_option("--fault", o->faults,
                   "Inject a fault, repeatable: KIND@T[+D], T s after the sweep starts (KIND@scan:T from the scan start), "

@@ -501,3 +501,116 @@ TEST(SequenceFileWriterErrors, RejectsBadFrames) {
                }()),
                FileError);
 }
+
+TEST(SequenceCompression, CompressedFileReadsBackBitExactAndIsPlusLayout) {
+  ScratchDir dir;
+  const auto path = dir / "scan.seq.mha";
+  std::vector<TrackedFrame> frames;
+  for (std::size_t k = 0; k < 6; ++k) {
+    TrackedFrame f = makeFrame(k);
+    // Speckle-free stripes compress well; keep one noisy frame.
+    if (k != 3)
+      for (int y = 0; y < f.image.height; ++y)
+        for (int x = 0; x < f.image.width; ++x)
+          f.image.pixels[static_cast<std::size_t>(y * f.image.width + x)] = static_cast<std::uint8_t>((x / 8 + y / 4 + k) % 256);
+    frames.push_back(std::move(f));
+  }
+  frames[1].image_ok = false;
+  SequenceWriterOptions opt;
+  opt.global_fields["SourceName"] = "test";
+  {
+    SequenceFileWriter w(path, opt);
+    for (const auto& f : frames) w.append(f);
+  }
+  SequenceReadOptions keep;
+  keep.keep_unusable_frames = true;
+  const SequenceReadResult before = readSequenceFile(path, keep);
+  const std::uint64_t data_start = dataOffset(path);
+
+  const SequenceCompression c = compressSequenceFile(path);
+  EXPECT_EQ(c.frames, 6u);
+  EXPECT_EQ(c.bytes_before, data_start + 6u * 640u * 480u);
+  EXPECT_EQ(c.bytes_after, std::filesystem::file_size(path));
+  EXPECT_LT(c.bytes_after, c.bytes_before / 2);
+  EXPECT_FALSE(std::filesystem::exists(dir / "scan.seq.mha.tmp"));
+
+  const SequenceReadResult after = readSequenceFile(path, keep);
+  ASSERT_EQ(after.frames.size(), 6u);
+  for (std::size_t k = 0; k < 6; ++k) expectSameFrame(after.frames[k], frames[k]);
+  EXPECT_EQ(after.image_to_probe, before.image_to_probe);
+  EXPECT_EQ(after.global_fields.at("SourceName"), "test");
+  EXPECT_FALSE(after.truncated);
+
+  // The header as PLUS writes compressed sequences; the payload inflates with
+  // zlib's own uncompress() to the frames' pixels in order.
+  const std::vector<std::uint8_t> bytes = readBytes(path);
+  const std::string text(bytes.begin(), bytes.end());
+  const std::size_t data_line = text.find("ElementDataFile = LOCAL\n");
+  ASSERT_NE(data_line, std::string::npos);
+  const std::string header = text.substr(0, data_line);
+  EXPECT_EQ(header.find("SonospinePadding"), std::string::npos);
+  EXPECT_NE(header.find("CompressedData = True\n"), std::string::npos);
+  EXPECT_EQ(header.find("CompressedData = False"), std::string::npos);
+  EXPECT_NE(header.find("DimSize = 640 480 6\n"), std::string::npos);
+  const std::size_t size_at = header.find("CompressedDataSize = ");
+  ASSERT_NE(size_at, std::string::npos);
+  const std::size_t payload_at = data_line + std::string("ElementDataFile = LOCAL\n").size();
+  EXPECT_EQ(std::stoull(header.substr(size_at + 21)), bytes.size() - payload_at);
+  std::vector<std::uint8_t> raw(6u * 640u * 480u);
+  uLongf raw_size = static_cast<uLongf>(raw.size());
+  ASSERT_EQ(uncompress(raw.data(), &raw_size, bytes.data() + payload_at, static_cast<uLong>(bytes.size() - payload_at)), Z_OK);
+  ASSERT_EQ(raw_size, raw.size());
+  for (std::size_t k = 0; k < 6; ++k)
+    EXPECT_TRUE(std::equal(frames[k].image.pixels.begin(), frames[k].image.pixels.end(), raw.begin() + static_cast<std::ptrdiff_t>(k * 640u * 480u)));
+}
+
+TEST(SequenceCompression, AHandMadePlusFileCompressesToo) {
+  ScratchDir dir;
+  const std::string h = plusHeader("4 3 3", "LOCAL");
+  std::vector<std::uint8_t> bytes(h.begin(), h.end());
+  const std::vector<std::uint8_t> px = plusPixels();
+  bytes.insert(bytes.end(), px.begin(), px.end());
+  writeBytes(dir / "p.seq.mha", bytes.data(), bytes.size());
+  compressSequenceFile(dir / "p.seq.mha", 9);
+  checkPlusFrames(readSequenceFile(dir / "p.seq.mha"));
+}
+
+TEST(SequenceCompression, RefusesWhatItCannotCompressAndLeavesTheFile) {
+  ScratchDir dir;
+  const std::vector<std::uint8_t> px = plusPixels();
+  const auto expectRefused = [&](const std::filesystem::path& p, const std::string& says) {
+    const std::vector<std::uint8_t> original = readBytes(p);
+    try {
+      compressSequenceFile(p);
+      ADD_FAILURE() << p << " was compressed";
+    } catch (const FileError& e) {
+      EXPECT_NE(std::string(e.what()).find(says), std::string::npos) << e.what();
+    }
+    EXPECT_EQ(readBytes(p), original) << p << " changed";
+    EXPECT_FALSE(std::filesystem::exists(p.string() + ".tmp"));
+  };
+  {  // already compressed
+    const std::vector<std::uint8_t> z = compressBytes(px.data(), px.size(), false);
+    const std::string h = plusHeader("4 3 3", "LOCAL", "CompressedData = True\nCompressedDataSize = " + std::to_string(z.size()) + "\n");
+    std::vector<std::uint8_t> bytes(h.begin(), h.end());
+    bytes.insert(bytes.end(), z.begin(), z.end());
+    writeBytes(dir / "z.seq.mha", bytes.data(), bytes.size());
+    expectRefused(dir / "z.seq.mha", "already compressed");
+  }
+  {  // pixel data shorter than DimSize
+    const std::string h = plusHeader("4 3 3", "LOCAL");
+    std::vector<std::uint8_t> bytes(h.begin(), h.end());
+    bytes.insert(bytes.end(), px.begin(), px.end() - 5);
+    writeBytes(dir / "cut.seq.mha", bytes.data(), bytes.size());
+    expectRefused(dir / "cut.seq.mha", "truncated");
+  }
+  {  // pixel data in another file
+    writeText(dir / "x.seq.mhd", plusHeader("4 3 3", "x.raw"));
+    writeBytes(dir / "x.raw", px.data(), px.size());
+    expectRefused(dir / "x.seq.mhd", "expected LOCAL");
+  }
+  {  // no header end
+    writeText(dir / "h.seq.mha", "ObjectType = Image\nNDims = 3\n");
+    expectRefused(dir / "h.seq.mha", "ElementDataFile");
+  }
+}

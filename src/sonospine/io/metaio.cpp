@@ -121,35 +121,44 @@ std::string formatNumbers(const double* v, int n) {
   return s;
 }
 
-std::vector<std::uint8_t> compressBytes(const std::uint8_t* data, std::size_t n, bool gzip, int level) {
+struct Deflater::Z {
   z_stream zs{};
-  if (deflateInit2(&zs, level, Z_DEFLATED, gzip ? 15 + 16 : 15, 8, Z_DEFAULT_STRATEGY) != Z_OK)
+};
+
+Deflater::Deflater(bool gzip, int level, Sink sink) : z_(std::make_unique<Z>()), sink_(std::move(sink)), buf_(1 << 16) {
+  if (deflateInit2(&z_->zs, level, Z_DEFLATED, gzip ? 15 + 16 : 15, 8, Z_DEFAULT_STRATEGY) != Z_OK)
     throw std::runtime_error("zlib: deflateInit2 failed");
-  std::vector<std::uint8_t> out(deflateBound(&zs, static_cast<uLong>(std::min<std::size_t>(n, 1u << 30))) + 64);
-  std::size_t produced = 0;
+}
+
+Deflater::~Deflater() { deflateEnd(&z_->zs); }
+
+void Deflater::feed(const std::uint8_t* data, std::size_t n, bool last) {
+  if (finished_) throw std::logic_error("zlib: input after the last piece");
+  constexpr std::size_t kChunk = std::size_t{1} << 30;  // zlib counts in 32 bits
   std::size_t consumed = 0;
-  int rc = Z_OK;
-  while (rc != Z_STREAM_END) {
-    const std::size_t chunk = std::min<std::size_t>(n - consumed, 1u << 30);
-    zs.next_in = const_cast<Bytef*>(data + consumed);
-    zs.avail_in = static_cast<uInt>(chunk);
-    const bool last = consumed + chunk == n;
+  do {
+    const std::size_t chunk = std::min(n - consumed, kChunk);
+    const bool flush_end = last && consumed + chunk == n;
+    z_->zs.next_in = const_cast<Bytef*>(data + consumed);
+    z_->zs.avail_in = static_cast<uInt>(chunk);
+    int rc = Z_OK;
     do {
-      if (out.size() - produced < 65536) out.resize(out.size() * 2 + 65536);
-      zs.next_out = out.data() + produced;
-      zs.avail_out = static_cast<uInt>(std::min<std::size_t>(out.size() - produced, 1u << 30));
-      const uInt before = zs.avail_out;
-      rc = deflate(&zs, last ? Z_FINISH : Z_NO_FLUSH);
-      produced += before - zs.avail_out;
-      if (rc == Z_STREAM_ERROR) {
-        deflateEnd(&zs);
-        throw std::runtime_error("zlib: deflate failed");
-      }
-    } while (zs.avail_out == 0 || (last && rc != Z_STREAM_END));
+      z_->zs.next_out = buf_.data();
+      z_->zs.avail_out = static_cast<uInt>(buf_.size());
+      rc = deflate(&z_->zs, flush_end ? Z_FINISH : Z_NO_FLUSH);
+      if (rc == Z_STREAM_ERROR) throw std::runtime_error("zlib: deflate failed");
+      const std::size_t made = buf_.size() - z_->zs.avail_out;
+      if (made > 0) sink_(buf_.data(), made);
+    } while (z_->zs.avail_out == 0 || (flush_end && rc != Z_STREAM_END));
     consumed += chunk;
-  }
-  deflateEnd(&zs);
-  out.resize(produced);
+  } while (consumed < n);
+  finished_ = last;
+}
+
+std::vector<std::uint8_t> compressBytes(const std::uint8_t* data, std::size_t n, bool gzip, int level) {
+  std::vector<std::uint8_t> out;
+  Deflater d(gzip, level, [&](const std::uint8_t* p, std::size_t k) { out.insert(out.end(), p, p + k); });
+  d.feed(data, n, true);
   return out;
 }
 

@@ -4,6 +4,7 @@
 // zlib (de)compression, streamed pixel payloads, atomic file replacement.
 #include <cstdint>
 #include <filesystem>
+#include <functional>
 #include <fstream>
 #include <map>
 #include <memory>
@@ -54,6 +55,25 @@ std::string formatNumbers(const double* v, int n);
 
 /// zlib deflate of a buffer; gzip framing when `gzip` (NRRD) or zlib (MetaIO).
 std::vector<std::uint8_t> compressBytes(const std::uint8_t* data, std::size_t n, bool gzip, int level = 6);
+
+/// Streaming zlib deflate: feed() the input in pieces (the last with
+/// `last` = true); every piece of output is handed to `sink` as it is made.
+class Deflater {
+ public:
+  using Sink = std::function<void(const std::uint8_t* data, std::size_t n)>;
+  Deflater(bool gzip, int level, Sink sink);
+  ~Deflater();
+  Deflater(const Deflater&) = delete;
+  Deflater& operator=(const Deflater&) = delete;
+  void feed(const std::uint8_t* data, std::size_t n, bool last);
+
+ private:
+  struct Z;
+  std::unique_ptr<Z> z_;
+  Sink sink_;
+  std::vector<std::uint8_t> buf_;
+  bool finished_ = false;
+};
 
 /// Streams the pixel payload of an image file, raw or zlib/gzip-compressed
 /// (detected from the stream), from a byte offset. read() returns fewer bytes

@@ -475,4 +475,123 @@ SequenceReadResult readSequenceFile(const std::filesystem::path& path, const Seq
   return res;
 }
 
+// ---------------------------------------------------------------------------
+
+namespace {
+
+constexpr std::size_t kSizeWidth = 20;  // digits reserved for CompressedDataSize
+
+/// One "Key = Value" header line: its key (empty when the line has no '=').
+std::string_view headerKey(std::string_view line) {
+  const std::size_t eq = line.find('=');
+  return eq == std::string_view::npos ? std::string_view{} : trim(line.substr(0, eq));
+}
+
+std::string_view headerValue(std::string_view line) {
+  const std::size_t eq = line.find('=');
+  return eq == std::string_view::npos ? std::string_view{} : trim(line.substr(eq + 1));
+}
+
+}  // namespace
+
+SequenceCompression compressSequenceFile(const std::filesystem::path& path, int level) {
+  if (level < 1 || level > 9) throw FileError(path, "", "zlib level must be 1 to 9, got " + std::to_string(level));
+  std::ifstream in(path, std::ios::binary);
+  if (!in) throw FileError(path, "", "cannot open for reading");
+  // The header, line by line up to ElementDataFile; padding lines are dropped.
+  std::string header;
+  std::uint64_t data_offset = 0;
+  std::vector<std::uint64_t> dims;
+  std::string element_type;
+  bool found_data = false;
+  int line_no = 0;
+  for (std::string line; std::getline(in, line);) {
+    ++line_no;
+    data_offset += line.size() + 1;
+    std::string_view l = line;
+    if (!l.empty() && l.back() == '\r') l.remove_suffix(1);
+    const std::string_view key = headerKey(l), value = headerValue(l);
+    if (key.empty() && trim(l).empty()) continue;
+    if (key.empty()) throw FileError(path, "header line " + std::to_string(line_no), "expected 'Key = Value'");
+    if (l.substr(0, kPadKey.size()) == kPadKey) continue;
+    if (key == "CompressedData") {
+      if (parseBool(path, "CompressedData", value)) throw FileError(path, "CompressedData", "already compressed");
+      header += "CompressedData = True\n";
+      continue;
+    }
+    if (key == "CompressedDataSize") continue;
+    if (key == "DimSize") dims = parseCounts(path, "DimSize", std::string(value), 3);
+    if (key == "ElementType") element_type = value;
+    if (key == "ElementNumberOfChannels" && value != "1")
+      throw FileError(path, "ElementNumberOfChannels", "expected 1, got '" + std::string(value) + "'");
+    if (key == "ElementDataFile") {
+      if (value != "LOCAL")
+        throw FileError(path, "ElementDataFile", "expected LOCAL (pixel data in the same file), got '" + std::string(value) + "'");
+      found_data = true;
+      break;
+    }
+    header += std::string(key) + " = " + std::string(value) + "\n";
+  }
+  if (!found_data) throw FileError(path, "ElementDataFile", "missing: the header never ends");
+  if (dims.size() != 3) throw FileError(path, "DimSize", "missing (expected width height frames)");
+  if (element_type != "MET_UCHAR") throw FileError(path, "ElementType", "expected MET_UCHAR, got '" + element_type + "'");
+  const std::uint64_t data_bytes = dims[0] * dims[1] * dims[2];
+  std::error_code ec;
+  const std::uint64_t size = std::filesystem::file_size(path, ec);
+  if (ec) throw FileError(path, "", "cannot get the file size: " + ec.message());
+  if (size < data_offset + data_bytes)
+    throw FileError(path, "DimSize", "declares " + std::to_string(dims[2]) + " frames of " + std::to_string(dims[0]) + " x " +
+                                         std::to_string(dims[1]) + " but the file holds " +
+                                         std::to_string(size > data_offset ? size - data_offset : 0) +
+                                         " bytes of pixel data (truncated?)");
+  if (header.find("CompressedData = True\n") == std::string::npos) header += "CompressedData = True\n";
+  header += "CompressedDataSize = " + std::string(kSizeWidth, ' ') + "\n";
+  const std::uint64_t size_offset = header.size() - kSizeWidth - 1;
+  header += kDataLine;
+
+  const std::filesystem::path tmp = tmpPath(path);
+  int f = ::open(tmp.c_str(), O_RDWR | O_CREAT | O_TRUNC | O_CLOEXEC, 0644);
+  if (f < 0) throw FileError(path, "", "cannot create " + tmp.string() + ": " + errnoText());
+  SequenceCompression result;
+  try {
+    pwriteAll(tmp, f, header.data(), header.size(), 0);
+    std::uint64_t written = header.size();
+    Deflater deflater(false, level, [&](const std::uint8_t* p, std::size_t k) {
+      pwriteAll(tmp, f, p, k, written);
+      written += k;
+    });
+    in.clear();
+    in.seekg(static_cast<std::streamoff>(data_offset));
+    std::vector<std::uint8_t> buf(std::size_t{4} << 20);
+    std::uint64_t done = 0;
+    do {
+      const std::size_t k = static_cast<std::size_t>(std::min<std::uint64_t>(buf.size(), data_bytes - done));
+      if (!in.read(reinterpret_cast<char*>(buf.data()), static_cast<std::streamsize>(k)))
+        throw FileError(path, "", "read failed at byte " + std::to_string(data_offset + done));
+      done += k;
+      deflater.feed(buf.data(), k, done == data_bytes);
+    } while (done < data_bytes);
+    std::string n = std::to_string(written - header.size());
+    n.resize(kSizeWidth, ' ');
+    pwriteAll(tmp, f, n.data(), n.size(), size_offset);
+    syncFd(tmp, f);
+    const int closing = f;
+    f = -1;
+    if (::close(closing) != 0) throw FileError(tmp, "", "closing failed: " + errnoText());
+    result.bytes_after = written;
+  } catch (...) {
+    if (f >= 0) ::close(f);
+    ::unlink(tmp.c_str());
+    throw;
+  }
+  if (::rename(tmp.c_str(), path.c_str()) != 0) {
+    const std::string why = errnoText();
+    ::unlink(tmp.c_str());
+    throw FileError(path, "", "cannot replace the file: " + why);
+  }
+  result.frames = static_cast<std::size_t>(dims[2]);
+  result.bytes_before = size;
+  return result;
+}
+
 }  // namespace sonospine::io

@@ -110,4 +110,19 @@ struct SequenceReadResult {
 /// FileError (file, field, what was expected) on malformed input.
 SequenceReadResult readSequenceFile(const std::filesystem::path& path, const SequenceReadOptions& options = {});
 
+struct SequenceCompression {
+  std::size_t frames = 0;
+  std::uint64_t bytes_before = 0;
+  std::uint64_t bytes_after = 0;
+};
+
+/// Rewrites an uncompressed single-file sequence (`ElementDataFile = LOCAL`,
+/// MET_UCHAR; this writer's or PLUS's) with its pixel data zlib-compressed
+/// (`CompressedData = True`, `CompressedDataSize`), as PLUS writes compressed
+/// sequences; the header's padding is dropped, every field kept in order.
+/// Streams through `<path>.tmp`, then renames it over `path`: on any failure
+/// the original file is left as it was. zlib `level` 1 (fastest) to 9.
+/// Throws FileError: not a sequence, already compressed, data shorter than DimSize.
+SequenceCompression compressSequenceFile(const std::filesystem::path& path, int level = 1);
+
 }  // namespace sonospine::io

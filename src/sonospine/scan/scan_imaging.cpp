@@ -15,7 +15,7 @@ ScanImaging::ScanImaging(const sim::Anatomy& anatomy, const std::filesystem::pat
 }
 
 ScanImaging::ScanImaging(const std::filesystem::path& out_dir, const ScanImagingConfig& cfg)
-    : anatomy_(nullptr), out_(out_dir), workspace_(cfg.seed) {
+    : anatomy_(nullptr), compress_sequence_(cfg.compress_sequence), out_(out_dir), workspace_(cfg.seed) {
   if (cfg.detector == "heatmap") {
     detector_ = std::make_unique<perception::HeatmapDetector>(cfg.detector_model);
   } else if (cfg.detector == "classical") {
@@ -154,6 +154,12 @@ void writeCurvatureImages(const CurvatureMeasurement& m, const std::filesystem::
 }
 
 ImagingOutputs ScanImaging::finish() {
+  ImagingOutputs out = reconstructAndMeasure();
+  if (compress_sequence_) out.sequence_compression = io::compressSequenceFile(out.sequence);
+  return out;
+}
+
+ImagingOutputs ScanImaging::reconstructAndMeasure() {
   ImagingOutputs out;
   out.frames = writer_->frameCount();
   out.sequence = writer_->path();

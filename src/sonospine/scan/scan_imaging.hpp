@@ -26,6 +26,10 @@ struct ScanImagingConfig {
   std::string detector = "heatmap";  ///< heatmap | classical | none
   std::filesystem::path detector_model = perception::defaultDetectorModelPath();
   std::uint64_t seed = 1;
+  /// zlib-compress scan.seq.mha once the volume is reconstructed
+  /// (io::compressSequenceFile: the default scan's 490 MB to 210 MB). While
+  /// frames are appended the file stays uncompressed, and so crash-safe.
+  bool compress_sequence = false;
 };
 
 /// How a volume is turned into the curvature figures (docs/imaging.md "Curvature").
@@ -79,6 +83,8 @@ struct ImagingOutputs {
   nlohmann::json curvature = nlohmann::json::object();
   std::filesystem::path sequence, volume, coronal, coronal_raw, curvature_json;
   double reconstruction_s = 0.0;
+  /// Set when the sequence was compressed at the end (ScanImagingConfig::compress_sequence).
+  std::optional<io::SequenceCompression> sequence_compression;
 };
 
 class ScanImaging {
@@ -102,13 +108,17 @@ class ScanImaging {
   /// (measureCurvature; the process length scaled with the subject's height)
   /// and writes DIR/coronal.png (with the overlay), DIR/coronal_raw.png and
   /// DIR/curvature.json (`curvature` of the outputs).
+  /// With compress_sequence, scan.seq.mha is then compressed in place.
   ImagingOutputs finish();
   const std::string& detectorName() const { return detector_name_; }
   /// The frame of the last onFrame() call (its image and probe pose), e.g. for live streaming.
   const imaging::TrackedFrame& lastFrame() const { return frame_; }
 
  private:
+  ImagingOutputs reconstructAndMeasure();
+
   const sim::Anatomy* anatomy_;  // null: no simulator, no truth
+  bool compress_sequence_ = false;
   std::filesystem::path out_;
   sim::UltrasoundSimulator simulator_;
   sim::UltrasoundWorkspace workspace_;
