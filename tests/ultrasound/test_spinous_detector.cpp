@@ -67,6 +67,62 @@ TEST(HeatmapDetector, MalformedModelFile) {
   EXPECT_NE(errorOf([&] { HeatmapDetector d(empty); }).find("empty file"), std::string::npos);
 }
 
+/// A model y = x + w whose initializer w (as a TensorProto: dims, FLOAT, name,
+/// then `data`) may hold fewer values than its dims say.
+void writeAddModel(const fs::path& file, const test::Proto& w_data, bool as_constant_node) {
+  test::Proto w;
+  for (int d : {1, 1, 8, 8}) w.varint(1, static_cast<std::uint64_t>(d));
+  w.varint(2, 1).bytes(8, "w");
+  const std::string tensor = w.str() + w_data.str();
+  test::Proto graph;
+  if (as_constant_node) {
+    test::Proto attr;
+    attr.bytes(1, "value").bytes(5, tensor).varint(20, 4);  // type TENSOR
+    test::Proto constant;
+    constant.bytes(2, "w").bytes(3, "c0").bytes(4, "Constant").message(5, attr);
+    graph.message(1, constant);
+  }
+  test::Proto add;
+  add.bytes(1, "x").bytes(1, "w").bytes(2, "y").bytes(3, "n0").bytes(4, "Add");
+  graph.message(1, add).bytes(2, "g");
+  if (!as_constant_node) graph.bytes(5, tensor);
+  graph.message(11, test::tensorValue("x", {1, 1, 8, 8})).message(12, test::tensorValue("y", {1, 1, 8, 8}));
+  test::Proto opset;
+  opset.bytes(1, "").varint(2, 11);
+  test::Proto model;
+  model.varint(1, 7).bytes(2, "sonospine-test").message(7, graph).message(8, opset);
+  std::ofstream(file, std::ios::binary) << model.str();
+}
+
+TEST(HeatmapDetector, TensorsShorterThanTheirDimsAreRefusedBeforeOpenCvReadsThem) {
+  // OpenCV's importer copies dims x element size bytes from the tensor's data,
+  // past its end when the data is short (found by fuzz_onnx_model).
+  for (bool constant : {false, true}) {
+    SCOPED_TRACE(constant ? "Constant node" : "initializer");
+    const fs::path f = tempDir() / "short_tensor.onnx";
+    test::Proto raw;
+    raw.bytes(9, std::string(8, '\0'));  // 2 floats, the dims need 64
+    writeAddModel(f, raw, constant);
+    const std::string msg = errorOf([&] { HeatmapDetector d(f); });
+    EXPECT_NE(msg.find("not a valid ONNX model"), std::string::npos) << msg;
+    EXPECT_NE(msg.find("raw data holds 8 bytes, its dims need 256"), std::string::npos) << msg;
+
+    test::Proto floats;
+    floats.bytes(4, std::string(12, '\0'));  // packed float_data: 3 values
+    writeAddModel(f, floats, constant);
+    EXPECT_NE(errorOf([&] { HeatmapDetector d(f); }).find("holds 3 values, its dims need 64"), std::string::npos);
+
+    test::Proto whole;
+    whole.bytes(9, std::string(256, '\0'));
+    writeAddModel(f, whole, constant);
+    try {  // the tensor check passes; the model may still fail the output contract
+      HeatmapDetector d(f);
+    } catch (const DetectorError& e) {
+      EXPECT_EQ(std::string(e.what()).find("tensor"), std::string::npos) << e.what();
+    }
+  }
+}
+
 TEST(HeatmapDetector, WrongInputShape) {
   const fs::path f = tempDir() / "rgb.onnx";
   test::writeOnnx(f, "Identity", {1, 3, 96, 128}, {1, 3, 96, 128});

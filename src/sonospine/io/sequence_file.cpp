@@ -18,6 +18,7 @@ namespace sonospine::io {
 namespace {
 
 constexpr std::size_t kCountWidth = 10;  // digits reserved for the frame count in DimSize
+constexpr std::string_view kPadName = "SonospinePadding";
 constexpr std::string_view kPadKey = "SonospinePadding =";
 constexpr std::string_view kDataLine = "ElementDataFile = LOCAL\n";
 constexpr std::size_t kPage = 4096;
@@ -481,61 +482,37 @@ namespace {
 
 constexpr std::size_t kSizeWidth = 20;  // digits reserved for CompressedDataSize
 
-/// One "Key = Value" header line: its key (empty when the line has no '=').
-std::string_view headerKey(std::string_view line) {
-  const std::size_t eq = line.find('=');
-  return eq == std::string_view::npos ? std::string_view{} : trim(line.substr(0, eq));
-}
-
-std::string_view headerValue(std::string_view line) {
-  const std::size_t eq = line.find('=');
-  return eq == std::string_view::npos ? std::string_view{} : trim(line.substr(eq + 1));
-}
-
 }  // namespace
 
 SequenceCompression compressSequenceFile(const std::filesystem::path& path, int level) {
   if (level < 1 || level > 9) throw FileError(path, "", "zlib level must be 1 to 9, got " + std::to_string(level));
   std::ifstream in(path, std::ios::binary);
   if (!in) throw FileError(path, "", "cannot open for reading");
-  // The header, line by line up to ElementDataFile; padding lines are dropped.
+  // The reader's own header parser, so both agree on what the file holds.
+  const MetaHeader h = readMetaHeader(path, in);
+  if (!h.complete) throw FileError(path, "ElementDataFile", "missing: the header never ends");
+  if (const std::string* c = h.find("CompressedData"); c && parseBool(path, "CompressedData", *c))
+    throw FileError(path, "CompressedData", "already compressed");
+  if (const std::string* d = h.find("ElementDataFile"); *d != "LOCAL")
+    throw FileError(path, "ElementDataFile", "expected LOCAL (pixel data in the same file), got '" + *d + "'");
+  const std::string* dim = h.find("DimSize");
+  if (!dim) throw FileError(path, "DimSize", "missing (expected width height frames)");
+  const std::vector<std::uint64_t> dims = parseCounts(path, "DimSize", *dim, 3);
+  if (const std::string* t = h.find("ElementType"); !t || *t != "MET_UCHAR")
+    throw FileError(path, "ElementType", "expected MET_UCHAR, got '" + (t ? *t : std::string()) + "'");
+  if (const std::string* n = h.find("ElementNumberOfChannels"); n && *n != "1")
+    throw FileError(path, "ElementNumberOfChannels", "expected 1, got '" + *n + "'");
+  // Every field in order, but the padding and the data lines; the compression fields before the data.
   std::string header;
-  std::uint64_t data_offset = 0;
-  std::vector<std::uint64_t> dims;
-  std::string element_type;
-  bool found_data = false;
-  int line_no = 0;
-  for (std::string line; std::getline(in, line);) {
-    ++line_no;
-    data_offset += line.size() + 1;
-    std::string_view l = line;
-    if (!l.empty() && l.back() == '\r') l.remove_suffix(1);
-    const std::string_view key = headerKey(l), value = headerValue(l);
-    if (key.empty() && trim(l).empty()) continue;
-    if (key.empty()) throw FileError(path, "header line " + std::to_string(line_no), "expected 'Key = Value'");
-    if (l.substr(0, kPadKey.size()) == kPadKey) continue;
-    if (key == "CompressedData") {
-      if (parseBool(path, "CompressedData", value)) throw FileError(path, "CompressedData", "already compressed");
-      header += "CompressedData = True\n";
-      continue;
-    }
-    if (key == "CompressedDataSize") continue;
-    if (key == "DimSize") dims = parseCounts(path, "DimSize", std::string(value), 3);
-    if (key == "ElementType") element_type = value;
-    if (key == "ElementNumberOfChannels" && value != "1")
-      throw FileError(path, "ElementNumberOfChannels", "expected 1, got '" + std::string(value) + "'");
-    if (key == "ElementDataFile") {
-      if (value != "LOCAL")
-        throw FileError(path, "ElementDataFile", "expected LOCAL (pixel data in the same file), got '" + std::string(value) + "'");
-      found_data = true;
-      break;
-    }
-    header += std::string(key) + " = " + std::string(value) + "\n";
+  for (const auto& [key, value] : h.fields) {
+    if (key == kPadName || key == "CompressedData" || key == "CompressedDataSize" || key == "ElementDataFile") continue;
+    header += key + " = " + value + "\n";
   }
-  if (!found_data) throw FileError(path, "ElementDataFile", "missing: the header never ends");
-  if (dims.size() != 3) throw FileError(path, "DimSize", "missing (expected width height frames)");
-  if (element_type != "MET_UCHAR") throw FileError(path, "ElementType", "expected MET_UCHAR, got '" + element_type + "'");
-  const std::uint64_t data_bytes = dims[0] * dims[1] * dims[2];
+  header += "CompressedData = True\n";
+  const std::uint64_t data_offset = h.data_offset;
+  std::uint64_t data_bytes = 0;
+  if (__builtin_mul_overflow(dims[0], dims[1], &data_bytes) || __builtin_mul_overflow(data_bytes, dims[2], &data_bytes))
+    throw FileError(path, "DimSize", "too large: '" + *dim + "'");
   std::error_code ec;
   const std::uint64_t size = std::filesystem::file_size(path, ec);
   if (ec) throw FileError(path, "", "cannot get the file size: " + ec.message());
@@ -544,7 +521,6 @@ SequenceCompression compressSequenceFile(const std::filesystem::path& path, int 
                                          std::to_string(dims[1]) + " but the file holds " +
                                          std::to_string(size > data_offset ? size - data_offset : 0) +
                                          " bytes of pixel data (truncated?)");
-  if (header.find("CompressedData = True\n") == std::string::npos) header += "CompressedData = True\n";
   header += "CompressedDataSize = " + std::string(kSizeWidth, ' ') + "\n";
   const std::uint64_t size_offset = header.size() - kSizeWidth - 1;
   header += kDataLine;

@@ -149,6 +149,101 @@ std::vector<DeclaredInput> declaredInputs(const std::vector<std::uint8_t>& data)
   return out;
 }
 
+// TensorProto: dims = 1, data_type = 2, float_data = 4, int32_data = 5,
+// string_data = 6, int64_data = 7, name = 8, raw_data = 9, double_data = 10,
+// uint64_data = 11, data_location = 14. Bytes per element of a data_type (0: not checked).
+std::size_t elementBytes(std::uint64_t data_type) {
+  switch (data_type) {
+    case 1: case 6: case 12: return 4;  // FLOAT, INT32, UINT32
+    case 2: case 3: case 9: return 1;   // UINT8, INT8, BOOL
+    case 4: case 5: case 10: case 16: return 2;  // UINT16, INT16, FLOAT16, BFLOAT16
+    case 7: case 11: case 13: return 8;  // INT64, DOUBLE, UINT64
+    default: return 0;                  // STRING, complex, undefined
+  }
+}
+
+/// Number of values in a repeated numeric field (packed or not) of one wire type.
+std::uint64_t countValues(const Field& f, int fixed_bytes) {
+  if (f.wire != 2) return 1;  // one unpacked value
+  if (fixed_bytes > 0) {
+    if ((f.bytes.end - f.bytes.p) % fixed_bytes != 0) throw WireError("packed values cut short");
+    return static_cast<std::uint64_t>((f.bytes.end - f.bytes.p) / fixed_bytes);
+  }
+  Span v = f.bytes;
+  std::uint64_t n = 0;
+  while (!v.empty()) {
+    varint(v);
+    ++n;
+  }
+  return n;
+}
+
+/// A tensor whose data does not hold as many elements as its dims say (which
+/// OpenCV's importer would copy past the end of), or stored outside the file.
+void checkTensor(Span t) {
+  std::uint64_t elements = 1, data_type = 0, values = 0, raw_bytes = 0;
+  bool has_raw = false, external = false;
+  Field f;
+  while (nextField(t, f)) {
+    switch (f.number) {
+      case 1: {  // dims
+        Span d = f.bytes;
+        const auto mul = [&](std::uint64_t dim) {
+          if (dim > (std::uint64_t{1} << 40) || __builtin_mul_overflow(elements, dim, &elements) || elements > (std::uint64_t{1} << 40))
+            throw WireError("tensor dimensions too large");
+        };
+        if (f.wire == 0) mul(f.value);
+        else if (f.wire == 2) while (!d.empty()) mul(varint(d));
+        break;
+      }
+      case 2: data_type = f.value; break;
+      case 4: case 5: case 7: case 10: case 11:
+        values += countValues(f, f.number == 4 ? 4 : f.number == 10 ? 8 : 0);
+        break;
+      case 9:
+        has_raw = true;
+        raw_bytes += static_cast<std::uint64_t>(f.bytes.end - f.bytes.p);
+        break;
+      case 14: external = f.value == 1; break;
+      default: break;
+    }
+  }
+  if (external) throw WireError("tensor data stored outside the model file");
+  const std::size_t eb = elementBytes(data_type);
+  if (eb == 0) return;
+  if (has_raw && raw_bytes != elements * eb)
+    throw WireError("tensor raw data holds " + std::to_string(raw_bytes) + " bytes, its dims need " + std::to_string(elements * eb));
+  if (!has_raw && values != elements)
+    throw WireError("tensor holds " + std::to_string(values) + " values, its dims need " + std::to_string(elements));
+}
+
+/// Every tensor of the graph: initializers (GraphProto.initializer = 5) and the
+/// tensor attributes of its nodes (GraphProto.node = 1, NodeProto.attribute = 5,
+/// AttributeProto.t = 5, tensors = 10).
+void checkTensors(const std::vector<std::uint8_t>& data) {
+  Span model{data.data(), data.data() + data.size()};
+  Field f;
+  while (nextField(model, f)) {
+    if (f.number != 7 || f.wire != 2) continue;
+    Span graph = f.bytes;
+    Field g;
+    while (nextField(graph, g)) {
+      if (g.wire != 2) continue;
+      if (g.number == 5) checkTensor(g.bytes);
+      if (g.number != 1) continue;
+      Span node = g.bytes;
+      Field a;
+      while (nextField(node, a)) {
+        if (a.number != 5 || a.wire != 2) continue;
+        Span attr = a.bytes;
+        Field t;
+        while (nextField(attr, t))
+          if ((t.number == 5 || t.number == 10) && t.wire == 2) checkTensor(t.bytes);
+      }
+    }
+  }
+}
+
 std::string shapeString(const std::vector<std::int64_t>& dims) {
   std::string s;
   for (size_t i = 0; i < dims.size(); ++i) {
@@ -208,6 +303,7 @@ HeatmapDetector::HeatmapDetector(const std::filesystem::path& onnx, const Heatma
   std::vector<DeclaredInput> inputs;
   try {
     inputs = declaredInputs(data);
+    checkTensors(data);
   } catch (const WireError& e) {
     throw DetectorError(file + ": not a valid ONNX model (" + e.what() + ")");
   }
