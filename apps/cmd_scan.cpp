@@ -158,6 +158,7 @@ nlohmann::json imagingJson(const scan::ScanImaging& imaging, const scan::Imaging
     j["sequence_bytes"] = im.sequence_compression->bytes_after;
     j["sequence_uncompressed_bytes"] = im.sequence_compression->bytes_before;
   }
+  if (!im.sequence_compression_error.empty()) j["sequence_compression_error"] = im.sequence_compression_error;
   return j;
 }
 
@@ -171,6 +172,8 @@ void writeScanFiles(const std::filesystem::path& out, nlohmann::json& summary, s
     if (const auto& c = im.sequence_compression)
       std::cerr << "compressed " << im.sequence.filename().string() << ": " << c->bytes_before / 1000000 << " MB -> "
                 << c->bytes_after / 1000000 << " MB\n";
+    if (!im.sequence_compression_error.empty())
+      std::cerr << "warning: " << im.sequence_compression_error << " (left uncompressed)\n";
     summary["curvature"].update(im.curvature);
     summary["imaging"] = imagingJson(*imaging, im);
   }

@@ -155,7 +155,13 @@ void writeCurvatureImages(const CurvatureMeasurement& m, const std::filesystem::
 
 ImagingOutputs ScanImaging::finish() {
   ImagingOutputs out = reconstructAndMeasure();
-  if (compress_sequence_) out.sequence_compression = io::compressSequenceFile(out.sequence);
+  if (compress_sequence_) {
+    try {
+      out.sequence_compression = io::compressSequenceFile(out.sequence);
+    } catch (const io::FileError& e) {
+      out.sequence_compression_error = e.what();
+    }
+  }
   return out;
 }
 

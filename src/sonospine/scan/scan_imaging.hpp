@@ -83,8 +83,10 @@ struct ImagingOutputs {
   nlohmann::json curvature = nlohmann::json::object();
   std::filesystem::path sequence, volume, coronal, coronal_raw, curvature_json;
   double reconstruction_s = 0.0;
-  /// Set when the sequence was compressed at the end (ScanImagingConfig::compress_sequence).
+  /// Set when the sequence was compressed at the end (ScanImagingConfig::compress_sequence);
+  /// when that failed, why (the file is then left uncompressed, as recorded).
   std::optional<io::SequenceCompression> sequence_compression;
+  std::string sequence_compression_error;
 };
 
 class ScanImaging {
@@ -108,7 +110,9 @@ class ScanImaging {
   /// (measureCurvature; the process length scaled with the subject's height)
   /// and writes DIR/coronal.png (with the overlay), DIR/coronal_raw.png and
   /// DIR/curvature.json (`curvature` of the outputs).
-  /// With compress_sequence, scan.seq.mha is then compressed in place.
+  /// With compress_sequence, scan.seq.mha is then compressed in place; a
+  /// failure there is reported in the outputs, never thrown (the scan's
+  /// results are all written by then).
   ImagingOutputs finish();
   const std::string& detectorName() const { return detector_name_; }
   /// The frame of the last onFrame() call (its image and probe pose), e.g. for live streaming.
