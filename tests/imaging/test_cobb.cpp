@@ -129,6 +129,13 @@ TwinCobb estimateOnTwin(const sim::Subject& subject_spec) {
   return res;
 }
 
+void printTwinCobb(const TwinCobb& r, const sim::Anatomy& a) {
+  std::printf("%s on the anatomy: rotation error <= %.2f deg over %d vertebrae, body tilt error <= %.2f deg, "
+              "SPA %.1f, estimate %.1f, true %.1f deg\n",
+              a.subject().name.c_str(), r.max_rotation_error_deg, r.rotated, r.max_tilt_error_deg, r.spa_deg,
+              r.estimated_deg, a.trueCobb_deg());
+}
+
 }  // namespace
 
 TEST(CobbEstimate, RecoversTheTwinsAxialRotationAndBodyLine) {
@@ -139,9 +146,7 @@ TEST(CobbEstimate, RecoversTheTwinsAxialRotationAndBodyLine) {
   ASSERT_GT(max_rot, 10.0);  // the case the estimate is for
   const TwinCobb r = estimateOnTwin(sim::builtinSubject("subject-4"));
   ASSERT_TRUE(r.valid);
-  std::printf("subject-4 on the anatomy: rotation error <= %.2f deg over %d vertebrae, body tilt error <= %.2f deg, "
-              "SPA %.1f, estimate %.1f, true %.1f deg\n",
-              r.max_rotation_error_deg, r.rotated, r.max_tilt_error_deg, r.spa_deg, r.estimated_deg, a.trueCobb_deg());
+  printTwinCobb(r, a);
   EXPECT_GE(r.rotated, 4);
   EXPECT_LT(r.max_rotation_error_deg, 3.5);
   EXPECT_LT(r.max_tilt_error_deg, 5.0);
@@ -155,9 +160,7 @@ TEST(CobbEstimate, RecoversALumbarCurveOfASubjectFromFile) {
   const sim::Anatomy a(s);
   const TwinCobb r = estimateOnTwin(s);
   ASSERT_TRUE(r.valid);
-  std::printf("lumbar-right-32 on the anatomy: rotation error <= %.2f deg over %d vertebrae, body tilt error <= %.2f deg, "
-              "SPA %.1f, estimate %.1f, true %.1f deg\n",
-              r.max_rotation_error_deg, r.rotated, r.max_tilt_error_deg, r.spa_deg, r.estimated_deg, a.trueCobb_deg());
+  printTwinCobb(r, a);
   EXPECT_GE(r.rotated, 3);
   EXPECT_LT(r.max_rotation_error_deg, 3.5);
   EXPECT_LT(r.max_tilt_error_deg, 5.0);

@@ -525,16 +525,13 @@ SequenceCompression compressSequenceFile(const std::filesystem::path& path, int 
   const std::uint64_t size_offset = header.size() - kSizeWidth - 1;
   header += kDataLine;
 
-  const std::filesystem::path tmp = tmpPath(path);
-  int f = ::open(tmp.c_str(), O_RDWR | O_CREAT | O_TRUNC | O_CLOEXEC, 0644);
-  if (f < 0) throw FileError(path, "", "cannot create " + tmp.string() + ": " + errnoText());
   SequenceCompression result;
-  try {
-    pwriteAll(tmp, f, header.data(), header.size(), 0);
-    std::uint64_t written = header.size();
+  writeFileAtomically(path, [&](std::ofstream& out) {
+    out.write(header.data(), static_cast<std::streamsize>(header.size()));
+    std::uint64_t compressed = 0;
     Deflater deflater(false, level, [&](const std::uint8_t* p, std::size_t k) {
-      pwriteAll(tmp, f, p, k, written);
-      written += k;
+      out.write(reinterpret_cast<const char*>(p), static_cast<std::streamsize>(k));
+      compressed += k;
     });
     in.clear();
     in.seekg(static_cast<std::streamoff>(data_offset));
@@ -547,24 +544,12 @@ SequenceCompression compressSequenceFile(const std::filesystem::path& path, int 
       done += k;
       deflater.feed(buf.data(), k, done == data_bytes);
     } while (done < data_bytes);
-    std::string n = std::to_string(written - header.size());
+    std::string n = std::to_string(compressed);
     n.resize(kSizeWidth, ' ');
-    pwriteAll(tmp, f, n.data(), n.size(), size_offset);
-    syncFd(tmp, f);
-    const int closing = f;
-    f = -1;
-    if (::close(closing) != 0) throw FileError(tmp, "", "closing failed: " + errnoText());
-    result.bytes_after = written;
-  } catch (...) {
-    if (f >= 0) ::close(f);
-    ::unlink(tmp.c_str());
-    throw;
-  }
-  if (::rename(tmp.c_str(), path.c_str()) != 0) {
-    const std::string why = errnoText();
-    ::unlink(tmp.c_str());
-    throw FileError(path, "", "cannot replace the file: " + why);
-  }
+    out.seekp(static_cast<std::streamoff>(size_offset));
+    out.write(n.data(), static_cast<std::streamsize>(n.size()));
+    result.bytes_after = header.size() + compressed;
+  });
   result.frames = static_cast<std::size_t>(dims[2]);
   result.bytes_before = size;
   return result;

@@ -120,8 +120,8 @@ struct SequenceCompression {
 /// MET_UCHAR; this writer's or PLUS's) with its pixel data zlib-compressed
 /// (`CompressedData = True`, `CompressedDataSize`), as PLUS writes compressed
 /// sequences; the header's padding is dropped, every field kept in order.
-/// Streams through `<path>.tmp`, then renames it over `path`: on any failure
-/// the original file is left as it was. zlib `level` 1 (fastest) to 9.
+/// Streams through `<path>.tmp` (writeFileAtomically), then renames it over
+/// `path`: on any failure the original file is left as it was. zlib `level` 1 (fastest) to 9.
 /// Throws FileError: not a sequence, already compressed, data shorter than DimSize.
 SequenceCompression compressSequenceFile(const std::filesystem::path& path, int level = 1);
 

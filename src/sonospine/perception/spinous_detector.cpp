@@ -80,6 +80,14 @@ bool nextField(Span& s, Field& f) {
   return true;
 }
 
+/// Calls fn(payload) for every length-delimited field `number` of a message.
+template <typename Fn>
+void forEachMessage(Span message, int number, Fn&& fn) {
+  Field f;
+  while (nextField(message, f))
+    if (f.number == number && f.wire == 2) fn(f.bytes);
+}
+
 struct DeclaredInput {
   std::string name;
   std::vector<std::int64_t> dims;  ///< -1 where the model leaves a dimension free
@@ -115,28 +123,18 @@ std::vector<DeclaredInput> declaredInputs(const std::vector<std::uint8_t>& data)
         if (g.number == 1 && g.wire == 2) {
           in.name.assign(reinterpret_cast<const char*>(g.bytes.p), static_cast<size_t>(g.bytes.end - g.bytes.p));
         } else if (g.number == 2 && g.wire == 2) {
-          Span type = g.bytes;
-          Field h;
-          while (nextField(type, h)) {
-            if (h.number != 1 || h.wire != 2) continue;
-            Span tensor = h.bytes;
-            Field k;
-            while (nextField(tensor, k)) {
-              if (k.number != 2 || k.wire != 2) continue;
-              Span shape = k.bytes;
-              Field d;
-              while (nextField(shape, d)) {
-                if (d.number != 1 || d.wire != 2) continue;
-                Span dim = d.bytes;
+          // type -> tensor_type -> shape -> dim -> dim_value
+          forEachMessage(g.bytes, 1, [&](Span tensor) {
+            forEachMessage(tensor, 2, [&](Span shape) {
+              forEachMessage(shape, 1, [&](Span dim) {
                 Field e;
                 std::int64_t value = -1;
-                while (nextField(dim, e)) {
+                while (nextField(dim, e))
                   if (e.number == 1 && e.wire == 0) value = static_cast<std::int64_t>(e.value);
-                }
                 in.dims.push_back(value);
-              }
-            }
-          }
+              });
+            });
+          });
         }
       }
       inputs.push_back(in);
@@ -221,27 +219,15 @@ void checkTensor(Span t) {
 /// tensor attributes of its nodes (GraphProto.node = 1, NodeProto.attribute = 5,
 /// AttributeProto.t = 5, tensors = 10).
 void checkTensors(const std::vector<std::uint8_t>& data) {
-  Span model{data.data(), data.data() + data.size()};
-  Field f;
-  while (nextField(model, f)) {
-    if (f.number != 7 || f.wire != 2) continue;
-    Span graph = f.bytes;
-    Field g;
-    while (nextField(graph, g)) {
-      if (g.wire != 2) continue;
-      if (g.number == 5) checkTensor(g.bytes);
-      if (g.number != 1) continue;
-      Span node = g.bytes;
-      Field a;
-      while (nextField(node, a)) {
-        if (a.number != 5 || a.wire != 2) continue;
-        Span attr = a.bytes;
-        Field t;
-        while (nextField(attr, t))
-          if ((t.number == 5 || t.number == 10) && t.wire == 2) checkTensor(t.bytes);
-      }
-    }
-  }
+  forEachMessage(Span{data.data(), data.data() + data.size()}, 7, [](Span graph) {
+    forEachMessage(graph, 5, checkTensor);
+    forEachMessage(graph, 1, [](Span node) {
+      forEachMessage(node, 5, [](Span attribute) {
+        forEachMessage(attribute, 5, checkTensor);
+        forEachMessage(attribute, 10, checkTensor);
+      });
+    });
+  });
 }
 
 std::string shapeString(const std::vector<std::int64_t>& dims) {
