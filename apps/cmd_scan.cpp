@@ -4,6 +4,7 @@
 #include <unistd.h>
 
 #include <algorithm>
+#include <array>
 #include <chrono>
 #include <cmath>
 #include <csignal>
@@ -24,6 +25,7 @@
 #include "sonospine/scan/fault_injection.hpp"
 #include "sonospine/scan/received_ultrasound.hpp"
 #include "sonospine/scan/scan_imaging.hpp"
+#include "sonospine/scan/scan_output_dir.hpp"
 #include "sonospine/scan/scan_outputs.hpp"
 #include "sonospine/scan/scan_report.hpp"
 #include "sonospine/scan/scan_session.hpp"
@@ -162,10 +164,13 @@ nlohmann::json imagingJson(const scan::ScanImaging& imaging, const scan::Imaging
   return j;
 }
 
-/// The end of every scan: the volume and curvature from the frames (when
-/// there are images) into the summary, then summary.json and log.csv.
-void writeScanFiles(const std::filesystem::path& out, nlohmann::json& summary, scan::ScanImaging* imaging,
-                    const scan::ScanResult& result) {
+/// The end of every scan: summary.json first (log.csv is already streamed),
+/// so a stop or a failure in the reconstruction loses neither; then the
+/// volume and curvature from the frames (when there are images) into the summary.
+void writeScanFiles(const scan::ScanOutputDir& out, nlohmann::json& summary, scan::ScanImaging* imaging,
+                    const scan::ScanResult& result, scan::LogCsvWriter& log) {
+  log.flush();
+  out.writeSummary(summary);
   if (imaging) {
     std::cerr << "reconstructing the volume from " << result.figures.frames << " frames ...\n";
     const scan::ImagingOutputs im = imaging->finish();
@@ -175,14 +180,14 @@ void writeScanFiles(const std::filesystem::path& out, nlohmann::json& summary, s
     if (!im.sequence_compression_error.empty())
       std::cerr << "warning: " << im.sequence_compression_error << " (left uncompressed)\n";
     summary["curvature"].update(im.curvature);
+    if (!result.figures.sweep_completed) {
+      summary["curvature"]["partial_sweep"] = true;  // measured on the part swept before the stop
+      summary["curvature"]["swept_fraction"] =
+          result.figures.planned_sweep_length_m > 0 ? result.figures.sweep_length_m / result.figures.planned_sweep_length_m : 0.0;
+    }
     summary["imaging"] = imagingJson(*imaging, im);
+    out.writeSummary(summary);
   }
-  {
-    std::ofstream f(out / "summary.json");
-    f << summary.dump(2) << "\n";
-    if (!f) throw std::runtime_error((out / "summary.json").string() + ": write failed");
-  }
-  scan::writeLogCsv(out / "log.csv", result.log);
 }
 
 /// --igtl-port: the server, and a frame callback that publishes each B-mode frame (never blocks).
@@ -270,28 +275,54 @@ robot::XArmConfig parseRobotUrl(const std::string& url) {
 
 
 
-/// SIGINT is the operator stop: the scan retracts and ends (its files are
-/// written); a second SIGINT ends the process at once.
+/// SIGINT (Ctrl-C), SIGTERM and SIGHUP are the operator stop, from the start
+/// of the command to its end: during the scan the probe is released and
+/// lifted and the files are written; after it (reconstruction, report) the
+/// summary and log are already on disk and the command finishes. A second
+/// signal of the same kind ends the process at once.
 volatile std::sig_atomic_t g_stop_requested = 0;
-extern "C" void onSigint(int) { g_stop_requested = 1; }
+extern "C" void onStopSignal(int) {
+  g_stop_requested = 1;
+  const char msg[] = "\nstop requested: releasing, retracting and writing the files (again to end at once)\n";
+  [[maybe_unused]] const ssize_t n = write(STDERR_FILENO, msg, sizeof msg - 1);
+}
 
-class SigintAsStop {
+class StopSignals {
  public:
-  SigintAsStop() {
+  StopSignals() {
     g_stop_requested = 0;
     struct sigaction sa {};
-    sa.sa_handler = onSigint;
+    sa.sa_handler = onStopSignal;
     sigemptyset(&sa.sa_mask);
     sa.sa_flags = SA_RESETHAND;
-    sigaction(SIGINT, &sa, &previous_);
+    for (std::size_t i = 0; i < kSignals.size(); ++i) sigaction(kSignals[i], &sa, &previous_[i]);
   }
-  ~SigintAsStop() { sigaction(SIGINT, &previous_, nullptr); }
-  SigintAsStop(const SigintAsStop&) = delete;
-  SigintAsStop& operator=(const SigintAsStop&) = delete;
+  ~StopSignals() {
+    for (std::size_t i = 0; i < kSignals.size(); ++i) sigaction(kSignals[i], &previous_[i], nullptr);
+  }
+  StopSignals(const StopSignals&) = delete;
+  StopSignals& operator=(const StopSignals&) = delete;
 
  private:
-  struct sigaction previous_ {};
+  static constexpr std::array<int, 3> kSignals{SIGINT, SIGTERM, SIGHUP};
+  std::array<struct sigaction, 3> previous_{};
 };
+
+/// log.csv streamed while the scan runs, and the console's reason when a scan stops.
+void streamLog(scan::SessionHooks& hooks, scan::LogCsvWriter& log) {
+  hooks.on_log_row = [&log](const scan::LogRow& row) { log.add(row); };
+}
+
+/// The first fault of a stopped scan, on the console (the summary has them all).
+void reportAbort(const scan::ScanResult& result) {
+  if (!result.figures.aborted) return;
+  for (const scan::SafetyEvent& e : result.figures.events) {
+    if (e.severity != scan::EventSeverity::Fault) continue;
+    std::cerr << "scan stopped at " << e.t << " s: " << e.text() << "; " << e.action << "\n";
+    return;
+  }
+  std::cerr << "scan stopped\n";
+}
 
 /// A progress line: a bar on a terminal, plain lines (every 10 %) otherwise.
 class Progress {
@@ -360,15 +391,17 @@ int runHardwareScan(const ScanOptions& o) {
       o.impedance == "constant" ? lfd::ImpedanceSchedule::constant() : lfd::ImpedanceSchedule::load(o.impedance);
   const robot::RobotModel model = robot::RobotModel::load(robot::defaultRobotModelPath());
 
-  // The ultrasound server first: no frames, no scan (nothing has moved yet).
-  const std::filesystem::path out(o.out);
+  // The output folder (locked, writable) and the ultrasound server first:
+  // no frames, no scan (nothing has moved yet).
+  const scan::ScanOutputDir out_dir(o.out);
+  const std::filesystem::path out = out_dir.path();
+  scan::LogCsvWriter log(out / "log.csv");
   if (o.compress_frames && o.ultrasound.empty())
     throw std::invalid_argument("--compress-frames compresses the recorded frames: on hardware they come with --ultrasound");
   const std::unique_ptr<stream::IgtlClient> ultrasound = connectUltrasound(o);
   std::unique_ptr<scan::ScanImaging> imaging;
   std::unique_ptr<scan::ReceivedUltrasound> received;
   if (ultrasound) {
-    std::filesystem::create_directories(out);
     imaging = std::make_unique<scan::ScanImaging>(out, imagingConfig(o));  // no subject: no simulator, no truth
     received = std::make_unique<scan::ReceivedUltrasound>(*ultrasound, *imaging);  // never waits in the control loop
   }
@@ -383,7 +416,6 @@ int runHardwareScan(const ScanOptions& o) {
   arm.connect();
   std::cerr << "xArm " << arm.version() << "; FT300 " << ft.info().serial << "\n";
 
-  std::filesystem::create_directories(out);
   scan::HardwareScanIoConfig io_cfg;
   io_cfg.use_reported_torques = o.xarm_torques;
   scan::HardwareScanIo io(model, arm, ft, io_cfg);
@@ -394,10 +426,8 @@ int runHardwareScan(const ScanOptions& o) {
   hooks.on_progress = [&](double f, double t, scan::Phase p) { progress.update(f, t, p); };
   hooks.stop_requested = [](double) { return g_stop_requested != 0; };
   if (received) hooks.on_image = withPublishing(received->callback(), igtl.get(), *imaging);
-  const scan::ScanResult result = [&] {
-    SigintAsStop sigint;
-    return session.run(hooks);
-  }();
+  streamLog(hooks, log);
+  const scan::ScanResult result = session.run(hooks);
   io.finish();
   ft.stopStream();
   if (ultrasound) ultrasound->stop();
@@ -418,7 +448,8 @@ int runHardwareScan(const ScanOptions& o) {
     summary["ultrasound"] = ultrasoundJson(o, *ultrasound, *received);
     reportUltrasound(*ultrasound, *received);
   }
-  writeScanFiles(out, summary, imaging.get(), result);
+  writeScanFiles(out_dir, summary, imaging.get(), result, log);
+  reportAbort(result);
   std::cout << "hardware scan: " << n.commands_sent << " velocity commands, " << result.figures.events.size()
             << " safety events" << (io.failure().empty() ? "" : "; link: " + io.failure()) << "\nwrote "
             << (out / "summary.json").string() << ", " << (out / "log.csv").string() << "\n";
@@ -426,6 +457,7 @@ int runHardwareScan(const ScanOptions& o) {
 }
 
 int runScan(const ScanOptions& o) {
+  const StopSignals stop_signals;
   if (!o.robot.empty()) return runHardwareScan(o);
   const sim::Subject subject = o.subject_file.empty() ? sim::builtinSubject(o.subject) : sim::loadSubject(o.subject_file);
   auto anatomy = std::make_shared<const sim::Anatomy>(subject);
@@ -453,8 +485,9 @@ int runScan(const ScanOptions& o) {
 
   scan::placeProbeAboveStart(twin, path, 0.08);  // 8 cm above the waist end, probe down
 
-  const std::filesystem::path out(o.out);
-  std::filesystem::create_directories(out);
+  const scan::ScanOutputDir out_dir(o.out);
+  const std::filesystem::path out = out_dir.path();
+  scan::LogCsvWriter log(out / "log.csv");
   std::unique_ptr<scan::ScanImaging> imaging;
   if (o.igtl_port >= 0 && !o.images) throw std::invalid_argument("--igtl-port streams the B-mode frames: drop --no-images");
   if (o.compress_frames && !o.images) throw std::invalid_argument("--compress-frames compresses the recorded frames: drop --no-images");
@@ -476,7 +509,11 @@ int runScan(const ScanOptions& o) {
   scan::TwinScanIo twin_io(twin);
   scan::TruthRecorder truth_io(twin_io);  // the true contact force every step (summary safety.truth)
   std::vector<scan::FaultSpec> faults;
-  for (const std::string& spec : o.faults) faults.push_back(scan::parseFaultSpec(spec));
+  for (const std::string& spec : o.faults) {
+    faults.push_back(scan::parseFaultSpec(spec));
+    if (const std::string outside = scan::outsideEnvelope(faults.back()); !outside.empty())
+      std::cerr << "warning: --fault " << outside << ": docs/safety.md's force criteria are not claimed for it\n";
+  }
   scan::FaultInjector injector(truth_io, faults, scan::FaultProfile{}, o.seed);
   injector.setPatientMover([&](const Eigen::Vector3d& offset, const Eigen::Vector3d& rate) { twin_io.setPatientOffset(offset, rate); });
   scan::ScanIo& io = faults.empty() ? static_cast<scan::ScanIo&>(truth_io) : injector;
@@ -487,10 +524,8 @@ int runScan(const ScanOptions& o) {
   hooks.on_progress = [&](double f, double t, scan::Phase p) { progress.update(f, t, p); };
   hooks.stop_requested = [](double) { return g_stop_requested != 0; };
   if (!faults.empty()) hooks = injector.attach(hooks);
-  const scan::ScanResult result = [&] {
-    SigintAsStop sigint;
-    return session.run(hooks);
-  }();
+  streamLog(hooks, log);
+  const scan::ScanResult result = session.run(hooks);
   if (ultrasound) ultrasound->stop();
   scan::ScanMetadata meta{subject.name, o.mode, sc.force_N, cfg.weights, o.impedance, o.seed};
   nlohmann::json summary = scan::summaryJson(result, meta);
@@ -499,10 +534,12 @@ int runScan(const ScanOptions& o) {
     nlohmann::json injected = nlohmann::json::array();
     for (const scan::FaultSpec& f : faults) {
       const double start = injector.startTime(f);  // on the twin's clock, which is the scan clock (log.csv t)
+      const std::string outside = scan::outsideEnvelope(f);
       injected.push_back({{"spec", f.text},
                           {"kind", scan::faultKindName(f.kind)},
                           {"start_s", std::isnan(start) ? nlohmann::json() : nlohmann::json(start)},
-                          {"duration_s", f.duration_s}});
+                          {"duration_s", f.duration_s},
+                          {"outside_envelope", outside.empty() ? nlohmann::json() : nlohmann::json(outside)}});
     }
     summary["safety"]["injected_faults"] = injected;
     summary["safety"]["commands_non_finite"] = injector.nonFiniteCommands();  // what reached the actuators
@@ -514,11 +551,14 @@ int runScan(const ScanOptions& o) {
     summary["ultrasound"] = ultrasoundJson(o, *ultrasound, *received);
     reportUltrasound(*ultrasound, *received);
   }
-  writeScanFiles(out, summary, imaging.get(), result);
+  writeScanFiles(out_dir, summary, imaging.get(), result, log);
+  reportAbort(result);
   writePathCsv(out / "path.csv", path, *anatomy);
   const std::filesystem::path report = scan::writeScanReport(out, summary, result.log);  // DIR/report.html
   std::cout << "subject " << subject.name << ", " << o.mode << " mode, " << sc.force_N << " N, sweep "
-            << result.figures.sweep_length_m * 1e3 << " mm\n"
+            << result.figures.sweep_length_m * 1e3 << " mm"
+            << (result.figures.sweep_completed ? "" : " of " + std::to_string(static_cast<int>(result.figures.planned_sweep_length_m * 1e3 + 0.5)) + " mm planned (stopped)")
+            << "\n"
             << "force error rms " << summary["force"]["rms_error_N"] << " N, max " << summary["force"]["max_abs_error_N"]
             << " N; lateral rms " << summary["pose"]["lateral_rms_mm"] << " mm; orientation rms "
             << summary["pose"]["orientation_rms_deg"] << " deg; real-time factor " << result.figures.real_time_factor

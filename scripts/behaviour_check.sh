@@ -38,7 +38,7 @@ def strip(o):
     if isinstance(o, dict):
         return {k: strip(v) for k, v in o.items()
                 if k not in ("timing", "wall_s", "real_time_factor", "control_step_us_median", "qp_us_median",
-                             "qp_us_p99", "created", "date", "command", "version")}
+                             "qp_us_p99", "reconstruction_s", "created", "date", "command", "version")}
     if isinstance(o, list):
         return [strip(v) for v in o]
     return o
@@ -64,7 +64,7 @@ for c in "${cases[@]}"; do
     for f in figures.json log.csv curvature.ref.json; do
       [[ -f "$dir/$name/$f" || -f "$work/$name/$f" ]] || continue
       if ! cmp -s "$dir/$name/$f" "$work/$name/$f"; then
-        echo "behaviour_check: $name: $f differs:"; diff "$dir/$name/$f" "$work/$name/$f" | head -20
+        echo "behaviour_check: $name: $f differs:"; diff "$dir/$name/$f" "$work/$name/$f" | head -20 || true
         status=1
       fi
     done

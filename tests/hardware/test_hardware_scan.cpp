@@ -150,7 +150,7 @@ scan::ScanSessionConfig sessionConfig() {
 
 bool hasEvent(const scan::ScanFigures& fig, const std::string& what) {
   for (const auto& e : fig.events)
-    if (e.cause.find(what) != std::string::npos) return true;
+    if (e.text().find(what) != std::string::npos) return true;
   return false;
 }
 
@@ -200,10 +200,10 @@ TEST(HardwareScan, ShortSessionOnTheEmulatorsSweepsAtTheCommandRate) {
 
   // No fault; ride-through notices (a joint state rejected for host timing jitter) are allowed and printed.
   for (const auto& e : r.figures.events) {
-    if (e.cause.rfind("notice", 0) == 0) {
-      std::cerr << "notice at " << e.t << " s: " << e.cause << "\n";
+    if (e.severity == scan::EventSeverity::Notice) {
+      std::cerr << "notice at " << e.t << " s: " << e.text() << "\n";
     } else {
-      ADD_FAILURE() << "event at " << e.t << " s: " << e.cause << " -> " << e.action;
+      ADD_FAILURE() << "event at " << e.t << " s: " << e.text() << " -> " << e.action;
     }
   }
   EXPECT_FALSE(r.figures.aborted);
@@ -265,7 +265,7 @@ TEST(HardwareScan, ReceivedUltrasoundIsRecordedWithoutSlowingTheLoop) {
   client.stop();
   const scan::ImagingOutputs im = imaging.finish();
   for (const auto& e : r.figures.events) {
-    if (e.cause.rfind("notice", 0) != 0) ADD_FAILURE() << "event at " << e.t << " s: " << e.cause << " -> " << e.action;
+    if (e.severity != scan::EventSeverity::Notice) ADD_FAILURE() << "event at " << e.t << " s: " << e.text() << " -> " << e.action;
   }
   EXPECT_FALSE(r.figures.aborted);
   std::cerr << received.counters().recorded << " frames recorded, " << received.counters().missing
@@ -316,7 +316,7 @@ TEST(HardwareScan, LostConnectionMidScanEndsTheSessionWithASafetyEventAndTheArmS
   while (!in_contact && !done && std::chrono::steady_clock::now() < limit) std::this_thread::sleep_for(5ms);
   if (!in_contact) {
     runner.join();
-    for (const auto& e : r.figures.events) std::cerr << "  event " << e.t << " s: " << e.cause << " -> " << e.action << "\n";
+    for (const auto& e : r.figures.events) std::cerr << "  event " << e.t << " s: " << e.text() << " -> " << e.action << "\n";
     FAIL() << "the session never reached the sweep";
   }
   std::this_thread::sleep_for(300ms);
@@ -328,7 +328,7 @@ TEST(HardwareScan, LostConnectionMidScanEndsTheSessionWithASafetyEventAndTheArmS
   runner.join();
   std::cerr << "session ended " << ended_after << " s after the drop; failure: " << io.failure() << "\n";
   for (const auto& e : r.figures.events)
-    if (e.cause.rfind("notice", 0) != 0) std::cerr << "  event " << e.t << " s: " << e.cause << " -> " << e.action << "\n";
+    if (e.severity != scan::EventSeverity::Notice) std::cerr << "  event " << e.t << " s: " << e.text() << " -> " << e.action << "\n";
   // The supervisor's fault within a few joint periods, then the session's end
   // once the lift has waited lift_wait_max_s for a joint state that cannot come.
   EXPECT_LT(ended_after, cfg.lift_wait_max_s + 3.0);

@@ -76,6 +76,14 @@ def main():
     if after is None or after < counted:
         fail("frames were lost: %s < %d" % (after, counted))
 
+    # log.csv is streamed (flushed every second): the sweep rows up to about a
+    # second before the kill are there (10 log rows per frame period).
+    with open(os.path.join(out, "log.csv")) as f:
+        sweep_rows = sum(1 for line in f if ",sweep," in line)
+    print("log.csv after the kill: %d sweep rows (frames counted %d)" % (sweep_rows, counted))
+    if sweep_rows < (counted - 12) * 10:
+        fail("log.csv lost more than about a second: %d sweep rows for %d frames" % (sweep_rows, counted))
+
     vol = os.path.join(work, "volume.nrrd")
     r = subprocess.run([binary, "reconstruct", seq, "--out", vol], capture_output=True, text=True)
     if r.returncode != 0:

@@ -79,6 +79,9 @@ struct FaultScanSetup {
   std::uint64_t seed = 3;
   /// Called with the session before the run (e.g. to request a stop from a hook).
   std::function<void(scan::ScanSession&, scan::SessionHooks&)> prepare;
+  /// Changes to the session's settings, and the impedance schedule.
+  std::function<void(scan::ScanSessionConfig&)> configure;
+  lfd::ImpedanceSchedule schedule = lfd::ImpedanceSchedule::constant();
 };
 
 /// The scan path of a subject, planned once per test program (the depth
@@ -107,8 +110,9 @@ inline FaultScanResult runFaultScan(const FaultScanSetup& s) {
   cfg.sweep_limit_s = s.sweep_s;
   cfg.approach_time_s = 1.0;
   if (subject.phantom) cfg.weights = {0.1, 1.0, 1.5, 2.0};
+  if (s.configure) s.configure(cfg);
   out.force_limit_N = std::min(cfg.safety.force_limit_N, cfg.force_max_N);
-  const lfd::ImpedanceSchedule schedule = lfd::ImpedanceSchedule::constant();
+  const lfd::ImpedanceSchedule& schedule = s.schedule;
 
   scan::TwinScanIo tio(twin);
   Recorder rec(tio);

@@ -43,7 +43,7 @@ std::string caseName(const std::string& subject, const Case& c) {
 
 const scan::SafetyEvent* firstFault(const scan::ScanFigures& f) {
   for (const auto& e : f.events)
-    if (e.cause.rfind("notice", 0) != 0 && e.cause != "force did not settle") return &e;
+    if (e.severity == scan::EventSeverity::Fault) return &e;
   return nullptr;
 }
 
@@ -91,7 +91,7 @@ void checkScan(const FaultScanResult& r, const Case& c) {
     return;
   }
   ASSERT_NE(e, nullptr);
-  EXPECT_TRUE(causeMatches(e->cause, c.cause)) << e->cause;
+  EXPECT_TRUE(causeMatches(e->text(), c.cause)) << e->text();
   EXPECT_GE(e->t, r.fault_start_s - 1e-6) << "fault raised before it was injected";
   EXPECT_LT(e->t, r.fault_start_s + 1.2) << "fault detected too late";
   EXPECT_NE(e->action.find("hold"), std::string::npos) << e->action;

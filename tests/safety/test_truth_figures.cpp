@@ -54,10 +54,12 @@ TEST(TruthFigures, MaxAboveDetectionAndSafeState) {
   scan::ScanResult r;
   r.figures.simulated_s = 1.0;
   r.figures.aborted = true;
-  r.figures.events = {{0.2, "qp_failure: before the fault", "retract"},
-                      {0.42, "notice: F/T sample discarded", "held"},
-                      {0.45, "force_rate: rising", "retract"},
-                      {0.5, "force_above_reference: late", "logged"}};
+  using scan::EventKind, scan::EventSeverity, control::Fault;
+  r.figures.events = {{0.2, EventKind::Supervisor, EventSeverity::Fault, Fault::QpFailure, "before the fault", "retract"},
+                      {0.42, EventKind::Supervisor, EventSeverity::Notice, Fault::None, "F/T sample discarded", "held"},
+                      {0.44, EventKind::ForceNotSettled, EventSeverity::Warning, Fault::None, "force did not settle", "sweep anyway"},
+                      {0.45, EventKind::Supervisor, EventSeverity::Fault, Fault::ForceRate, "rising", "retract"},
+                      {0.5, EventKind::Supervisor, EventSeverity::Fault, Fault::ForceAboveReference, "late", "logged"}};
   const double fault_start = 5.0 + 0.399;  // on the world's clock (the step after it reads f[400])
   const nlohmann::json j = scan::truthSafetyJson(r, rec, 10.0, 25.0, fault_start);
   EXPECT_DOUBLE_EQ(j["force_max_N"].get<double>(), 18.0);
@@ -66,7 +68,7 @@ TEST(TruthFigures, MaxAboveDetectionAndSafeState) {
   EXPECT_NEAR(j["fault_start_s"].get<double>(), 0.399, 1e-9);                // scan clock
   EXPECT_DOUBLE_EQ(j["after_fault"]["force_max_N"].get<double>(), 18.0);
   EXPECT_DOUBLE_EQ(j["after_fault"]["over_reference_max_N"].get<double>(), 8.0);
-  EXPECT_NEAR(j["detection_s"].get<double>(), 0.45 - 0.399, 1e-9);  // neither the earlier fault nor the notice
+  EXPECT_NEAR(j["detection_s"].get<double>(), 0.45 - 0.399, 1e-9);  // neither the earlier fault, the notice nor the warning
   // The last step in contact reads f[599] at 5.599 s; safe from the next step.
   EXPECT_NEAR(j["safe_state_s"].get<double>(), 5.600 - fault_start, 1e-9);
 
@@ -77,7 +79,7 @@ TEST(TruthFigures, MaxAboveDetectionAndSafeState) {
   scan::ScanResult r2;
   r2.figures.simulated_s = 0.1;
   r2.figures.aborted = true;
-  r2.figures.events = {{0.05, "qp_failure: QP failed", "retract"}};
+  r2.figures.events = {{0.05, EventKind::Supervisor, EventSeverity::Fault, Fault::QpFailure, "QP failed", "retract"}};
   const nlohmann::json j2 = scan::truthSafetyJson(r2, rec2, 10.0, 25.0, 0.04);
   EXPECT_TRUE(j2["safe_state_s"].is_null());
   EXPECT_NEAR(j2["detection_s"].get<double>(), 0.01, 1e-9);

@@ -5,11 +5,13 @@
 #include <cmath>
 #include <cstdio>
 
+#include "sonospine/math/min_jerk.hpp"
+
 namespace sonospine::control {
 
 namespace {
 
-constexpr int kFaultKinds = static_cast<int>(Fault::NonFiniteCommand) + 1;
+constexpr int kFaultKinds = static_cast<int>(Fault::RetractForce) + 1;
 
 std::string fmt(const char* f, double a) {
   char buf[96];
@@ -45,6 +47,8 @@ const char* toString(Fault f) {
     case Fault::LostContact: return "lost_contact";
     case Fault::OperatorStop: return "operator_stop";
     case Fault::NonFiniteCommand: return "non_finite_command";
+    case Fault::Recording: return "recording";
+    case Fault::RetractForce: return "retract_force";
   }
   return "?";
 }
@@ -59,10 +63,10 @@ double RetractPlan::forceAt(double t) const {
 
 void RetractPlan::liftAt(double t, Eigen::Vector3d& p, Eigen::Vector3d& v) const {
   const double u = std::clamp((t - liftStart()) / std::max(lift_s, 1e-6), 0.0, 1.0);
-  const double s = u * u * u * (10 - 15 * u + 6 * u * u);
-  const double ds = 30 * u * u * (1 - 2 * u + u * u) / std::max(lift_s, 1e-6);
+  const math::MinJerk m = math::minJerk(u);
+  const double ds = m.ds / std::max(lift_s, 1e-6);
   const Eigen::Vector3d out = -R0.col(2);
-  p = p0 + out * (lift_m * s);
+  p = p0 + out * (lift_m * m.s);
   v = out * (lift_m * ds);
 }
 
@@ -321,8 +325,12 @@ bool Supervisor::screenImage(double t, bool received, bool detected, double offs
 }
 
 void Supervisor::checkPeriod(double t, const Eigen::Vector3d& p_E) {
+  if (expect_force_ && expect_force_since_ < 0.0) expect_force_since_ = t;
   if (expect_force_ && have_force_ && stale(t - last_force_t_, cfg_.stale_periods, cfg_.ft_period_s)) {
     raise(t, Fault::ForceStream, fmt("F/T: no valid sample for %.0f ms", (t - last_force_t_) * 1e3));
+  }
+  if (expect_force_ && !have_force_ && t - expect_force_since_ > cfg_.first_force_sample_s) {
+    raise(t, Fault::ForceStream, fmt("F/T: no valid sample in the %.0f ms since the start", (t - expect_force_since_) * 1e3));
   }
   if (expect_images_ && stale(t - image_good_t_, cfg_.stale_periods, cfg_.image_period_s)) {
     raise(t, Fault::ImageStream, fmt("images: no usable frame for %.0f ms", (t - image_good_t_) * 1e3));

@@ -44,6 +44,8 @@ enum class Fault {
   LostContact,         ///< force below the contact threshold during the sweep
   OperatorStop,        ///< stop command (SIGINT in sonospine scan, ScanSession::requestStop)
   NonFiniteCommand,    ///< the controller produced NaN/inf (replaced by the hold command)
+  Recording,           ///< the frames or the log could not be written (disk full, I/O error)
+  RetractForce,        ///< the force rose during the release or the retract: the motion stops
 };
 /// "force_limit", "force_rate", ... (the keys used in summary.json and docs/safety.md).
 const char* toString(Fault f);
@@ -90,6 +92,10 @@ struct SupervisorConfig {
   double joint_period_s = 0.001;
   double image_period_s = 0.1;
   int stale_periods = 3;
+  /// F/T: the first valid sample must arrive within this long of the first
+  /// period that expects one (power-up), else a force_stream fault: no
+  /// motion towards the patient without a live force measurement.
+  double first_force_sample_s = 0.25;
   // Joint state screening and limits.
   double joint_consistency_rad = 5e-4;     ///< |dq - mean(qd) dt| per joint beyond this: inconsistent
   double joint_frozen_min_speed_rad_per_s = 1e-3;  ///< an identical state repeated while faster than this is stale
@@ -243,6 +249,7 @@ class Supervisor {
   long rejected_joint_ = 0;
   // Force stream.
   bool expect_force_ = false, have_force_ = false;
+  double expect_force_since_ = -1.0;  ///< the first period that expected a sample
   double last_force_ = 0.0, last_force_t_ = 0.0, last_force_arrival_ = -1.0;
   int above_limit_ = 0;
   long rejected_force_ = 0;

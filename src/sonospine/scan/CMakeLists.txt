@@ -1,5 +1,5 @@
 # scan stage: planner (references from perception) and the session state machine.
-add_library(sonospine_scan scan_path.cpp scan_planner.cpp scan_session.cpp spine_line_tracker.cpp twin_scan_io.cpp scan_outputs.cpp scan_imaging.cpp scan_report.cpp fault_injection.cpp)
+add_library(sonospine_scan scan_path.cpp scan_planner.cpp scan_session.cpp session_phases.cpp scan_output_dir.cpp spine_line_tracker.cpp twin_scan_io.cpp scan_outputs.cpp scan_imaging.cpp scan_report.cpp fault_injection.cpp)
 add_library(sonospine::scan ALIAS sonospine_scan)
 target_include_directories(sonospine_scan PUBLIC ${PROJECT_SOURCE_DIR}/src)
 target_link_libraries(sonospine_scan PUBLIC sonospine::perception sonospine::control sonospine::lfd sonospine::sim sonospine::ultrasound sonospine::detector sonospine::imaging sonospine::io nlohmann_json::nlohmann_json PRIVATE sonospine_warnings)

@@ -1,8 +1,12 @@
 #include "sonospine/scan/fault_injection.hpp"
 
 #include <algorithm>
+#include <cstdio>
 #include <limits>
+#include <numbers>
 #include <stdexcept>
+
+#include "sonospine/math/min_jerk.hpp"
 
 namespace sonospine::scan {
 
@@ -40,12 +44,6 @@ double parseSeconds(const std::string& text, const std::string& spec, const char
 /// times, with half a step of tolerance so that it holds a whole number of steps.
 bool inWindow(double t, double a, double b, double half_step) { return t >= a - half_step && t < b - half_step; }
 
-void minJerk(double u, double& s, double& ds) {
-  u = std::clamp(u, 0.0, 1.0);
-  s = u * u * u * (10 - 15 * u + 6 * u * u);
-  ds = 30 * u * u * (1 - 2 * u + u * u);
-}
-
 }  // namespace
 
 const char* faultKindName(FaultKind k) {
@@ -58,6 +56,31 @@ double defaultFaultDuration_s(FaultKind k) {
   for (const auto& e : kKinds)
     if (e.kind == k) return e.default_s;
   return 0.0;
+}
+
+double patientMotionPeakSpeed_m_per_s(const FaultSpec& f, const FaultProfile& profile) {
+  const double D = std::max(f.duration_s, 1e-6);
+  if (f.kind == FaultKind::PatientShift) return 1.875 * profile.shift_m.norm() / D;  // min-jerk peak: 15/8 of the mean
+  if (f.kind == FaultKind::Cough) {
+    const double r = std::clamp(profile.cough_rise_fraction, 0.05, 0.95);
+    return std::numbers::pi * profile.cough_m / (2.0 * r * D);  // the raised cosine's rise, towards the probe
+  }
+  return 0.0;
+}
+
+std::string outsideEnvelope(const FaultSpec& f, const FaultProfile& profile, const PatientMotionEnvelope& envelope) {
+  const bool normal = f.kind == FaultKind::Cough;
+  if (!normal && f.kind != FaultKind::PatientShift) return "";
+  const double amplitude_m = normal ? profile.cough_m : profile.shift_m.norm();
+  const double speed = patientMotionPeakSpeed_m_per_s(f, profile);
+  const double max_m = normal ? envelope.max_normal_m : envelope.max_lateral_m;
+  const double max_speed = normal ? envelope.max_normal_speed_m_per_s : envelope.max_lateral_speed_m_per_s;
+  if (amplitude_m <= max_m && speed <= max_speed) return "";
+  char buf[240];
+  std::snprintf(buf, sizeof buf, "%s: %.0f mm %s at up to %.0f mm/s, outside the patient-motion envelope (%.0f mm at %.0f mm/s)",
+                f.text.c_str(), amplitude_m * 1e3, normal ? "towards the probe" : "sideways", speed * 1e3, max_m * 1e3,
+                max_speed * 1e3);
+  return buf;
 }
 
 FaultSpec parseFaultSpec(const std::string& spec) {
@@ -212,10 +235,9 @@ void FaultInjector::updatePatient(double t) {
     const double D = std::max(f.duration_s, 1e-6);
     const double u = (t - s0) / D;
     if (f.kind == FaultKind::PatientShift) {
-      double s, ds;
-      minJerk(u, s, ds);
-      offset += profile_.shift_m * s;
-      rate += profile_.shift_m * (ds / D);
+      const math::MinJerk m = math::minJerk(u);
+      offset += profile_.shift_m * m.s;
+      rate += profile_.shift_m * (m.ds / D);
     } else if (u < 1.0) {
       if (cough_dir_[i].isZero()) {
         const std::optional<TruthSample> truth = inner_.truth();

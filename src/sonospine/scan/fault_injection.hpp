@@ -64,6 +64,25 @@ struct FaultProfile {
   double cough_rise_fraction = 0.375;  ///< share of D for the rise (raised cosine up, then down)
 };
 
+/// The patient motions for which docs/safety.md's force criteria are
+/// claimed (measured on the stiffest built-in back, the phantom at 4.4 N/mm,
+/// in both actuation modes): a push towards the probe of up to 10 mm at a peak
+/// speed of up to 0.14 m/s (a 10 mm cough lasting 0.3 s or longer), and a
+/// sideways shift of up to 20 mm at up to 0.19 m/s (20 mm in 0.2 s). Faster
+/// motion of a stiff back outruns the arm: the force peaks above the limit
+/// before the probe can leave, whatever the watchdogs do.
+struct PatientMotionEnvelope {
+  double max_normal_m = 0.01;
+  double max_normal_speed_m_per_s = 0.14;
+  double max_lateral_m = 0.02;
+  double max_lateral_speed_m_per_s = 0.19;
+};
+
+/// Peak speed of a fault's patient motion (0 for faults that do not move the patient).
+double patientMotionPeakSpeed_m_per_s(const FaultSpec& f, const FaultProfile& profile = {});
+/// Empty when the fault's patient motion lies inside the envelope, else why not.
+std::string outsideEnvelope(const FaultSpec& f, const FaultProfile& profile = {}, const PatientMotionEnvelope& envelope = {});
+
 /// Displaces the patient: offset (world, m) and its rate (m/s).
 using PatientMover = std::function<void(const Eigen::Vector3d& offset_m, const Eigen::Vector3d& rate_m_per_s)>;
 

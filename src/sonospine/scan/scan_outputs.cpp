@@ -21,14 +21,15 @@ nlohmann::json summaryJson(const ScanResult& r, const ScanMetadata& m) {
                    {"impedance", m.impedance},
                    {"seed", m.seed}};
   const bool t = f.has_truth;
-  j["force"] = {{"rms_error_N", numberOrNull(f.force_rms_error_N, t)},
-                {"max_abs_error_N", numberOrNull(f.force_max_abs_error_N, t)},
+  const bool swept = f.sweep_duration_s > 0.0;  // sweep figures of a scan that never swept are not zeros
+  j["force"] = {{"rms_error_N", numberOrNull(f.force_rms_error_N, t && swept)},
+                {"max_abs_error_N", numberOrNull(f.force_max_abs_error_N, t && swept)},
                 {"max_N", numberOrNull(f.force_max_N, t)}};
   j["force_sensor"] = {{"rms_error_N", f.sensor_rms_error_N},
                        {"max_abs_error_N", f.sensor_max_abs_error_N},
                        {"max_N", f.sensor_max_N}};
-  j["pose"] = {{"lateral_rms_mm", numberOrNull(f.lateral_rms_mm, t)},
-               {"orientation_rms_deg", numberOrNull(f.orientation_rms_deg, t)}};
+  j["pose"] = {{"lateral_rms_mm", numberOrNull(f.lateral_rms_mm, t && swept)},
+               {"orientation_rms_deg", numberOrNull(f.orientation_rms_deg, t && swept)}};
   const bool detector = f.frames > 0 && f.detected_fraction > 0;
   j["centering"] = {{"offset_rms_mm", numberOrNull(f.centering_offset_rms_mm, detector)},
                     {"detected_fraction", f.frames > 0 ? nlohmann::json(f.detected_fraction) : nlohmann::json()}};
@@ -40,9 +41,13 @@ nlohmann::json summaryJson(const ScanResult& r, const ScanMetadata& m) {
                  {"simulated_s", f.simulated_s},
                  {"sweep_s", f.sweep_duration_s}};
   nlohmann::json events = nlohmann::json::array();
-  for (const auto& e : f.events) events.push_back({{"t_s", e.t}, {"cause", e.cause}, {"action", e.action}});
+  for (const auto& e : f.events) events.push_back({{"t_s", e.t}, {"cause", e.text()}, {"action", e.action}});
   j["safety"] = {{"aborted", f.aborted}, {"events", events}, {"qp_failures", f.qp_failures}};
-  j["sweep"] = {{"length_m", f.sweep_length_m}, {"duration_s", f.sweep_duration_s}};
+  j["sweep"] = {{"length_m", f.sweep_length_m},
+                {"duration_s", f.sweep_duration_s},
+                {"completed", f.sweep_completed},
+                {"planned_length_m", f.planned_sweep_length_m},
+                {"planned_duration_s", f.planned_sweep_duration_s}};
   j["contact"] = {{"stiffness_N_per_mm", numberOrNull(f.contact_stiffness_N_per_mm, f.contact_stiffness_N_per_mm > 0)},
                   {"admittance_m_per_s_per_N", numberOrNull(f.admittance_m_per_s_per_N, m.mode == "velocity")}};
   j["frames"] = f.frames;
@@ -85,7 +90,7 @@ nlohmann::json truthSafetyJson(const ScanResult& r, const TruthRecorder& rec, do
                       {"above_reference_plus_5N_s", above_after}};
   double detected = std::nan("");
   for (const SafetyEvent& e : r.figures.events) {
-    if (e.cause.rfind("notice", 0) == 0 || e.cause == "force did not settle") continue;
+    if (e.severity != EventSeverity::Fault) continue;
     if (e.t >= tf0 - 1e-9) {
       detected = e.t;
       break;
@@ -105,29 +110,56 @@ nlohmann::json truthSafetyJson(const ScanResult& r, const TruthRecorder& rec, do
   return j;
 }
 
-void writeLogCsv(const std::filesystem::path& file, const std::vector<LogRow>& log) {
-  std::ofstream out(file);
-  if (!out) throw std::runtime_error(file.string() + ": cannot be written");
+namespace {
+
+void writeLogHeader(std::ostream& out) {
   out << "t,phase";
   for (int i = 1; i <= 6; ++i) out << ",q" << i;
   for (int i = 1; i <= 6; ++i) out << ",qd" << i;
   out << ",px,py,pz,rx,ry,rz,px_ref,py_ref,pz_ref,rx_ref,ry_ref,rz_ref,"
          "force_true_N,force_sensor_N,force_ref_N,kp_x,kp_y,kp_rot,lateral_offset_mm,confidence,"
          "lateral_error_mm,orientation_error_deg,force_estimate_N\n";
-  out.precision(7);
-  for (const LogRow& r : log) {
-    out << r.t << ',' << phaseName(r.phase);
-    for (int i = 0; i < 6; ++i) out << ',' << r.q[i];
-    for (int i = 0; i < 6; ++i) out << ',' << r.qd[i];
-    for (int i = 0; i < 3; ++i) out << ',' << r.p[i];
-    for (int i = 0; i < 3; ++i) out << ',' << r.rotvec[i];
-    for (int i = 0; i < 3; ++i) out << ',' << r.p_ref[i];
-    for (int i = 0; i < 3; ++i) out << ',' << r.rotvec_ref[i];
-    out << ',' << r.force_true_N << ',' << r.force_sensor_N << ',' << r.force_ref_N << ',' << r.kp_x << ',' << r.kp_y
-        << ',' << r.kp_rot << ',' << r.lateral_offset_mm << ',' << r.confidence << ',' << r.lateral_error_mm << ','
-        << r.orientation_error_deg << ',' << r.force_estimate_N << '\n';
-  }
-  if (!out) throw std::runtime_error(file.string() + ": write failed");
+}
+
+void writeLogRow(std::ostream& out, const LogRow& r) {
+  out << r.t << ',' << phaseName(r.phase);
+  for (int i = 0; i < 6; ++i) out << ',' << r.q[i];
+  for (int i = 0; i < 6; ++i) out << ',' << r.qd[i];
+  for (int i = 0; i < 3; ++i) out << ',' << r.p[i];
+  for (int i = 0; i < 3; ++i) out << ',' << r.rotvec[i];
+  for (int i = 0; i < 3; ++i) out << ',' << r.p_ref[i];
+  for (int i = 0; i < 3; ++i) out << ',' << r.rotvec_ref[i];
+  out << ',' << r.force_true_N << ',' << r.force_sensor_N << ',' << r.force_ref_N << ',' << r.kp_x << ',' << r.kp_y
+      << ',' << r.kp_rot << ',' << r.lateral_offset_mm << ',' << r.confidence << ',' << r.lateral_error_mm << ','
+      << r.orientation_error_deg << ',' << r.force_estimate_N << '\n';
+}
+
+}  // namespace
+
+LogCsvWriter::LogCsvWriter(const std::filesystem::path& file, int flush_rows)
+    : file_(file), out_(file, std::ios::trunc), flush_rows_(std::max(1, flush_rows)) {
+  if (!out_) throw std::runtime_error(file.string() + ": cannot be written");
+  writeLogHeader(out_);
+  out_.precision(7);
+  out_.flush();
+  if (!out_) throw std::runtime_error(file.string() + ": write failed");
+}
+
+void LogCsvWriter::add(const LogRow& row) {
+  writeLogRow(out_, row);
+  if (++pending_ >= flush_rows_) flush();
+}
+
+void LogCsvWriter::flush() {
+  out_.flush();
+  pending_ = 0;
+  if (!out_) throw std::runtime_error(file_.string() + ": write failed");
+}
+
+void writeLogCsv(const std::filesystem::path& file, const std::vector<LogRow>& log) {
+  LogCsvWriter writer(file, static_cast<int>(std::max<std::size_t>(1, log.size())));
+  for (const LogRow& r : log) writer.add(r);
+  writer.flush();
 }
 
 }  // namespace sonospine::scan

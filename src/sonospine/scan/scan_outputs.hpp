@@ -1,6 +1,7 @@
 #pragma once
 // Files a scan leaves behind: summary.json (DESIGN.md section 10 keys) and log.csv.
 #include <filesystem>
+#include <fstream>
 #include <nlohmann/json.hpp>
 #include <string>
 
@@ -62,5 +63,23 @@ nlohmann::json truthSafetyJson(const ScanResult& result, const TruthRecorder& re
 
 /// log.csv: time, phase, q, q', probe pose, reference pose, forces, gains.
 void writeLogCsv(const std::filesystem::path& file, const std::vector<LogRow>& log);
+
+/// log.csv written while the scan runs (SessionHooks::on_log_row), flushed
+/// every `flush_rows` rows (100: one second at the 10 ms log period), so a
+/// killed process leaves the rows up to about a second before the kill.
+/// Throws std::runtime_error naming the file when it cannot be written.
+class LogCsvWriter {
+ public:
+  explicit LogCsvWriter(const std::filesystem::path& file, int flush_rows = 100);
+  void add(const LogRow& row);
+  void flush();
+  const std::filesystem::path& file() const { return file_; }
+
+ private:
+  std::filesystem::path file_;
+  std::ofstream out_;
+  int flush_rows_;
+  int pending_ = 0;
+};
 
 }  // namespace sonospine::scan

@@ -15,12 +15,10 @@
 #include "sonospine/lfd/impedance_schedule.hpp"
 #include "sonospine/scan/scan_io.hpp"
 #include "sonospine/scan/scan_planner.hpp"
+#include "sonospine/scan/session_state.hpp"
 #include "sonospine/scan/spine_line_tracker.hpp"
 
 namespace sonospine::scan {
-
-enum class Phase { Approach, Tare, Descend, Settle, Sweep, Release, Retract, Done };
-const char* phaseName(Phase p);
 
 struct ScanSessionConfig {
   control::ActuationMode mode = control::ActuationMode::Torque;
@@ -29,7 +27,18 @@ struct ScanSessionConfig {
   double approach_time_s = 2.0;            ///< min-jerk move from the start pose to the hover pose
   double hover_m = 0.01;                   ///< hover height above the skin before contact
   double tare_time_s = 0.5;                ///< still in free space: the F/T offset is averaged
+  /// The tare needs at least this share of the F/T samples expected in
+  /// tare_time_s; fewer is a force_stream fault (no descent on a dead sensor).
+  double tare_min_sample_share = 0.5;
   double descent_speed_m_per_s = 0.004;
+  /// No contact this far below the planned skin point: the descent stops and
+  /// the probe retracts (the commanded motion bounds the indentation when the
+  /// force reading cannot be believed).
+  double descent_max_below_skin_m = 0.015;
+  /// Retract: the force rising this much above its lowest level since the
+  /// retract began is a retract_force fault; the arm then leaves by the
+  /// QP-free lift (velocity mode) or floats on gravity compensation (torque mode).
+  double retract_force_rise_N = 5.0;
   double contact_threshold_N = 1.0;        ///< contact when the force exceeds this ...
   int contact_samples = 3;                 ///< ... on this many consecutive samples
   double force_ramp_N_per_s = 5.0;         ///< force reference ramp after contact
@@ -102,19 +111,6 @@ using ImageCallback = std::function<std::optional<FrameObservation>(double t, co
 /// Progress: fraction of the sweep done, elapsed simulated time, phase.
 using ProgressCallback = std::function<void(double fraction, double t_s, Phase phase)>;
 
-/// Everything a run can be given besides the world (all optional).
-struct SessionHooks {
-  ImageCallback on_image;
-  ProgressCallback on_progress;
-  /// Called on entering each phase (and with Approach at the start), with the ScanIo time.
-  std::function<void(Phase phase, double t)> on_phase;
-  /// Polled every control period: true stops the scan (operator stop).
-  std::function<bool(double t)> stop_requested;
-  /// Fault injection: true makes this period's solve count as failed (its
-  /// solution is discarded and the QP-free hold command is used).
-  std::function<bool(double t)> qp_fault;
-};
-
 struct LogRow {
   double t = 0;
   Phase phase = Phase::Approach;
@@ -128,10 +124,41 @@ struct LogRow {
   double lateral_error_mm = 0, orientation_error_deg = 0;
 };
 
+/// Everything a run can be given besides the world (all optional).
+struct SessionHooks {
+  ImageCallback on_image;
+  ProgressCallback on_progress;
+  /// Called on entering each phase (and with Approach at the start), with the ScanIo time.
+  std::function<void(Phase phase, double t)> on_phase;
+  /// Polled every control period: true stops the scan (operator stop).
+  std::function<bool(double t)> stop_requested;
+  /// Fault injection: true makes this period's solve count as failed (its
+  /// solution is discarded and the QP-free hold command is used).
+  std::function<bool(double t)> qp_fault;
+  /// Called at the end of every control period with the whole session state.
+  std::function<void(const SessionState& state)> on_step;
+  /// Called with every log row as it is recorded (log_period_s), e.g. to stream log.csv.
+  std::function<void(const LogRow& row)> on_log_row;
+};
+
+
+/// Who raised a safety event: one of the supervisor's watchdogs (its
+/// control::Fault says which, None for a ride-through notice), or the session.
+enum class EventKind { Supervisor, NoContact, ForceNotSettled, LiftWaitExceeded };
+/// Notice: a glitch the scan rode through; Warning: the scan went on in a
+/// degraded way; Fault: the scan stops (or, after the first, was stopping).
+enum class EventSeverity { Notice, Warning, Fault };
+
 struct SafetyEvent {
-  double t = 0;
-  std::string cause;
-  std::string action;
+  double t = 0;  ///< scan clock, s
+  EventKind kind = EventKind::Supervisor;
+  EventSeverity severity = EventSeverity::Fault;
+  control::Fault fault = control::Fault::None;  ///< the supervisor's watchdog (kind Supervisor)
+  std::string cause;   ///< what happened
+  std::string action;  ///< what was done about it
+  /// One line for people and summary.json: "force_rate: <cause>" for a
+  /// supervisor fault, "notice: <cause>" for a notice, the cause otherwise.
+  std::string text() const;
 };
 
 struct ScanFigures {
@@ -140,7 +167,11 @@ struct ScanFigures {
   double lateral_rms_mm = 0, orientation_rms_deg = 0;
   double centering_offset_rms_mm = 0, detected_fraction = 0;
   double real_time_factor = 0, control_step_us_median = 0, qp_us_median = 0, qp_us_p99 = 0;
+  /// What was swept: the planned sweep when it completed, else from its start
+  /// to where it stopped (0 when it never started).
   double sweep_duration_s = 0, sweep_length_m = 0, simulated_s = 0;
+  double planned_sweep_duration_s = 0, planned_sweep_length_m = 0;
+  bool sweep_completed = false;
   double contact_stiffness_N_per_mm = 0;  ///< measured during the force ramp (0: not measured)
   double admittance_m_per_s_per_N = 0;    ///< velocity mode: the admittance gain used in the sweep
   int frames = 0;
