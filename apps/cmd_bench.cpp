@@ -250,7 +250,7 @@ Recording recordController(std::size_t steps) {
   rec.config.dt_s = twin.timestep();
   rec.config.qp.contact = control::ContactType::NormalPoint;
   rec.config.qp.mode = control::ActuationMode::Torque;
-  rec.config.qp.weights = {0.1, 1.0, 1.5, 5.0};
+  rec.config.qp.weights = control::TaskWeights::human();
   control::Controller ctl(twin.robotModel(), rec.config);
   control::InverseDynamicsQp rebuild(rec.config.qp, twin.robotModel().limits());
   control::QpSolver check;

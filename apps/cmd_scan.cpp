@@ -445,7 +445,7 @@ int runScan(const ScanOptions& o) {
 
   scan::ScanSessionConfig cfg;
   cfg.mode = o.mode == "velocity" ? control::ActuationMode::Velocity : control::ActuationMode::Torque;
-  if (subject.phantom) cfg.weights = {0.1, 1.0, 1.5, 2.0};
+  if (subject.phantom) cfg.weights = control::TaskWeights::phantom();
   if (!o.weights.empty()) cfg.weights = {o.weights[0], o.weights[1], o.weights[2], o.weights[3]};
   if (o.sweep_s > 0) cfg.sweep_limit_s = o.sweep_s;
   const lfd::ImpedanceSchedule schedule =

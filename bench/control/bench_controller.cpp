@@ -44,7 +44,7 @@ control::TaskReferences reference() {
 
 static void BM_ControlStep(benchmark::State& st) {
   control::ControllerConfig cfg;
-  cfg.qp.weights = {0.1, 1.0, 1.5, 5.0};
+  cfg.qp.weights = control::TaskWeights::human();
   control::Controller ctl(model(), cfg);
   const auto s = states();
   const auto ref = reference();
@@ -74,7 +74,7 @@ BENCHMARK(BM_ModelUpdateOnlyBaseline);
 // problem by a full KKT factorisation (ignores the bounds: a lower bound on cost).
 static void BM_ControlStepKktBaseline(benchmark::State& st) {
   control::InverseDynamicsConfig cfg;
-  cfg.weights = {0.1, 1.0, 1.5, 5.0};
+  cfg.weights = control::TaskWeights::human();
   control::InverseDynamicsQp idqp(cfg, model().limits());
   control::OuterLoop outer;
   robot::RobotWorkspace ws(model());

@@ -20,6 +20,7 @@
 #include <vector>
 
 #include "sonospine/control/qp_solver.hpp"
+#include "sonospine/control/task_weights.hpp"
 
 using namespace sonospine::control;
 using Eigen::MatrixXd;
@@ -68,7 +69,9 @@ ControllerScene makeScene(std::mt19937& g) {
   s.b = 2.0 * randn(12, 1);
   s.b[11] = 0.0;
   s.w.resize(12);
-  s.w << VectorXd::Constant(6, 0.1), VectorXd::Constant(2, 1.0), VectorXd::Constant(3, 1.5), VectorXd::Constant(1, 2.0);
+  const TaskWeights w = TaskWeights::phantom();
+  s.w << VectorXd::Constant(6, w.posture), VectorXd::Constant(2, w.position), VectorXd::Constant(3, w.orientation),
+      VectorXd::Constant(1, w.force);
   s.eq = Jc * B;
   s.eq_rhs = 0.5 * nd(g);
   return s;

@@ -199,7 +199,7 @@ TEST(Controller, ForceOnStiffPatchSettlesAtTenNewtons) {
   sim.setPatch(patch);
   ControllerConfig cfg;
   cfg.qp.contact = ContactType::NormalPoint;
-  cfg.qp.weights = {0.1, 1.0, 1.5, 2.0};
+  cfg.qp.weights = TaskWeights::phantom();
   Controller ctl(model(), cfg);
   ctl.reset(sim.state());
   TaskReferences ref;
@@ -247,7 +247,7 @@ TEST(Controller, VelocityModeAdmittanceHoldsTenNewtons) {
   ControllerConfig cfg;
   cfg.qp.contact = ContactType::NormalPoint;
   cfg.qp.mode = ActuationMode::Velocity;
-  cfg.qp.weights = {0.1, 1.0, 1.5, 2.0};
+  cfg.qp.weights = TaskWeights::phantom();
   Controller ctl(model(), cfg);
   ctl.reset(sim.state());
   TaskReferences ref;

@@ -106,7 +106,7 @@ inline FaultScanResult runFaultScan(const FaultScanSetup& s) {
   cfg.mode = s.mode;
   cfg.sweep_limit_s = s.sweep_s;
   cfg.approach_time_s = 1.0;
-  if (subject.phantom) cfg.weights = {0.1, 1.0, 1.5, 2.0};
+  if (subject.phantom) cfg.weights = control::TaskWeights::phantom();
   out.force_limit_N = std::min(cfg.safety.force_limit_N, cfg.force_max_N);
   const lfd::ImpedanceSchedule schedule = lfd::ImpedanceSchedule::constant();
 

@@ -10,7 +10,9 @@
 #include <Eigen/Core>
 
 #include "sonospine/control/qp_solver.hpp"
+#include "sonospine/control/task_weights.hpp"
 #include "sonospine/control/tasks.hpp"
+#include "sonospine/robot/actuation_mode.hpp"
 
 namespace sonospine::control {
 
@@ -21,12 +23,8 @@ enum class ContactType { None, NormalPoint, FrictionPyramid };
 /// torque: u is applied as joint torques. velocity: the QP's q'' is integrated
 /// into a joint-velocity command; the normal direction is an admittance task
 /// and the contact force enters as the measured value (no contact equality).
-enum class ActuationMode { Torque, Velocity };
-
-/// Task weights of W, in the order posture, position, orientation, force.
-struct TaskWeights {
-  double posture = 0.1, position = 1.0, orientation = 1.5, force = 2.0;
-};
+/// One type with sim::ActuationMode (robot/actuation_mode.hpp).
+using robot::ActuationMode;
 
 struct InverseDynamicsConfig {
   ContactType contact = ContactType::NormalPoint;

@@ -18,6 +18,7 @@
 #include <memory>
 #include <random>
 
+#include "sonospine/robot/actuation_mode.hpp"
 #include "sonospine/robot/robot_model.hpp"
 #include "sonospine/sim/anatomy.hpp"
 #include "sonospine/sim/depth_camera.hpp"
@@ -33,7 +34,8 @@ namespace sonospine::sim {
 /// models/scene/twin.xml.
 std::filesystem::path defaultSceneModelPath();
 
-enum class ActuationMode { Torque, Velocity };
+/// Torque or joint-velocity drives (robot/actuation_mode.hpp).
+using robot::ActuationMode;
 
 /// The joint-velocity mode of the real xArm (mode 4): commands are latched at
 /// the servo rate after a latency; a stiff PD in the twin tracks the
