@@ -272,7 +272,7 @@ Recording recordController(std::size_t steps) {
     if (out.status != control::QpStatus::Optimal) ++rec.non_optimal;
     control::ContactGeometry c = control::contactFromProbe(ctl.terms());
     c.measured_force_N = s.force_N;
-    rec.qps.push_back(rebuild.build(s.state, ctl.terms(), c, out.virtual_input));
+    rec.qps.push_back(rebuild.build(ctl.terms(), c, out.virtual_input));
     if (out.status == control::QpStatus::Optimal && i % 50 == 0) {
       check.resetWarmStart();
       const control::QpResult& r = check.solve(rec.qps.back());
@@ -425,7 +425,7 @@ std::vector<Row> runBenchmarks(const Sizes& z, json& skipped, double& clock_ns) 
       const control::VirtualInput v = outer.compute({s.state, terms, s.ref, rec.gains, s.force_N, rec.config.dt_s, true});
       control::ContactGeometry c = control::contactFromProbe(terms);
       c.measured_force_N = s.force_N;
-      if (naive.solve(idqp.build(s.state, terms, c, v), u)) g_sink = g_sink + u[0];
+      if (naive.solve(idqp.build(terms, c, v), u)) g_sink = g_sink + u[0];
     }), row.unit);
     row.checks = {{"control_period_us", rec.config.dt_s * 1e6}};
     rows.push_back(row);

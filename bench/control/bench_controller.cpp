@@ -87,7 +87,7 @@ static void BM_ControlStepKktBaseline(benchmark::State& st) {
     const auto& x = s[k++ & 511];
     robot::updateRobotTerms(model(), x, ws, t);
     const control::VirtualInput v = outer.compute({x, t, ref, g, 9.5, 0.001, true});
-    const control::QpProblem& p = idqp.build(x, t, control::contactFromProbe(t), v);
+    const control::QpProblem& p = idqp.build(t, control::contactFromProbe(t), v);
     const int n = static_cast<int>(p.q.size()), m = static_cast<int>(p.b_eq.size());
     Eigen::MatrixXd K = Eigen::MatrixXd::Zero(n + m, n + m);
     K.topLeftCorner(n, n) = p.P;

@@ -84,7 +84,7 @@ TEST(InverseDynamicsQp, TaskMapMatchesMujocoForwardDynamics) {
     ContactGeometry c = contactFromProbe(f.t);
     c.force_u_on_robot = Eigen::Vector3d(u(g), u(g), 0.0);
     c.force_u_on_robot -= c.normal_in * c.normal_in.dot(c.force_u_on_robot);
-    idqp.build(f.s, f.t, c, VirtualInput{});
+    idqp.build(f.t, c, VirtualInput{});
     Eigen::VectorXd uu(kDof + 1);
     for (int i = 0; i < kDof; ++i) uu[i] = u(g);
     uu[kDof] = 10.0 + u(g);
@@ -114,7 +114,7 @@ TEST(InverseDynamicsQp, SolutionHasZeroNormalAccelerationOfTheProbe) {
     VirtualInput v;
     v.pdd = Eigen::Vector3d(0.1, -0.05, 0.0);
     v.force_N = 10.0;
-    const QpResult& r = solver.solve(idqp.build(f.s, f.t, c, v));
+    const QpResult& r = solver.solve(idqp.build(f.t, c, v));
     ASSERT_EQ(r.status, QpStatus::Optimal);
     const Eigen::Vector3d F = -c.normal_in * idqp.normalForce(r.x);
     const Accel a = mujocoForward(f.s, idqp.torques(r.x), F);
@@ -129,7 +129,7 @@ TEST(InverseDynamicsQp, TorqueAndForceBoundsAreInTheProblem) {
   InverseDynamicsQp idqp(cfg, model().limits());
   std::mt19937 g(33);
   Fixture f = randomState(g);
-  const QpProblem& p = idqp.build(f.s, f.t, contactFromProbe(f.t), VirtualInput{});
+  const QpProblem& p = idqp.build(f.t, contactFromProbe(f.t), VirtualInput{});
   ASSERT_EQ(p.lb.size(), kDof + 1);
   for (int i = 0; i < kDof; ++i) {
     EXPECT_DOUBLE_EQ(p.ub[i], model().limits().tau_max_Nm[i]);
@@ -152,7 +152,7 @@ TEST(InverseDynamicsQp, FrictionPyramidKeepsTangentialForceInside) {
     VirtualInput v;
     v.force_N = 8.0;
     v.wd = Eigen::Vector3d(3.0, -2.0, 1.0);  // an orientation demand that needs tangential force
-    const QpResult& r = solver.solve(idqp.build(f.s, f.t, contactFromProbe(f.t), v));
+    const QpResult& r = solver.solve(idqp.build(f.t, contactFromProbe(f.t), v));
     ASSERT_EQ(r.status, QpStatus::Optimal);
     const double fn = r.x[kDof];
     EXPECT_GE(fn, -1e-9);
@@ -163,5 +163,69 @@ TEST(InverseDynamicsQp, FrictionPyramidKeepsTangentialForceInside) {
     const Eigen::Vector3d F = -c.normal_in * fn + c.tangent_x * r.x[kDof + 1] + c.tangent_y * r.x[kDof + 2];
     const Accel a = mujocoForward(f.s, idqp.torques(r.x), F);
     EXPECT_LT(a.a_lin.norm(), 1e-6) << "trial " << trial;
+  }
+}
+
+// The stacked map of eq. (10) is the tasks' rows in the order posture,
+// position, orientation, force, each row weighted by its task's weight, and the
+// objective is ||A u + b - v*||_W^2: checked on a solution-independent u by the
+// objective's value, 1/2 u'Pu + q'u + const = 1/2 ||A u + b - v*||_W^2.
+TEST(InverseDynamicsQp, TasksStackInOrderWithTheirWeights) {
+  std::mt19937 g(35);
+  std::uniform_real_distribution<double> u(-1.0, 1.0);
+  for (ContactType ct : {ContactType::None, ContactType::NormalPoint, ContactType::FrictionPyramid}) {
+    for (ActuationMode mode : {ActuationMode::Torque, ActuationMode::Velocity}) {
+      InverseDynamicsConfig cfg;
+      cfg.contact = ct;
+      cfg.mode = mode;
+      cfg.weights = TaskWeights::human();
+      InverseDynamicsQp idqp(cfg, model().limits());
+      const Fixture f = randomState(g);
+      VirtualInput v;
+      v.qdd = VecN::Constant(0.3);
+      v.pdd = Eigen::Vector3d(0.1, -0.2, 0.3);
+      v.wd = Eigen::Vector3d(-0.4, 0.5, 0.6);
+      v.force_N = 9.0;
+      v.normal_acc = 0.7;
+      const QpProblem& p = idqp.build(f.t, contactFromProbe(f.t), v);
+      // Expected row counts: posture 6; position 3 in free space, 0 for a
+      // sticking pyramid (torque mode), else 2; orientation 3; force rows.
+      const bool contact = ct != ContactType::None, torque = mode == ActuationMode::Torque;
+      const int npos = !contact ? 3 : (ct == ContactType::FrictionPyramid && torque ? 0 : 2);
+      const int nforce = !contact ? 0 : (torque ? (ct == ContactType::FrictionPyramid ? 3 : 1) : 1);
+      const int counts[4] = {kDof, npos, 3, nforce};
+      const double weights[4] = {0.1, 1.0, 1.5, 5.0};
+      int r = 0;
+      for (int k = 0; k < 4; ++k) {
+        const TaskRows& task = idqp.task(static_cast<InverseDynamicsQp::TaskIndex>(k));
+        ASSERT_EQ(task.rows(), counts[k]) << "task " << k;
+        if (task.rows() == 0) continue;
+        EXPECT_EQ(task.weight, weights[k]);
+        EXPECT_EQ(idqp.taskMatrix().middleRows(r, task.rows()), task.A);
+        EXPECT_EQ(idqp.taskBias().segment(r, task.rows()), task.b);
+        EXPECT_EQ(idqp.taskTarget().segment(r, task.rows()), task.target);
+        EXPECT_TRUE((idqp.taskWeights().segment(r, task.rows()).array() == weights[k]).all());
+        r += task.rows();
+      }
+      ASSERT_EQ(r, idqp.taskMatrix().rows());
+      // The posture rows are q'' itself; the targets are v*'s components.
+      Eigen::VectorXd uu(idqp.numVariables());
+      for (int i = 0; i < uu.size(); ++i) uu[i] = 5.0 * u(g);
+      const VecN qdd = idqp.jointAcceleration(uu);
+      EXPECT_LT((idqp.task(InverseDynamicsQp::kPosture).A * uu + idqp.task(InverseDynamicsQp::kPosture).b - qdd).norm(),
+                1e-12 * (1.0 + qdd.norm()));
+      EXPECT_EQ(idqp.task(InverseDynamicsQp::kOrientation).target, Eigen::VectorXd(v.wd));
+      if (nforce > 0) EXPECT_EQ(idqp.task(InverseDynamicsQp::kForce).target[0], torque ? 9.0 : 0.7);
+      // Objective differences between two points equal those of the weighted residual.
+      Eigen::VectorXd u2(uu.size());
+      for (int i = 0; i < u2.size(); ++i) u2[i] = 5.0 * u(g);
+      auto residual = [&](const Eigen::VectorXd& x) {
+        const Eigen::VectorXd e = idqp.taskMatrix() * x + idqp.taskBias() - idqp.taskTarget();
+        return (e.array().square() * idqp.taskWeights().array()).sum();
+      };
+      auto objective = [&](const Eigen::VectorXd& x) { return x.dot(p.P * x) + 2.0 * p.q.dot(x); };
+      const double want = residual(uu) - residual(u2), got = objective(uu) - objective(u2);
+      EXPECT_NEAR(got, want, 1e-9 * (1.0 + std::abs(residual(uu)) + std::abs(residual(u2))));
+    }
   }
 }

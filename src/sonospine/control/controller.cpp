@@ -22,7 +22,7 @@ const ControlOutput& Controller::step(const StepInput& in) {
       {in.state, terms_, in.ref, in.gains, in.measured_force_N, cfg_.dt_s, in.in_contact});
   ContactGeometry c = in.contact ? *in.contact : contactFromProbe(terms_);
   c.measured_force_N = in.measured_force_N;
-  const QpProblem& qp = idqp_.build(in.state, terms_, c, out_.virtual_input);
+  const QpProblem& qp = idqp_.build(terms_, c, out_.virtual_input);
   const auto t0 = std::chrono::steady_clock::now();
   const QpResult& res = solver_.solve(qp);
   out_.qp_time_us = std::chrono::duration<double, std::micro>(std::chrono::steady_clock::now() - t0).count();
