@@ -1,7 +1,9 @@
 // QpSolver: KKT conditions on random problems with known solutions and on
 // plain random ones, analytic cases, infeasibility, degenerate and duplicated
 // constraints, warm start against cold start, input checks, and no heap
-// allocation once the solver has seen the problem size.
+// allocation once the solver has seen the problem size; the iteration cap that
+// grows with the problem; and QpSolver against the enumeration baseline
+// (EnumerationQpSolver) through the DenseQpSolver interface.
 #include <gtest/gtest.h>
 
 #include <Eigen/Cholesky>
@@ -17,6 +19,7 @@
 #include <string>
 #include <vector>
 
+#include "sonospine/control/qp_enumeration.hpp"
 #include "sonospine/control/qp_solver.hpp"
 
 using namespace sonospine::control;
@@ -865,4 +868,101 @@ TEST(QpSolver, NoHeapAllocationOnceSized) {
   g_counting = false;
   EXPECT_GT(g_allocations, 0);
 #endif
+}
+
+// ---- iteration cap -------------------------------------------------------------
+
+TEST(QpSolver, IterationLimitScalesWithTheProblem) {
+  // min 1/2 |x|^2 - 2 sum x with x <= 1: x = 1, all 201 bounds active, so at
+  // least 201 iterations; the fixed default of 200 stops short.
+  const int n = 201;
+  QpProblem p;
+  p.P = MatrixXd::Identity(n, n);
+  p.q = VectorXd::Constant(n, -2.0);
+  p.ub = VectorXd::Ones(n);
+  EXPECT_EQ(scaledIterationLimit(p), 10 * n);
+  QpSolver fixed;
+  EXPECT_EQ(fixed.solve(p).status, QpStatus::MaxIterations);
+  QpSolver scaled({scaledIterationLimit(p), 1e-9});
+  const QpResult& r = scaled.solve(p);
+  ASSERT_EQ(r.status, QpStatus::Optimal);
+  EXPECT_EQ(r.iterations, n);
+  EXPECT_LT((r.x - VectorXd::Ones(n)).cwiseAbs().maxCoeff(), 1e-12);
+  EXPECT_TRUE(kktError(p, r).empty());
+  // Never below the fixed default; equalities and rows of A count.
+  EXPECT_EQ(scaledIterationLimit(box1(1.0, 0.0, -1.0, 1.0)), 200);
+  QpProblem q;
+  q.P = MatrixXd::Identity(30, 30);
+  q.q = VectorXd::Zero(30);
+  q.A_eq = MatrixXd::Ones(2, 30);
+  q.b_eq = VectorXd::Zero(2);
+  q.A = MatrixXd::Ones(10, 30);
+  EXPECT_EQ(scaledIterationLimit(q), 420);
+}
+
+// ---- the solver interface: QpSolver against the enumeration baseline ------------
+
+TEST(DenseQpSolver, GoldfarbIdnaniAndEnumerationAgreeOnRandomProblems) {
+  std::mt19937 g(71);
+  QpSolver gi({1000, 1e-9});
+  EnumerationQpSolver enumeration(8);  // every working set of these sizes: complete
+  DenseQpSolver* solvers[] = {&gi, &enumeration};
+  EXPECT_STREQ(gi.name(), "goldfarb-idnani");
+  EXPECT_STREQ(enumeration.name(), "enumeration-full-piv-lu");
+  int with_active = 0;
+  for (int trial = 0; trial < 400; ++trial) {
+    const int n = uniformInt(g, 2, 4);
+    const QpProblem p = trial % 2 ? makeRandomQp(g, n) : makeKnownQp(g, n, trial % 4 == 0).p;
+    VectorXd x[2];
+    double objective[2] = {0.0, 0.0};
+    for (int k = 0; k < 2; ++k) {
+      DenseQpSolver& s = *solvers[k];
+      s.resetWarmStart();
+      const QpResult& r = s.solve(p);
+      ASSERT_EQ(r.status, QpStatus::Optimal) << s.name() << " trial " << trial;
+      const std::string e = kktError(p, r, 1e-7);
+      ASSERT_TRUE(e.empty()) << s.name() << " trial " << trial << ": " << e;
+      x[k] = r.x;
+      objective[k] = r.objective;
+      if (k == 1) with_active += (r.y_bounds.cwiseAbs().maxCoeff() > 0.0) || (r.y_A.size() && r.y_A.cwiseAbs().maxCoeff() > 0.0);
+    }
+    EXPECT_LT((x[0] - x[1]).cwiseAbs().maxCoeff(), 1e-7 * (1.0 + x[0].cwiseAbs().maxCoeff())) << "trial " << trial;
+    EXPECT_NEAR(objective[0], objective[1], 1e-8 * (1.0 + std::abs(objective[0]))) << "trial " << trial;
+  }
+  EXPECT_GT(with_active, 250);  // most problems have active constraints
+}
+
+TEST(DenseQpSolver, BothReportInfeasibleNonConvexAndInvalidInput) {
+  std::mt19937 g(72);
+  QpSolver gi;
+  EnumerationQpSolver enumeration(8);
+  DenseQpSolver* solvers[] = {&gi, &enumeration};
+  for (int trial = 0; trial < 100; ++trial) {
+    // a_i'x >= 1 (i = 1..k) and -(sum a_i)'x >= 1 sum to 0 >= k + 1 (Farkas).
+    const int n = uniformInt(g, 2, 4), k = uniformInt(g, 1, n);
+    QpProblem p;
+    p.P = randomSpd(g, n, 100.0, 1.0);
+    p.q = randv(g, n);
+    p.A.resize(k + 1, n);
+    p.A.topRows(k) = randn(g, k, n);
+    p.A.row(k) = -p.A.topRows(k).colwise().sum();
+    p.lA = VectorXd::Ones(k + 1);
+    for (DenseQpSolver* s : solvers) EXPECT_EQ(s->solve(p).status, QpStatus::Infeasible) << s->name() << " trial " << trial;
+  }
+  QpProblem indefinite;
+  indefinite.P = (MatrixXd(2, 2) << 1, 2, 2, 1).finished();
+  indefinite.q = VectorXd::Zero(2);
+  QpProblem mismatched = box1(1.0, 0.0, -1.0, 1.0);
+  mismatched.ub = VectorXd::Ones(2);
+  for (DenseQpSolver* s : solvers) {
+    EXPECT_EQ(s->solve(indefinite).status, QpStatus::NonConvex) << s->name();
+    EXPECT_EQ(s->solve(mismatched).status, QpStatus::InvalidInput) << s->name();
+  }
+  // An optimum with more active constraints than the enumeration may try.
+  QpProblem three;
+  three.P = MatrixXd::Identity(3, 3);
+  three.q = -VectorXd::Ones(3);
+  three.ub = VectorXd::Constant(3, 0.5);
+  EXPECT_EQ(EnumerationQpSolver(2).solve(three).status, QpStatus::MaxIterations);
+  EXPECT_EQ(EnumerationQpSolver(3).solve(three).status, QpStatus::Optimal);
 }

@@ -80,7 +80,7 @@ void QpSolver::resetWarmStart() {
   warm_count_ = 0;
 }
 
-bool QpSolver::validate(const QpProblem& p) {
+bool hasConsistentSizes(const QpProblem& p) {
   const Eigen::Index n = p.q.size();
   if (n < 1 || p.P.rows() != n || p.P.cols() != n) return false;
   const Eigen::Index m_eq = p.A_eq.size() > 0 ? p.A_eq.rows() : 0;
@@ -89,7 +89,22 @@ bool QpSolver::validate(const QpProblem& p) {
   const Eigen::Index m = p.A.size() > 0 ? p.A.rows() : 0;
   if (m > 0 && p.A.cols() != n) return false;
   if ((p.lA.size() != 0 && p.lA.size() != m) || (p.uA.size() != 0 && p.uA.size() != m)) return false;
-  if ((p.lb.size() != 0 && p.lb.size() != n) || (p.ub.size() != 0 && p.ub.size() != n)) return false;
+  return (p.lb.size() == 0 || p.lb.size() == n) && (p.ub.size() == 0 || p.ub.size() == n);
+}
+
+int scaledIterationLimit(const QpProblem& p) {
+  const Eigen::Index n = p.q.size();
+  const Eigen::Index m_eq = p.A_eq.size() > 0 ? p.A_eq.rows() : 0;
+  const Eigen::Index m = p.A.size() > 0 ? p.A.rows() : 0;
+  const Eigen::Index limit = 10 * (n + m_eq + m);
+  return static_cast<int>(std::clamp<Eigen::Index>(limit, 200, std::numeric_limits<int>::max()));
+}
+
+bool QpSolver::validate(const QpProblem& p) {
+  if (!hasConsistentSizes(p)) return false;
+  const Eigen::Index n = p.q.size();
+  const Eigen::Index m_eq = p.A_eq.size() > 0 ? p.A_eq.rows() : 0;
+  const Eigen::Index m = p.A.size() > 0 ? p.A.rows() : 0;
   if (!allFinite(p.P) || !allFinite(p.q) || !allFinite(p.A_eq) || !allFinite(p.b_eq) || !allFinite(p.A)) return false;
   if (anyNaN(p.lA) || anyNaN(p.uA) || anyNaN(p.lb) || anyNaN(p.ub)) return false;
   const double scale = p.P.cwiseAbs().maxCoeff();

@@ -41,13 +41,24 @@ struct QpProblem {
   Eigen::VectorXd lb, ub;
 };
 
-/// max_iterations caps the number of active-set changes of one solve.
+/// max_iterations caps the number of active-set changes of one solve (the
+/// controller's QPs take a handful; scaledIterationLimit() gives a cap that
+/// grows with the problem, as `sonospine qp` uses by default).
 /// A constraint counts as violated when it is off by more than
 /// feasibility_tol * max(1, |bound|).
 struct QpSettings {
   int max_iterations = 200;
   double feasibility_tol = 1e-9;
 };
+
+/// max(200, 10 (n + m_eq + m)) for n variables (each with its bounds), m_eq
+/// equalities and m rows of A. Every iteration adds or drops one constraint,
+/// so a solve that ends with k active constraints takes at least k; the
+/// factor 10 leaves room for the constraints that enter and leave again.
+int scaledIterationLimit(const QpProblem& p);
+
+/// True when the sizes of p are as QpProblem documents (n >= 1).
+bool hasConsistentSizes(const QpProblem& p);
 
 /// Multipliers satisfy P x + q + A_eq' y_eq + A' y_A + y_bounds = 0 at the
 /// optimum, with y_A, y_bounds > 0 at an active upper side, < 0 at an active
@@ -60,15 +71,30 @@ struct QpResult {
   Eigen::VectorXd y_eq, y_A, y_bounds;  ///< Lagrange multipliers (sign: y_A/y_bounds > 0 at the upper side, < 0 at the lower side)
 };
 
-class QpSolver {  // owns its workspace; reuse for warm start
+/// A dense QP solver the benchmark and the tests can swap: QpSolver (the
+/// controller's) and EnumerationQpSolver (qp_enumeration.hpp, the reference
+/// baseline) implement it. Both fill the same QpResult.
+class DenseQpSolver {
+ public:
+  virtual ~DenseQpSolver() = default;
+  /// Solves p; the result stays valid until the next solve.
+  virtual const QpResult& solve(const QpProblem& p) = 0;
+  /// Forgets what the previous solve left for the next one (no-op without a warm start).
+  virtual void resetWarmStart() = 0;
+  /// The method, for tables ("goldfarb-idnani", ...).
+  virtual const char* name() const = 0;
+};
+
+class QpSolver final : public DenseQpSolver {  // owns its workspace; reuse for warm start
  public:
   explicit QpSolver(QpSettings s = {});
 
   /// Solves; warm-starts from the previous solve's active set when the dimensions match.
-  const QpResult& solve(const QpProblem& p);
+  const QpResult& solve(const QpProblem& p) override;
 
   /// Forgets the active set of the previous solve (the next solve starts cold).
-  void resetWarmStart();
+  void resetWarmStart() override;
+  const char* name() const override { return "goldfarb-idnani"; }
 
   const QpSettings& settings() const { return settings_; }
   const QpResult& result() const { return result_; }
