@@ -8,8 +8,12 @@
 // Output: {"status": .., "x": [..] | null, "objective": v | null,
 //          "iterations": n, "y_eq": [..], "y_A": [..], "y_bounds": [..]}
 // Exit codes: 0 optimal, 1 solved but not optimal (infeasible, max_iterations,
-// non_convex; the JSON is still printed), 2 malformed JSON or inconsistent
-// sizes (one line on stderr naming the key and the expected size).
+// non_convex; the JSON is still printed), 2 malformed JSON, inconsistent
+// sizes (one line on stderr naming the key and the expected size) or a linear
+// program (P all zeros: the solver needs P positive definite; the line starts
+// "linear program:").
+// The iteration cap grows with the problem unless --max-iterations is given:
+// max(200, 10 (n + equalities + rows of A)) (control::scaledIterationLimit).
 #include <cmath>
 #include <iostream>
 #include <iterator>
@@ -98,6 +102,9 @@ control::QpProblem parseProblem(const Json& j) {
   const std::string n_is = "n = " + std::to_string(n) + " from q";
   p.P = matrixOf(j, "P", n, n, n_is);
   const double scale = p.P.cwiseAbs().maxCoeff();
+  if (scale == 0.0)
+    throw InputError("linear program: key 'P' is all zeros (" + n_is +
+                     "); sonospine qp solves strictly convex QPs and needs P positive definite");
   for (Eigen::Index c = 0; c < n; ++c)
     for (Eigen::Index r = c + 1; r < n; ++r)
       if (std::abs(p.P(r, c) - p.P(c, r)) > 1e-10 * scale)
@@ -139,12 +146,14 @@ nlohmann::ordered_json array(const Eigen::VectorXd& v) {
 
 void addQpCommand(CLI::App& app, CommandContext& ctx) {
   auto settings = std::make_shared<control::QpSettings>();
+  settings->max_iterations = 0;  // 0: scaled with the problem (control::scaledIterationLimit)
   CLI::App* cmd = app.add_subcommand(
       "qp",
       "Solve a convex QP given as JSON on stdin (Goldfarb-Idnani dual active set): keys P, q and optionally "
-      "A_eq, b_eq, A, lA, uA, lb, ub (null or +-1e20: unbounded). Exit 0 optimal, 1 not optimal, 2 bad input");
-  cmd->add_option("--max-iterations", settings->max_iterations, "Cap on active-set changes")
-      ->capture_default_str()
+      "A_eq, b_eq, A, lA, uA, lb, ub (null or +-1e20: unbounded). Exit 0 optimal, 1 not optimal, 2 bad input or a "
+      "linear program (P = 0)");
+  cmd->add_option("--max-iterations", settings->max_iterations,
+                  "Cap on active-set changes (default: max(200, 10 x (n + equalities + rows of A)))")
       ->check(CLI::PositiveNumber);
   cmd->add_option("--tol", settings->feasibility_tol, "Feasibility tolerance (relative to max(1, |bound|))")
       ->capture_default_str()
@@ -168,7 +177,9 @@ void addQpCommand(CLI::App& app, CommandContext& ctx) {
       ctx.exit_code = 2;
       return;
     }
-    control::QpSolver solver(*settings);
+    control::QpSettings solver_settings = *settings;
+    if (solver_settings.max_iterations <= 0) solver_settings.max_iterations = control::scaledIterationLimit(p);
+    control::QpSolver solver(solver_settings);
     const control::QpResult& r = solver.solve(p);
     if (r.status == control::QpStatus::InvalidInput) {
       std::cerr << "error: the solver rejected the problem as invalid input\n";

@@ -1,12 +1,14 @@
 # Runs `sonospine qp` on small JSON problems: cmake -DBIN=<sonospine> -DWORK=<dir> -P check_cmd_qp.cmake
 # Checks the solution of a known problem, the status and exit code of an
-# infeasible one, and exit code 2 with one error line naming the key for
-# malformed input.
+# infeasible one, a box QP larger than the old fixed cap of 200 iterations,
+# and exit code 2 with one error line naming the key for malformed input and
+# for a linear program.
 file(MAKE_DIRECTORY "${WORK}")
 
+# run_qp(name json out err rc [extra arguments of sonospine qp...])
 function(run_qp name json out_var err_var rc_var)
   file(WRITE "${WORK}/${name}.json" "${json}")
-  execute_process(COMMAND "${BIN}" qp INPUT_FILE "${WORK}/${name}.json"
+  execute_process(COMMAND "${BIN}" qp ${ARGN} INPUT_FILE "${WORK}/${name}.json"
                   OUTPUT_VARIABLE out ERROR_VARIABLE err RESULT_VARIABLE rc)
   set(${out_var} "${out}" PARENT_SCOPE)
   set(${err_var} "${err}" PARENT_SCOPE)
@@ -59,7 +61,45 @@ if(NOT rc EQUAL 1 OR NOT status STREQUAL "infeasible" OR NOT xtype STREQUAL "NUL
   message(FATAL_ERROR "infeasible problem: exit code ${rc}, output: ${out}")
 endif()
 
-# 3. Malformed input: exit code 2 and one line on stderr that names the key.
+# 3. A box QP of 201 variables: min 1/2 |x|^2 - 2 sum x, x <= 1, so x = 1 with
+# every bound active, which takes at least 201 iterations; the default cap
+# grows with n. An explicit --max-iterations still caps.
+string(REPEAT ", 1" 200 more_ones)
+string(REPEAT ", -2" 200 more_minus_twos)
+set(ones "1${more_ones}")
+set(minus_twos "-2${more_minus_twos}")
+set(P_rows "")
+foreach(i RANGE 0 200)  # row i of the identity: i zeros, 1, 200 - i zeros
+  math(EXPR after "200 - ${i}")
+  string(REPEAT "0, " ${i} before_one)
+  string(REPEAT ", 0" ${after} after_one)
+  if(i GREATER 0)
+    string(APPEND P_rows ", ")
+  endif()
+  string(APPEND P_rows "[${before_one}1${after_one}]")
+endforeach()
+set(box "{\"P\": [${P_rows}], \"q\": [${minus_twos}], \"ub\": [${ones}]}")
+run_qp(box201 "${box}" out err rc)
+if(NOT rc EQUAL 0)
+  message(FATAL_ERROR "201-variable box QP: exit code ${rc}, stderr: ${err}")
+endif()
+string(JSON status GET "${out}" status)
+string(JSON iters GET "${out}" iterations)
+string(JSON xlen LENGTH "${out}" x)
+string(JSON x0 GET "${out}" x 0)
+string(JSON x200 GET "${out}" x 200)
+if(NOT status STREQUAL "optimal" OR NOT xlen EQUAL 201 OR iters LESS 201 OR NOT (x0 GREATER 0.999999999 AND x0 LESS 1.000000001)
+   OR NOT (x200 GREATER 0.999999999 AND x200 LESS 1.000000001))
+  message(FATAL_ERROR "201-variable box QP: status ${status}, ${xlen} entries, x[0] = ${x0}, x[200] = ${x200}, "
+                      "${iters} iterations")
+endif()
+run_qp(box201_capped "${box}" out err rc --max-iterations 200)
+string(JSON status GET "${out}" status)
+if(NOT rc EQUAL 1 OR NOT status STREQUAL "max_iterations")
+  message(FATAL_ERROR "201-variable box QP with --max-iterations 200: exit code ${rc}, status ${status}")
+endif()
+
+# 4. Malformed input: exit code 2 and one line on stderr that names the key.
 function(expect_bad_input name json want)
   run_qp(${name} "${json}" out err rc)
   string(STRIP "${err}" err_line)
@@ -88,4 +128,6 @@ expect_bad_input(lA_size [=[{"P": [[1, 0], [0, 1]], "q": [0, 0], "A": [[1, 2]], 
 expect_bad_input(lb_size [=[{"P": [[1, 0], [0, 1]], "q": [0, 0], "lb": [0]}]=] "'lb' has 1 entries, expected 2")
 expect_bad_input(b_eq_missing [=[{"P": [[1, 0], [0, 1]], "q": [0, 0], "A_eq": [[1, 1]]}]=] "'b_eq'")
 expect_bad_input(unknown_key [=[{"P": [[1, 0], [0, 1]], "q": [0, 0], "Aeq": [[1, 1]]}]=] "unknown key 'Aeq'")
+# 5. A linear program (P = 0) is refused by name, not reported as non_convex.
+expect_bad_input(linear_program [=[{"P": [[0, 0], [0, 0]], "q": [1, 1], "lb": [0, 0]}]=] "linear program: key 'P' is all zeros")
 message(STATUS "sonospine qp: all checks passed")
