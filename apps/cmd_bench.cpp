@@ -3,7 +3,6 @@
 // same run. What each row and baseline is: bench/README.md.
 #include <mujoco/mujoco.h>
 
-#include <Eigen/LU>
 #include <algorithm>
 #include <chrono>
 #include <cmath>
@@ -21,6 +20,7 @@
 
 #include "commands.hpp"
 #include "sonospine/control/controller.hpp"
+#include "sonospine/control/qp_enumeration.hpp"
 #include "sonospine/imaging/volume_reconstructor.hpp"
 #include "sonospine/lfd/impedance_schedule.hpp"
 #include "sonospine/perception/spinous_detector.hpp"
@@ -34,8 +34,6 @@ namespace sonospine::app {
 namespace {
 
 using Clock = std::chrono::steady_clock;
-using Eigen::MatrixXd;
-using Eigen::VectorXd;
 using nlohmann::json;
 
 double elapsedUs(Clock::time_point t0, Clock::time_point t1) {
@@ -102,118 +100,6 @@ Stats inUnit(const std::vector<double>& us, const std::string& unit) {
     for (double& x : v) x *= 1e-3;
   return statsOf(std::move(v));
 }
-
-// ---------------------------------------------------------------------------
-// Baseline QP solver: enumeration of working sets of the inequality
-// constraints (bounds and rows of A, each at one side), smallest first; each
-// working set's equality-constrained KKT system is solved from scratch with
-// Eigen's full-pivot LU; the first solution that is feasible and has
-// multipliers of the right sign is the optimum of the strictly convex QP.
-class EnumerationQp {
- public:
-  explicit EnumerationQp(int max_active = 4) : max_active_(max_active) {}
-
-  bool solve(const control::QpProblem& p, VectorXd& x) {
-    const int n = static_cast<int>(p.q.size());
-    const int me = static_cast<int>(p.A_eq.rows());
-    const int mr = static_cast<int>(p.A.rows());
-    cons_.clear();
-    auto finite = [](const VectorXd& v, int i) { return v.size() > i && std::isfinite(v[i]) && std::abs(v[i]) < 1e20; };
-    for (int i = 0; i < n; ++i)
-      if (finite(p.lb, i) || finite(p.ub, i)) cons_.push_back({i, -1, finite(p.lb, i), finite(p.ub, i)});
-    for (int r = 0; r < mr; ++r)
-      if (finite(p.lA, r) || finite(p.uA, r)) cons_.push_back({-1, r, finite(p.lA, r), finite(p.uA, r)});
-    const int m = static_cast<int>(cons_.size());
-    const int kmax = std::min({m, n - me, max_active_});
-    std::vector<int> pick;
-    for (int k = 0; k <= kmax; ++k) {
-      pick.resize(static_cast<std::size_t>(k));
-      for (int j = 0; j < k; ++j) pick[static_cast<std::size_t>(j)] = j;
-      while (true) {
-        for (unsigned sides = 0; sides < (1u << k); ++sides)
-          if (tryWorkingSet(p, pick, sides, x)) return true;
-        // Next combination of k out of m.
-        int j = k - 1;
-        while (j >= 0 && pick[static_cast<std::size_t>(j)] == m - k + j) --j;
-        if (j < 0) break;
-        ++pick[static_cast<std::size_t>(j)];
-        for (int l = j + 1; l < k; ++l) pick[static_cast<std::size_t>(l)] = pick[static_cast<std::size_t>(l - 1)] + 1;
-      }
-    }
-    return false;
-  }
-  long kktSolves() const { return kkt_solves_; }
-
- private:
-  struct Con {
-    int bound;  // variable index, or -1
-    int row;    // row of A, or -1
-    bool has_lo, has_hi;
-  };
-
-  bool tryWorkingSet(const control::QpProblem& p, const std::vector<int>& pick, unsigned sides, VectorXd& x) {
-    const int n = static_cast<int>(p.q.size());
-    const int me = static_cast<int>(p.A_eq.rows());
-    const int k = static_cast<int>(pick.size());
-    for (int j = 0; j < k; ++j) {  // side bit 1: upper; the side must exist
-      const Con& c = cons_[static_cast<std::size_t>(pick[static_cast<std::size_t>(j)])];
-      if (((sides >> j) & 1u) ? !c.has_hi : !c.has_lo) return false;
-    }
-    const int dim = n + me + k;
-    MatrixXd K = MatrixXd::Zero(dim, dim);
-    VectorXd rhs = VectorXd::Zero(dim);
-    K.topLeftCorner(n, n) = p.P;
-    rhs.head(n) = -p.q;
-    if (me) {
-      K.block(n, 0, me, n) = p.A_eq;
-      K.block(0, n, n, me) = p.A_eq.transpose();
-      rhs.segment(n, me) = p.b_eq;
-    }
-    for (int j = 0; j < k; ++j) {
-      const Con& c = cons_[static_cast<std::size_t>(pick[static_cast<std::size_t>(j)])];
-      const bool upper = (sides >> j) & 1u;
-      const int r = n + me + j;
-      if (c.bound >= 0) {
-        K(r, c.bound) = K(c.bound, r) = 1.0;
-        rhs[r] = upper ? p.ub[c.bound] : p.lb[c.bound];
-      } else {
-        K.block(r, 0, 1, n) = p.A.row(c.row);
-        K.block(0, r, n, 1) = p.A.row(c.row).transpose();
-        rhs[r] = upper ? p.uA[c.row] : p.lA[c.row];
-      }
-    }
-    ++kkt_solves_;
-    const Eigen::FullPivLU<MatrixXd> lu(K);
-    if (!lu.isInvertible()) return false;
-    const VectorXd sol = lu.solve(rhs);
-    const VectorXd xs = sol.head(n);
-    // Multipliers: P x + q + A_eq' y_eq + N' y = 0, y >= 0 at an upper side, <= 0 at a lower side.
-    const double scale = 1.0 + p.q.cwiseAbs().maxCoeff() + p.P.cwiseAbs().maxCoeff() * (1.0 + xs.cwiseAbs().maxCoeff());
-    const double ytol = 1e-9 * scale;
-    for (int j = 0; j < k; ++j) {
-      const double y = sol[n + me + j];
-      if (((sides >> j) & 1u) ? y < -ytol : y > ytol) return false;
-    }
-    // Feasibility of every constraint not in the working set.
-    std::vector<char> active(cons_.size(), 0);
-    for (int j : pick) active[static_cast<std::size_t>(j)] = 1;
-    for (std::size_t c = 0; c < cons_.size(); ++c) {
-      if (active[c]) continue;
-      const Con& cc = cons_[c];
-      const double v = cc.bound >= 0 ? xs[cc.bound] : p.A.row(cc.row).dot(xs);
-      const double lo = cc.bound >= 0 ? (cc.has_lo ? p.lb[cc.bound] : -1e300) : (cc.has_lo ? p.lA[cc.row] : -1e300);
-      const double hi = cc.bound >= 0 ? (cc.has_hi ? p.ub[cc.bound] : 1e300) : (cc.has_hi ? p.uA[cc.row] : 1e300);
-      const double tol = 1e-9 * std::max(1.0, std::max(std::abs(lo) < 1e299 ? std::abs(lo) : 0.0, std::abs(hi) < 1e299 ? std::abs(hi) : 0.0));
-      if (v < lo - tol || v > hi + tol) return false;
-    }
-    x = xs;
-    return true;
-  }
-
-  int max_active_;
-  std::vector<Con> cons_;
-  long kkt_solves_ = 0;
-};
 
 // ---------------------------------------------------------------------------
 // Controller QPs recorded on the twin: the probe pressed on subject-1's back
@@ -327,312 +213,358 @@ struct BenchOptions {
   bool quick = false;
 };
 
+double clockOverheadNs() {
+  const auto c = timeCalls(20000, 1000, [](std::size_t) {});
+  return statsOf(c).median * 1e3;
+}
+
+Row modelUpdateRow(const Sizes& z, const Recording& rec, const robot::RobotModel& model) {
+  note("model update");
+  const std::size_t R = rec.steps.size();
+  Row row = makeRow("model_update", "model update (FK, J, J'q', M, h)", "us");
+  robot::RobotWorkspace ws(model);
+  robot::RobotTerms terms;
+  row.value = inUnit(timeCalls(z.model_calls, z.model_calls / 10, [&](std::size_t i) {
+    robot::updateRobotTerms(model, rec.steps[i % R].state, ws, terms);
+  }), row.unit);
+  g_sink = g_sink + terms.h[0];
+  mjData* d = mj_makeData(model.mj());
+  row.baseline_name = "mj_forward";
+  row.baseline = inUnit(timeCalls(z.model_calls, z.model_calls / 10, [&](std::size_t i) {
+    const robot::RobotState& s = rec.steps[i % R].state;
+    for (int j = 0; j < robot::kDof; ++j) {
+      d->qpos[j] = s.q[j];
+      d->qvel[j] = s.qd[j];
+    }
+    mj_forward(model.mj(), d);
+  }), row.unit);
+  g_sink = g_sink + d->qacc[0];
+  mj_deleteData(d);
+  return row;
+}
+
+/// Times `calls` solves of the recorded QPs in order (the warm start reset
+/// when the sequence starts over), after `warmup` untimed ones; counts the
+/// solves that are not optimal.
+std::vector<double> timeRecordedSolves(control::DenseQpSolver& solver, const Recording& rec, std::size_t calls,
+                                       std::size_t warmup, int& failures) {
+  const std::size_t R = rec.qps.size();
+  return timeCalls(calls, warmup, [&](std::size_t i) {
+    if (i % R == 0) solver.resetWarmStart();
+    failures += solver.solve(rec.qps[i % R]).status != control::QpStatus::Optimal;
+  });
+}
+
+Row qpSolveRow(const Sizes& z, const Recording& rec, control::DenseQpSolver& baseline) {
+  note("QP solve");
+  const std::size_t R = rec.qps.size();
+  Row row = makeRow("qp_solve", "QP solve (controller QPs, warm start)", "us");
+  control::QpSolver solver(rec.config.solver);
+  int failures = 0, baseline_failures = 0;
+  row.value = inUnit(timeRecordedSolves(solver, rec, z.qp_solves, R / 10, failures), row.unit);
+  row.baseline_name = "KKT enumeration of active bounds (Eigen LU)";
+  row.baseline = inUnit(timeRecordedSolves(baseline, rec, z.naive_qp_solves, 100, baseline_failures), row.unit);
+  // The two agree on every recorded QP.
+  control::QpSolver cold;
+  double max_dx = 0.0;
+  int active = 0;
+  for (std::size_t i = 0; i < R; i += std::max<std::size_t>(1, R / 500)) {
+    cold.resetWarmStart();
+    const control::QpResult& r = cold.solve(rec.qps[i]);
+    const control::QpResult& rb = baseline.solve(rec.qps[i]);
+    if (r.status != control::QpStatus::Optimal || rb.status != control::QpStatus::Optimal) continue;
+    max_dx = std::max(max_dx, (r.x - rb.x).cwiseAbs().maxCoeff());
+    active += (r.y_bounds.array() != 0.0).count() > 0;
+  }
+  row.checks = {{"variables", rec.qps.front().q.size()},
+                {"equalities", rec.qps.front().A_eq.rows()},
+                {"recorded_qps", R},
+                {"controller_non_optimal", rec.non_optimal},
+                {"recorded_vs_controller_max_dtau_Nm", rec.max_tau_mismatch_Nm},
+                {"solver_failures", failures},
+                {"baseline_failures", baseline_failures},
+                {"max_abs_dx_solver_vs_baseline", max_dx},
+                {"qps_with_active_bounds", active}};
+  return row;
+}
+
+Row controlStepRow(const Sizes& z, const Recording& rec, const robot::RobotModel& model,
+                   control::DenseQpSolver& baseline) {
+  note("control step");
+  const std::size_t R = rec.steps.size();
+  Row row = makeRow("control_step", "control step (Controller::step)", "us");
+  control::Controller ctl(model, rec.config);
+  row.value = inUnit(timeCalls(z.control_steps, R / 10, [&](std::size_t i) {
+    const StepRecord& s = rec.steps[i % R];
+    if (i % R == 0) ctl.reset(s.state);
+    g_sink = g_sink + ctl.step({s.state, s.ref, rec.gains, s.force_N, true}).tau[0];
+  }), row.unit);
+  // Baseline: the same step (model update, outer loop, QP build) with the enumeration solver.
+  robot::RobotWorkspace ws(model);
+  robot::RobotTerms terms;
+  control::OuterLoop outer;
+  control::InverseDynamicsQp idqp(rec.config.qp, model.limits());
+  row.baseline_name = "same step, QP by KKT enumeration";
+  row.baseline = inUnit(timeCalls(z.control_steps, R / 10, [&](std::size_t i) {
+    const StepRecord& s = rec.steps[i % R];
+    if (i % R == 0) outer.reset();
+    robot::updateRobotTerms(model, s.state, ws, terms);
+    const control::VirtualInput v = outer.compute({s.state, terms, s.ref, rec.gains, s.force_N, rec.config.dt_s, true});
+    control::ContactGeometry c = control::contactFromProbe(terms);
+    c.measured_force_N = s.force_N;
+    const control::QpResult& r = baseline.solve(idqp.build(terms, c, v));
+    if (r.status == control::QpStatus::Optimal) g_sink = g_sink + r.x[0];
+  }), row.unit);
+  row.checks = {{"control_period_us", rec.config.dt_s * 1e6}};
+  return row;
+}
+
+/// The twin-step row; the per-step times go to twin_us (the scan row's baseline).
+Row twinStepRow(const Sizes& z, const robot::RobotModel& model, const std::shared_ptr<const sim::Anatomy>& anatomy,
+                std::vector<double>& twin_us) {
+  note("twin step");
+  Row row = makeRow("twin_step", "twin step (Twin::step, 1 kHz)", "us");
+  sim::Twin twin(sim::TwinConfig{}, anatomy);
+  const Eigen::Vector3d above = anatomy->vertebrae()[7].skin_above_tip;
+  twin.placeProbeOnSkin(above.x(), above.y(), 0.005);
+  const robot::VecN q0 = twin.jointState().q;
+  robot::RobotWorkspace ws(twin.robotModel());
+  robot::RobotTerms terms;
+  robot::updateRobotTerms(twin.robotModel(), twin.jointState(), ws, terms);
+  const robot::VecN g0 = terms.h;
+  // The torque update stays outside the timed call: the row is the step alone.
+  auto pd = [&] {
+    const robot::RobotState s = twin.jointState();
+    twin.setTorque(g0 + 2000.0 * (q0 - s.q) - 60.0 * s.qd);
+  };
+  for (std::size_t i = 0; i < z.twin_steps / 10; ++i) {
+    pd();
+    twin.step();
+  }
+  long in_contact = 0;
+  twin_us.reserve(z.twin_steps);
+  for (std::size_t i = 0; i < z.twin_steps; ++i) {
+    pd();
+    const auto t0 = Clock::now();
+    twin.step();
+    twin_us.push_back(elapsedUs(t0, Clock::now()));
+    in_contact += twin.contact().in_contact;
+  }
+  row.value = inUnit(twin_us, row.unit);
+  // Baseline: the robot alone in MuJoCo, gravity-compensated (mj_step1 + ctrl + mj_step2).
+  mjData* d = mj_makeData(model.mj());
+  for (int j = 0; j < robot::kDof; ++j) d->qpos[j] = q0[j];
+  row.baseline_name = "bare mj_step of the robot";
+  row.baseline = inUnit(timeCalls(z.twin_steps, z.twin_steps / 10, [&](std::size_t) {
+    mj_step1(model.mj(), d);
+    for (int j = 0; j < model.mj()->nu; ++j) d->ctrl[j] = d->qfrc_bias[j];
+    mj_step2(model.mj(), d);
+  }), row.unit);
+  mj_deleteData(d);
+  row.rate_unit = "real-time factor";
+  row.rate_scale = twin.timestep() * 1e6;
+  row.checks = {{"contact_fraction", static_cast<double>(in_contact) / static_cast<double>(z.twin_steps)},
+                {"timestep_s", twin.timestep()}};
+  return row;
+}
+
+/// B-mode frames along the middle of the spine, 1 mm apart, with their poses
+/// (mm): the detectors' and the reconstruction's input.
+struct BmodeFrames {
+  std::vector<cv::Mat> frames;
+  std::vector<Eigen::Matrix4d> poses_mm;
+};
+
+std::vector<sim::ProbePose> posesAlongTheSpine(const sim::Anatomy& anatomy, std::size_t count) {
+  const double y_mid = anatomy.vertebrae()[9].spinous_tip.y();
+  std::vector<sim::ProbePose> poses;
+  for (std::size_t k = 0; k < count; ++k) {
+    const double y = y_mid + 1e-3 * (static_cast<double>(k) - 0.5 * static_cast<double>(count));
+    poses.push_back(sim::probePoseOnBack(anatomy, y, 0.0, 0.0, 0.0, 10.0, 0.1 * static_cast<double>(k)));
+  }
+  return poses;
+}
+
+Row bmodeRow(const Sizes& z, const sim::Anatomy& anatomy, BmodeFrames& out) {
+  note("B-mode frames");
+  Row row = makeRow("bmode_frame", "B-mode frame (UltrasoundSimulator::render, 640x480)", "ms");
+  const std::vector<sim::ProbePose> poses = posesAlongTheSpine(anatomy, z.bmode_frames);
+  out.frames.resize(poses.size());
+  for (const auto& pose : poses) {
+    Eigen::Matrix4d m = Eigen::Matrix4d::Identity();
+    m.topLeftCorner<3, 3>() = pose.R_E;
+    m.topRightCorner<3, 1>() = pose.p_E * 1000.0;
+    out.poses_mm.push_back(m);
+  }
+  const sim::UltrasoundSimulator us;
+  sim::UltrasoundWorkspace ws(1);
+  const std::size_t warm = std::min<std::size_t>(5, poses.size());
+  const std::vector<double> render_us = timeCalls(poses.size(), warm, [&](std::size_t k) {
+    out.frames[k] = us.render(anatomy, poses[k].R_E, poses[k].p_E, 0.1 * static_cast<double>(k), 10.0, ws).image;
+  });
+  row.value = inUnit(render_us, row.unit);
+  sim::UltrasoundConfig no_blur;
+  no_blur.psf_blur = false;
+  const sim::UltrasoundSimulator us_plain(no_blur);
+  sim::UltrasoundWorkspace ws2(1);
+  row.baseline_name = "same render without the PSF blur";
+  row.baseline = inUnit(timeCalls(poses.size(), warm, [&](std::size_t k) {
+    g_sink = g_sink + us_plain.render(anatomy, poses[k].R_E, poses[k].p_E, 0.1 * static_cast<double>(k), 10.0, ws2)
+                          .centre_coupling;
+  }), row.unit);
+  row.rate_unit = "frames/s";
+  row.rate_scale = 1e3;
+  row.checks = {{"image_period_ms", 100.0}};
+  return row;
+}
+
+Row detectorRow(perception::SpinousDetector& det, const std::string& id, std::size_t calls,
+                const std::vector<cv::Mat>& frames) {
+  Row row = makeRow(id, "detector inference (" + det.name() + ")", "ms");
+  int detected = 0;
+  row.value = inUnit(timeCalls(calls, std::min<std::size_t>(5, calls), [&](std::size_t i) {
+    detected += det.detect(frames[i % frames.size()]).detected;
+  }), row.unit);
+  row.baseline_name = "one pass over the frame (cv::minMaxLoc)";
+  row.baseline = inUnit(timeCalls(calls, std::min<std::size_t>(5, calls), [&](std::size_t i) {
+    double lo = 0, hi = 0;
+    cv::minMaxLoc(frames[i % frames.size()], &lo, &hi);
+    g_sink = g_sink + hi;
+  }), row.unit);
+  row.rate_unit = "frames/s";
+  row.rate_scale = 1e3;
+  row.checks = {{"detected_fraction",
+                 static_cast<double>(detected) / (static_cast<double>(calls) + std::min<std::size_t>(5, calls))}};
+  return row;
+}
+
+/// The classical detector's row, and the heatmap detector's when its model exists (else listed in `skipped`).
+void addDetectorRows(const Sizes& z, const std::vector<cv::Mat>& frames, std::vector<Row>& rows, json& skipped) {
+  note("detectors");
+  perception::ClassicalDetector classical;
+  rows.push_back(detectorRow(classical, "detector_classical", z.detector_calls, frames));
+  const std::filesystem::path onnx = perception::defaultDetectorModelPath();
+  if (std::filesystem::exists(onnx)) {
+    perception::HeatmapDetector heatmap(onnx);
+    rows.push_back(detectorRow(heatmap, "detector_heatmap", z.heatmap_calls, frames));
+  } else {
+    skipped.push_back({{"id", "detector_heatmap"}, {"reason", "no model at " + onnx.string()}});
+  }
+}
+
+std::vector<imaging::TrackedFrame> trackedFrames(const BmodeFrames& b) {
+  std::vector<imaging::TrackedFrame> tracked(b.frames.size());
+  for (std::size_t k = 0; k < b.frames.size(); ++k) {
+    const cv::Mat& f = b.frames[k];
+    tracked[k].image = imaging::Image8(f.cols, f.rows);
+    for (int r = 0; r < f.rows; ++r) std::copy_n(f.ptr<std::uint8_t>(r), f.cols, &tracked[k].image.at(0, r));
+    tracked[k].probe_to_tracker = b.poses_mm[k];
+  }
+  return tracked;
+}
+
+Row reconstructionRow(const Sizes& z, const BmodeFrames& b) {
+  note("reconstruction");
+  Row row = makeRow("reconstruction_frame", "reconstruction (VolumeReconstructor::addFrame, 0.5 mm)", "ms");
+  const std::vector<imaging::TrackedFrame> tracked = trackedFrames(b);
+  const imaging::ReconstructionConfig cfg;
+  const imaging::VolumeGeometry geo = imaging::volumeGeometryFromFrames(tracked, cfg);
+  imaging::VolumeReconstructor fast(cfg, geo), slow(cfg, geo);
+  const std::size_t n = tracked.size() * z.recon_passes;
+  std::size_t px_fast = 0, px_slow = 0;
+  row.value = inUnit(timeCalls(n, 0, [&](std::size_t i) {
+    const auto& f = tracked[i % tracked.size()];
+    px_fast += fast.addFrame(f.image, f.probe_to_tracker);
+  }), row.unit);
+  row.baseline_name = "addFrameNaive (a 4x4 product per pixel)";
+  row.baseline = inUnit(timeCalls(n, 0, [&](std::size_t i) {
+    const auto& f = tracked[i % tracked.size()];
+    px_slow += slow.addFrameNaive(f.image, f.probe_to_tracker);
+  }), row.unit);
+  row.rate_unit = "frames/s";
+  row.rate_scale = 1e3;
+  row.checks = {{"frames", tracked.size()},
+                {"voxels", static_cast<double>(geo.size[0]) * geo.size[1] * geo.size[2]},
+                {"pixels_inserted", px_fast},
+                {"pixels_inserted_baseline", px_slow}};
+  return row;
+}
+
+/// The twin alone over each simulated second: sums of consecutive twin-step times (ms).
+std::vector<double> twinMsPerSimulatedSecond(const std::vector<double>& twin_us, double timestep_s) {
+  std::vector<double> twin_ms;
+  const std::size_t per_s = static_cast<std::size_t>(std::lround(1.0 / timestep_s));
+  for (std::size_t i = 0; i + per_s <= twin_us.size(); i += per_s) {
+    double sum = 0.0;
+    for (std::size_t j = i; j < i + per_s; ++j) sum += twin_us[j];
+    twin_ms.push_back(sum * 1e-3);
+  }
+  return twin_ms;
+}
+
+Row scanRow(const Sizes& z, const std::shared_ptr<const sim::Anatomy>& anatomy, const std::vector<double>& twin_us) {
+  note(z.scan_sweep_s ? "scan (" + std::to_string(static_cast<int>(*z.scan_sweep_s)) + " s sweep, no images)"
+                      : "scan (the whole spine, no images)");
+  Row row = makeRow("scan", "simulated scan, no images (per simulated second)", "ms");
+  sim::TwinConfig tc;
+  tc.seed = 7;
+  sim::Twin twin(tc, anatomy);
+  const scan::ScanPath path = scan::planPathOnTwin(twin);
+  const scan::ScanPlanner planner(path, scan::SweepConfig{0.003, 10.0});
+  scan::placeProbeAboveStart(twin, path, 0.05);
+  scan::ScanSessionConfig cfg;
+  cfg.sweep_limit_s = z.scan_sweep_s;
+  const lfd::ImpedanceSchedule schedule = lfd::ImpedanceSchedule::constant();
+  scan::TwinScanIo io(twin);
+  scan::ScanSession session(twin.robotModel(), io, planner, schedule, cfg);
+  std::vector<double> ms_per_s;
+  double last_t = -1.0;
+  Clock::time_point last_wall;
+  const auto wall0 = Clock::now();
+  const scan::ScanResult res = session.run({}, [&](double, double t, scan::Phase) {
+    const auto now = Clock::now();
+    if (last_t >= 0.0 && t - last_t > 0.5) ms_per_s.push_back(elapsedUs(last_wall, now) * 1e-3 / (t - last_t));
+    last_t = t;
+    last_wall = now;
+  });
+  const double wall_s = elapsedUs(wall0, Clock::now()) * 1e-6;
+  row.value = statsOf(ms_per_s);
+  // Baseline: the twin alone over a simulated second (1000 consecutive steps of the twin-step row).
+  row.baseline_name = "the twin alone (1000 Twin::step)";
+  row.baseline = statsOf(twinMsPerSimulatedSecond(twin_us, twin.timestep()));
+  row.rate_unit = "real-time factor";
+  row.rate_scale = 1e3;
+  row.checks = {{"simulated_s", res.figures.simulated_s},
+                {"wall_s", wall_s},
+                {"real_time_factor_whole_run", wall_s > 0 ? res.figures.simulated_s / wall_s : 0.0},
+                {"session_real_time_factor", res.figures.real_time_factor},
+                {"aborted", res.figures.aborted},
+                {"qp_failures", res.figures.qp_failures},
+                {"sweep_length_m", res.figures.sweep_length_m}};
+  return row;
+}
+
+/// Every row in order: the controller rows on a recording, then the twin,
+/// imaging and scan rows.
 std::vector<Row> runBenchmarks(const Sizes& z, json& skipped, double& clock_ns) {
   std::vector<Row> rows;
-  {
-    const auto c = timeCalls(20000, 1000, [](std::size_t) {});
-    clock_ns = statsOf(c).median * 1e3;
-  }
-
+  clock_ns = clockOverheadNs();
   note("recording " + std::to_string(z.record_steps) + " controller steps on the twin");
   const Recording rec = recordController(z.record_steps);
   const robot::RobotModel model = robot::RobotModel::load(robot::defaultRobotModelPath());
-  const std::size_t R = rec.steps.size();
-
-  {  // model update
-    note("model update");
-    Row row = makeRow("model_update", "model update (FK, J, J'q', M, h)", "us");
-    robot::RobotWorkspace ws(model);
-    robot::RobotTerms terms;
-    row.value = inUnit(timeCalls(z.model_calls, z.model_calls / 10, [&](std::size_t i) {
-      robot::updateRobotTerms(model, rec.steps[i % R].state, ws, terms);
-    }), row.unit);
-    g_sink = g_sink + terms.h[0];
-    mjData* d = mj_makeData(model.mj());
-    row.baseline_name = "mj_forward";
-    row.baseline = inUnit(timeCalls(z.model_calls, z.model_calls / 10, [&](std::size_t i) {
-      const robot::RobotState& s = rec.steps[i % R].state;
-      for (int j = 0; j < robot::kDof; ++j) {
-        d->qpos[j] = s.q[j];
-        d->qvel[j] = s.qd[j];
-      }
-      mj_forward(model.mj(), d);
-    }), row.unit);
-    g_sink = g_sink + d->qacc[0];
-    mj_deleteData(d);
-    rows.push_back(row);
-  }
-
-  EnumerationQp naive;
-  {  // QP solve
-    note("QP solve");
-    Row row = makeRow("qp_solve", "QP solve (controller QPs, warm start)", "us");
-    control::QpSolver solver(rec.config.solver);
-    int failures = 0;
-    row.value = inUnit(timeCalls(z.qp_solves, R / 10, [&](std::size_t i) {
-      if (i % R == 0) solver.resetWarmStart();  // the sequence starts over
-      failures += solver.solve(rec.qps[i % R]).status != control::QpStatus::Optimal;
-    }), row.unit);
-    VectorXd x;
-    int naive_failures = 0;
-    row.baseline_name = "KKT enumeration of active bounds (Eigen LU)";
-    row.baseline = inUnit(timeCalls(z.naive_qp_solves, 100, [&](std::size_t i) {
-      naive_failures += !naive.solve(rec.qps[i % R], x);
-    }), row.unit);
-    // The two agree on every recorded QP.
-    control::QpSolver cold;
-    double max_dx = 0.0;
-    int active = 0;
-    for (std::size_t i = 0; i < R; i += std::max<std::size_t>(1, R / 500)) {
-      cold.resetWarmStart();
-      const control::QpResult& r = cold.solve(rec.qps[i]);
-      if (r.status != control::QpStatus::Optimal || !naive.solve(rec.qps[i], x)) continue;
-      max_dx = std::max(max_dx, (r.x - x).cwiseAbs().maxCoeff());
-      active += (r.y_bounds.array() != 0.0).count() > 0;
-    }
-    row.checks = {{"variables", rec.qps.front().q.size()},
-                  {"equalities", rec.qps.front().A_eq.rows()},
-                  {"recorded_qps", R},
-                  {"controller_non_optimal", rec.non_optimal},
-                  {"recorded_vs_controller_max_dtau_Nm", rec.max_tau_mismatch_Nm},
-                  {"solver_failures", failures},
-                  {"baseline_failures", naive_failures},
-                  {"max_abs_dx_solver_vs_baseline", max_dx},
-                  {"qps_with_active_bounds", active}};
-    rows.push_back(row);
-  }
-
-  {  // control step
-    note("control step");
-    Row row = makeRow("control_step", "control step (Controller::step)", "us");
-    control::Controller ctl(model, rec.config);
-    row.value = inUnit(timeCalls(z.control_steps, R / 10, [&](std::size_t i) {
-      const StepRecord& s = rec.steps[i % R];
-      if (i % R == 0) ctl.reset(s.state);
-      g_sink = g_sink + ctl.step({s.state, s.ref, rec.gains, s.force_N, true}).tau[0];
-    }), row.unit);
-    // Baseline: the same step (model update, outer loop, QP build) with the enumeration solver.
-    robot::RobotWorkspace ws(model);
-    robot::RobotTerms terms;
-    control::OuterLoop outer;
-    control::InverseDynamicsQp idqp(rec.config.qp, model.limits());
-    VectorXd u;
-    row.baseline_name = "same step, QP by KKT enumeration";
-    row.baseline = inUnit(timeCalls(z.control_steps, R / 10, [&](std::size_t i) {
-      const StepRecord& s = rec.steps[i % R];
-      if (i % R == 0) outer.reset();
-      robot::updateRobotTerms(model, s.state, ws, terms);
-      const control::VirtualInput v = outer.compute({s.state, terms, s.ref, rec.gains, s.force_N, rec.config.dt_s, true});
-      control::ContactGeometry c = control::contactFromProbe(terms);
-      c.measured_force_N = s.force_N;
-      if (naive.solve(idqp.build(terms, c, v), u)) g_sink = g_sink + u[0];
-    }), row.unit);
-    row.checks = {{"control_period_us", rec.config.dt_s * 1e6}};
-    rows.push_back(row);
-  }
+  rows.push_back(modelUpdateRow(z, rec, model));
+  control::EnumerationQpSolver baseline;
+  rows.push_back(qpSolveRow(z, rec, baseline));
+  rows.push_back(controlStepRow(z, rec, model, baseline));
 
   auto anatomy = std::make_shared<const sim::Anatomy>(sim::builtinSubject("subject-1"));
   std::vector<double> twin_us;
-  {  // twin step
-    note("twin step");
-    Row row = makeRow("twin_step", "twin step (Twin::step, 1 kHz)", "us");
-    sim::Twin twin(sim::TwinConfig{}, anatomy);
-    const Eigen::Vector3d above = anatomy->vertebrae()[7].skin_above_tip;
-    twin.placeProbeOnSkin(above.x(), above.y(), 0.005);
-    const robot::VecN q0 = twin.jointState().q;
-    robot::RobotWorkspace ws(twin.robotModel());
-    robot::RobotTerms terms;
-    robot::updateRobotTerms(twin.robotModel(), twin.jointState(), ws, terms);
-    const robot::VecN g0 = terms.h;
-    // The torque update stays outside the timed call: the row is the step alone.
-    auto pd = [&] {
-      const robot::RobotState s = twin.jointState();
-      twin.setTorque(g0 + 2000.0 * (q0 - s.q) - 60.0 * s.qd);
-    };
-    for (std::size_t i = 0; i < z.twin_steps / 10; ++i) {
-      pd();
-      twin.step();
-    }
-    long in_contact = 0;
-    twin_us.reserve(z.twin_steps);
-    for (std::size_t i = 0; i < z.twin_steps; ++i) {
-      pd();
-      const auto t0 = Clock::now();
-      twin.step();
-      twin_us.push_back(elapsedUs(t0, Clock::now()));
-      in_contact += twin.contact().in_contact;
-    }
-    const std::vector<double>& step_only = twin_us;
-    row.value = inUnit(step_only, row.unit);
-    // Baseline: the robot alone in MuJoCo, gravity-compensated (mj_step1 + ctrl + mj_step2).
-    mjData* d = mj_makeData(model.mj());
-    for (int j = 0; j < robot::kDof; ++j) d->qpos[j] = q0[j];
-    row.baseline_name = "bare mj_step of the robot";
-    row.baseline = inUnit(timeCalls(z.twin_steps, z.twin_steps / 10, [&](std::size_t) {
-      mj_step1(model.mj(), d);
-      for (int j = 0; j < model.mj()->nu; ++j) d->ctrl[j] = d->qfrc_bias[j];
-      mj_step2(model.mj(), d);
-    }), row.unit);
-    mj_deleteData(d);
-    row.rate_unit = "real-time factor";
-    row.rate_scale = twin.timestep() * 1e6;
-    row.checks = {{"contact_fraction", static_cast<double>(in_contact) / static_cast<double>(z.twin_steps)},
-                  {"timestep_s", twin.timestep()}};
-    rows.push_back(row);
-  }
-
-  // B-mode frames along the middle of the spine, 1 mm apart (also the detector's and the reconstruction's input).
-  std::vector<cv::Mat> frames;
-  std::vector<Eigen::Matrix4d> poses_mm;
-  {
-    note("B-mode frames");
-    Row row = makeRow("bmode_frame", "B-mode frame (UltrasoundSimulator::render, 640x480)", "ms");
-    const double y_mid = anatomy->vertebrae()[9].spinous_tip.y();
-    std::vector<sim::ProbePose> poses;
-    for (std::size_t k = 0; k < z.bmode_frames; ++k) {
-      const double y = y_mid + 1e-3 * (static_cast<double>(k) - 0.5 * static_cast<double>(z.bmode_frames));
-      poses.push_back(sim::probePoseOnBack(*anatomy, y, 0.0, 0.0, 0.0, 10.0, 0.1 * static_cast<double>(k)));
-    }
-    frames.resize(poses.size());
-    for (const auto& pose : poses) {
-      Eigen::Matrix4d m = Eigen::Matrix4d::Identity();
-      m.topLeftCorner<3, 3>() = pose.R_E;
-      m.topRightCorner<3, 1>() = pose.p_E * 1000.0;
-      poses_mm.push_back(m);
-    }
-    const sim::UltrasoundSimulator us;
-    sim::UltrasoundWorkspace ws(1);
-    const std::size_t warm = std::min<std::size_t>(5, poses.size());
-    const std::vector<double> render_us = timeCalls(poses.size(), warm, [&](std::size_t k) {
-      frames[k] = us.render(*anatomy, poses[k].R_E, poses[k].p_E, 0.1 * static_cast<double>(k), 10.0, ws).image;
-    });
-    row.value = inUnit(render_us, row.unit);
-    sim::UltrasoundConfig no_blur;
-    no_blur.psf_blur = false;
-    const sim::UltrasoundSimulator us_plain(no_blur);
-    sim::UltrasoundWorkspace ws2(1);
-    row.baseline_name = "same render without the PSF blur";
-    row.baseline = inUnit(timeCalls(poses.size(), warm, [&](std::size_t k) {
-      g_sink = g_sink + us_plain.render(*anatomy, poses[k].R_E, poses[k].p_E, 0.1 * static_cast<double>(k), 10.0, ws2)
-                            .centre_coupling;
-    }), row.unit);
-    row.rate_unit = "frames/s";
-    row.rate_scale = 1e3;
-    row.checks = {{"image_period_ms", 100.0}};
-    rows.push_back(row);
-  }
-
-  auto detectorRow = [&](perception::SpinousDetector& det, const std::string& id, std::size_t calls) {
-    Row row = makeRow(id, "detector inference (" + det.name() + ")", "ms");
-    int detected = 0;
-    row.value = inUnit(timeCalls(calls, std::min<std::size_t>(5, calls), [&](std::size_t i) {
-      detected += det.detect(frames[i % frames.size()]).detected;
-    }), row.unit);
-    row.baseline_name = "one pass over the frame (cv::minMaxLoc)";
-    row.baseline = inUnit(timeCalls(calls, std::min<std::size_t>(5, calls), [&](std::size_t i) {
-      double lo = 0, hi = 0;
-      cv::minMaxLoc(frames[i % frames.size()], &lo, &hi);
-      g_sink = g_sink + hi;
-    }), row.unit);
-    row.rate_unit = "frames/s";
-    row.rate_scale = 1e3;
-    row.checks = {{"detected_fraction", static_cast<double>(detected) / (static_cast<double>(calls) + std::min<std::size_t>(5, calls))}};
-    return row;
-  };
-  {
-    note("detectors");
-    perception::ClassicalDetector classical;
-    rows.push_back(detectorRow(classical, "detector_classical", z.detector_calls));
-    const std::filesystem::path onnx = perception::defaultDetectorModelPath();
-    if (std::filesystem::exists(onnx)) {
-      perception::HeatmapDetector heatmap(onnx);
-      rows.push_back(detectorRow(heatmap, "detector_heatmap", z.heatmap_calls));
-    } else {
-      skipped.push_back({{"id", "detector_heatmap"}, {"reason", "no model at " + onnx.string()}});
-    }
-  }
-
-  {  // reconstruction
-    note("reconstruction");
-    Row row = makeRow("reconstruction_frame", "reconstruction (VolumeReconstructor::addFrame, 0.5 mm)", "ms");
-    std::vector<imaging::TrackedFrame> tracked(frames.size());
-    for (std::size_t k = 0; k < frames.size(); ++k) {
-      tracked[k].image = imaging::Image8(frames[k].cols, frames[k].rows);
-      for (int r = 0; r < frames[k].rows; ++r)
-        std::copy_n(frames[k].ptr<std::uint8_t>(r), frames[k].cols, &tracked[k].image.at(0, r));
-      tracked[k].probe_to_tracker = poses_mm[k];
-    }
-    const imaging::ReconstructionConfig cfg;
-    const imaging::VolumeGeometry geo = imaging::volumeGeometryFromFrames(tracked, cfg);
-    imaging::VolumeReconstructor fast(cfg, geo), slow(cfg, geo);
-    const std::size_t n = tracked.size() * z.recon_passes;
-    std::size_t px_fast = 0, px_slow = 0;
-    row.value = inUnit(timeCalls(n, 0, [&](std::size_t i) {
-      const auto& f = tracked[i % tracked.size()];
-      px_fast += fast.addFrame(f.image, f.probe_to_tracker);
-    }), row.unit);
-    row.baseline_name = "addFrameNaive (a 4x4 product per pixel)";
-    row.baseline = inUnit(timeCalls(n, 0, [&](std::size_t i) {
-      const auto& f = tracked[i % tracked.size()];
-      px_slow += slow.addFrameNaive(f.image, f.probe_to_tracker);
-    }), row.unit);
-    row.rate_unit = "frames/s";
-    row.rate_scale = 1e3;
-    row.checks = {{"frames", tracked.size()},
-                  {"voxels", static_cast<double>(geo.size[0]) * geo.size[1] * geo.size[2]},
-                  {"pixels_inserted", px_fast},
-                  {"pixels_inserted_baseline", px_slow}};
-    rows.push_back(row);
-  }
-
-  {  // a simulated scan without images
-    note(z.scan_sweep_s ? "scan (" + std::to_string(static_cast<int>(*z.scan_sweep_s)) + " s sweep, no images)"
-                        : "scan (the whole spine, no images)");
-    Row row = makeRow("scan", "simulated scan, no images (per simulated second)", "ms");
-    sim::TwinConfig tc;
-    tc.seed = 7;
-    sim::Twin twin(tc, anatomy);
-    const scan::ScanPath path = scan::planPathOnTwin(twin);
-    const scan::ScanPlanner planner(path, scan::SweepConfig{0.003, 10.0});
-    scan::placeProbeAboveStart(twin, path, 0.05);
-    scan::ScanSessionConfig cfg;
-    cfg.sweep_limit_s = z.scan_sweep_s;
-    const lfd::ImpedanceSchedule schedule = lfd::ImpedanceSchedule::constant();
-    scan::TwinScanIo io(twin);
-    scan::ScanSession session(twin.robotModel(), io, planner, schedule, cfg);
-    std::vector<double> ms_per_s;
-    double last_t = -1.0;
-    Clock::time_point last_wall;
-    const auto wall0 = Clock::now();
-    const scan::ScanResult res = session.run({}, [&](double, double t, scan::Phase) {
-      const auto now = Clock::now();
-      if (last_t >= 0.0 && t - last_t > 0.5) ms_per_s.push_back(elapsedUs(last_wall, now) * 1e-3 / (t - last_t));
-      last_t = t;
-      last_wall = now;
-    });
-    const double wall_s = elapsedUs(wall0, Clock::now()) * 1e-6;
-    row.value = statsOf(ms_per_s);
-    // Baseline: the twin alone over a simulated second (1000 consecutive steps of the twin-step row).
-    std::vector<double> twin_ms;
-    const std::size_t per_s = static_cast<std::size_t>(std::lround(1.0 / twin.timestep()));
-    for (std::size_t i = 0; i + per_s <= twin_us.size(); i += per_s) {
-      double sum = 0.0;
-      for (std::size_t j = i; j < i + per_s; ++j) sum += twin_us[j];
-      twin_ms.push_back(sum * 1e-3);
-    }
-    row.baseline_name = "the twin alone (1000 Twin::step)";
-    row.baseline = statsOf(twin_ms);
-    row.rate_unit = "real-time factor";
-    row.rate_scale = 1e3;
-    row.checks = {{"simulated_s", res.figures.simulated_s},
-                  {"wall_s", wall_s},
-                  {"real_time_factor_whole_run", wall_s > 0 ? res.figures.simulated_s / wall_s : 0.0},
-                  {"session_real_time_factor", res.figures.real_time_factor},
-                  {"aborted", res.figures.aborted},
-                  {"qp_failures", res.figures.qp_failures},
-                  {"sweep_length_m", res.figures.sweep_length_m}};
-    rows.push_back(row);
-  }
+  rows.push_back(twinStepRow(z, model, anatomy, twin_us));
+  BmodeFrames bmode;
+  rows.push_back(bmodeRow(z, *anatomy, bmode));
+  addDetectorRows(z, bmode.frames, rows, skipped);
+  rows.push_back(reconstructionRow(z, bmode));
+  rows.push_back(scanRow(z, anatomy, twin_us));
   return rows;
 }
 
