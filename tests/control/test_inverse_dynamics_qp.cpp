@@ -215,7 +215,9 @@ TEST(InverseDynamicsQp, TasksStackInOrderWithTheirWeights) {
       EXPECT_LT((idqp.task(InverseDynamicsQp::kPosture).A * uu + idqp.task(InverseDynamicsQp::kPosture).b - qdd).norm(),
                 1e-12 * (1.0 + qdd.norm()));
       EXPECT_EQ(idqp.task(InverseDynamicsQp::kOrientation).target, Eigen::VectorXd(v.wd));
-      if (nforce > 0) EXPECT_EQ(idqp.task(InverseDynamicsQp::kForce).target[0], torque ? 9.0 : 0.7);
+      if (nforce > 0) {
+        EXPECT_EQ(idqp.task(InverseDynamicsQp::kForce).target[0], torque ? 9.0 : 0.7);
+      }
       // Objective differences between two points equal those of the weighted residual.
       Eigen::VectorXd u2(uu.size());
       for (int i = 0; i < u2.size(); ++i) u2[i] = 5.0 * u(g);
