@@ -35,7 +35,9 @@ void EnumerationQpSolver::listInequalities(const QpProblem& p) {
 }
 
 const QpResult& EnumerationQpSolver::solve(const QpProblem& p) {
-  result_ = QpResult{};
+  result_.status = QpStatus::InvalidInput;
+  result_.iterations = 0;
+  result_.objective = 0.0;
   if (!hasConsistentSizes(p) || !allFinite(p.P) || !allFinite(p.q) || !allFinite(p.A_eq) || !allFinite(p.b_eq) ||
       !allFinite(p.A)) {
     result_.status = QpStatus::InvalidInput;
@@ -43,7 +45,7 @@ const QpResult& EnumerationQpSolver::solve(const QpProblem& p) {
   }
   const int n = static_cast<int>(p.q.size());
   const int me = p.A_eq.size() > 0 ? static_cast<int>(p.A_eq.rows()) : 0;
-  if (Eigen::LLT<Eigen::MatrixXd>(p.P).info() != Eigen::Success) {
+  if (llt_.compute(p.P).info() != Eigen::Success) {
     result_.status = QpStatus::NonConvex;
     return result_;
   }
@@ -135,7 +137,7 @@ void EnumerationQpSolver::writeOptimum(const QpProblem& p, const std::vector<int
   const int me = p.A_eq.size() > 0 ? static_cast<int>(p.A_eq.rows()) : 0;
   const int mr = p.A.size() > 0 ? static_cast<int>(p.A.rows()) : 0;
   result_.status = QpStatus::Optimal;
-  result_.x = sol.head(n);
+  result_.x = sol.head(n);  // no allocation when the size is that of the previous solve
   result_.y_eq = sol.segment(n, me);
   result_.y_A.setZero(mr);
   result_.y_bounds.setZero(n);

@@ -11,6 +11,7 @@
 // for the controller's small QPs and for tests. It allocates on every solve
 // and has no warm start. The equalities must be linearly independent (a
 // dependent set leaves every KKT system singular: reported infeasible).
+#include <Eigen/Cholesky>
 #include <vector>
 
 #include "sonospine/control/qp_solver.hpp"
@@ -45,6 +46,7 @@ class EnumerationQpSolver final : public DenseQpSolver {
 
   int max_active_;
   std::vector<Con> cons_;
+  Eigen::LLT<Eigen::MatrixXd> llt_;  // the convexity check, reused
   QpResult result_;
 };
 
