@@ -44,7 +44,7 @@ control::TaskReferences reference() {
 
 static void BM_ControlStep(benchmark::State& st) {
   control::ControllerConfig cfg;
-  cfg.qp.weights = {0.1, 1.0, 1.5, 5.0};
+  cfg.qp.weights = control::TaskWeights::human();
   control::Controller ctl(model(), cfg);
   const auto s = states();
   const auto ref = reference();
@@ -74,7 +74,7 @@ BENCHMARK(BM_ModelUpdateOnlyBaseline);
 // problem by a full KKT factorisation (ignores the bounds: a lower bound on cost).
 static void BM_ControlStepKktBaseline(benchmark::State& st) {
   control::InverseDynamicsConfig cfg;
-  cfg.weights = {0.1, 1.0, 1.5, 5.0};
+  cfg.weights = control::TaskWeights::human();
   control::InverseDynamicsQp idqp(cfg, model().limits());
   control::OuterLoop outer;
   robot::RobotWorkspace ws(model());
@@ -87,7 +87,7 @@ static void BM_ControlStepKktBaseline(benchmark::State& st) {
     const auto& x = s[k++ & 511];
     robot::updateRobotTerms(model(), x, ws, t);
     const control::VirtualInput v = outer.compute({x, t, ref, g, 9.5, 0.001, true});
-    const control::QpProblem& p = idqp.build(x, t, control::contactFromProbe(t), v);
+    const control::QpProblem& p = idqp.build(t, control::contactFromProbe(t), v);
     const int n = static_cast<int>(p.q.size()), m = static_cast<int>(p.b_eq.size());
     Eigen::MatrixXd K = Eigen::MatrixXd::Zero(n + m, n + m);
     K.topLeftCorner(n, n) = p.P;

@@ -22,7 +22,7 @@ namespace sonospine::scan {
 
 struct ScanSessionConfig {
   control::ActuationMode mode = control::ActuationMode::Torque;
-  control::TaskWeights weights{0.1, 1.0, 1.5, 5.0};
+  control::TaskWeights weights = control::TaskWeights::human();
   double force_max_N = 25.0;
   double approach_time_s = 2.0;            ///< min-jerk move from the start pose to the hover pose
   double hover_m = 0.01;                   ///< hover height above the skin before contact
