@@ -6,6 +6,7 @@
 
 #include <unistd.h>
 
+#include <cstring>
 #include <filesystem>
 #include <functional>
 #include <fstream>
@@ -133,7 +134,9 @@ TEST(CloudInput, BadFilesAndPosesGiveClearErrors) {
                                             "property float z\nend_header\n0 0 1\n";
   }
   const std::string truncated = errorOf([&] { loadCloud(dir / "truncated.ply"); });
-  EXPECT_NE(truncated.find("truncated.ply: PCL cannot read it as PLY"), std::string::npos) << truncated;
+  EXPECT_NE(truncated.find("truncated.ply: line 3: element vertex 5: the elements up to the vertices need at least 30 bytes"),
+            std::string::npos)
+      << truncated;
   {
     std::ofstream(dir / "noz.pcd") << "VERSION .7\nFIELDS x y\nSIZE 4 4\nTYPE F F\nCOUNT 1 1\nWIDTH 1\nHEIGHT 1\n"
                                        "VIEWPOINT 0 0 0 1 0 0 0\nPOINTS 1\nDATA ascii\n0.1 0.2\n";
@@ -149,9 +152,117 @@ TEST(CloudInput, BadFilesAndPosesGiveClearErrors) {
   EXPECT_NE(errorOf([] { parseCameraPose("0.4,0,0.9,2,0,0,0"); }).find("unit length"), std::string::npos);
   EXPECT_NE(errorOf([] { parseCameraPose("0.4,0,0.9,1,0,x,0"); }).find("not a finite number"), std::string::npos);
   EXPECT_NE(errorOf([] { parseCameraPose("nowhere.json"); }).find("neither"), std::string::npos);
+  EXPECT_NE(errorOf([] { parseCameraPose("1e308,0,0.75,0,0.7071068,0.7071068,0"); }).find("is not within 10 m of the robot base"),
+            std::string::npos);
   {
     std::ofstream(dir / "bad.txt") << "1 0 0 0\n0 1 0 0\n0 0 2 0\n0 0 0 1\n";
   }
   EXPECT_NE(errorOf([&] { parseCameraPose((dir / "bad.txt").string()); }).find("must be a rotation"), std::string::npos);
+  {
+    std::ofstream(dir / "far.txt") << "1 0 0 0\n0 1 0 0\n0 0 1 -25\n0 0 0 1\n";
+  }
+  EXPECT_NE(errorOf([&] { parseCameraPose((dir / "far.txt").string()); }).find("position 0,0,-25 m is not within 10 m"),
+            std::string::npos);
+  {
+    // Entries whose products overflow: R^T R would hold inf - inf = NaN.
+    std::ofstream(dir / "huge.txt") << "1e200 1e200 0 0\n-1e200 1e200 0 0\n0 0 1 0\n0 0 0 1\n";
+  }
+  EXPECT_NE(errorOf([&] { parseCameraPose((dir / "huge.txt").string()); }).find("must be a rotation"), std::string::npos);
   std::filesystem::remove_all(dir);
+}
+
+namespace {
+
+std::string bytesOf(const std::vector<float>& v) {
+  std::string b(v.size() * sizeof(float), '\0');
+  std::memcpy(b.data(), v.data(), b.size());
+  return b;
+}
+
+template <typename T>
+void appendLittle(std::string& out, T v) {
+  char b[sizeof v];
+  std::memcpy(b, &v, sizeof v);
+  out.append(b, sizeof v);
+}
+
+template <typename T>
+void appendBig(std::string& out, T v) {
+  char b[sizeof v];
+  std::memcpy(b, &v, sizeof v);
+  for (std::size_t i = sizeof v; i-- > 0;) out.push_back(b[i]);
+}
+
+const std::vector<Eigen::Vector3d> kPoints = {{0.01, -0.02, 0.61}, {0.03, 0.04, 0.62}, {-0.05, 0.06, 0.63}};
+
+void expectPoints(const std::vector<Eigen::Vector3d>& got, double tol) {
+  ASSERT_EQ(got.size(), kPoints.size());
+  for (std::size_t i = 0; i < got.size(); ++i) EXPECT_LT((got[i] - kPoints[i]).norm(), tol) << "point " << i;
+}
+
+}  // namespace
+
+TEST(CloudInput, ReadsEveryPcdEncodingWithFloatDoubleAndIntegerFields) {
+  const std::string head = "VERSION 0.7\nFIELDS x y z intensity\nSIZE 8 8 8 1\nTYPE F F F U\nCOUNT 1 1 1 1\nWIDTH 3\nHEIGHT 1\n"
+                           "VIEWPOINT 0 0 0 1 0 0 0\nPOINTS 3\n";
+  // binary: doubles and a uint8 per point.
+  std::string binary = head + "DATA binary\n";
+  for (const auto& p : kPoints) {
+    for (int k = 0; k < 3; ++k) appendLittle(binary, p[k]);
+    binary.push_back('\x07');
+  }
+  expectPoints(parseCloud(binary, CloudFormat::Pcd, "double.pcd"), 1e-15);
+  // ascii, with a CRLF line end and a blank line.
+  std::string ascii = head + "DATA ascii\r\n";
+  for (const auto& p : kPoints) ascii += std::to_string(p.x()) + " " + std::to_string(p.y()) + " " + std::to_string(p.z()) + " 7\r\n\n";
+  expectPoints(parseCloud(ascii, CloudFormat::Pcd, "ascii.pcd"), 1e-6);
+  // binary_compressed: the fields one after the other (x x x y y y z z z i i i), as LZF literal runs.
+  std::string raw;
+  for (int k = 0; k < 3; ++k)
+    for (const auto& p : kPoints) appendLittle(raw, p[k]);
+  raw += "\x07\x07\x07";
+  std::string lzf;
+  for (std::size_t at = 0; at < raw.size(); at += 32) {
+    const std::string run = raw.substr(at, 32);
+    lzf.push_back(static_cast<char>(run.size() - 1));
+    lzf += run;
+  }
+  std::string compressed = head + "DATA binary_compressed\n";
+  appendLittle(compressed, static_cast<std::uint32_t>(lzf.size()));
+  appendLittle(compressed, static_cast<std::uint32_t>(raw.size()));
+  expectPoints(parseCloud(compressed + lzf, CloudFormat::Pcd, "compressed.pcd"), 1e-15);
+  // A back-reference: x, y, z, then "abc" and its repetition "abcabcabc" in a 12-byte field.
+  const std::string rep_head = "VERSION 0.7\nFIELDS x y z pad\nSIZE 4 4 4 1\nTYPE F F F U\nCOUNT 1 1 1 12\nWIDTH 1\nHEIGHT 1\n"
+                               "POINTS 1\nDATA binary_compressed\n";
+  std::string body = std::string(1, '\x0e') + bytesOf({0.1f, 0.2f, 0.7f}) + "abc";  // 15 literal bytes
+  body += std::string("\xe0\x00\x02", 3);  // a back-reference of 7 + 0 + 2 = 9 bytes from 2 + 1 bytes back: 24 in all
+  std::string rep = rep_head;
+  appendLittle(rep, static_cast<std::uint32_t>(body.size()));
+  appendLittle(rep, static_cast<std::uint32_t>(24));
+  const auto one = parseCloud(rep + body, CloudFormat::Pcd, "rep.pcd");
+  ASSERT_EQ(one.size(), 1u);
+  EXPECT_LT((one[0] - Eigen::Vector3d(0.1, 0.2, 0.7)).norm(), 1e-6);
+}
+
+TEST(CloudInput, ReadsPlyInBothByteOrdersSkippingOtherElements) {
+  // A face element before the vertices (with a list) and an extra uchar property.
+  const std::string props = "element face 1\nproperty list uchar int vertex_indices\nelement vertex 3\nproperty double x\n"
+                            "property float y\nproperty uchar red\nproperty float z\nend_header\n";
+  for (bool big : {false, true}) {
+    SCOPED_TRACE(big ? "big endian" : "little endian");
+    std::string ply = std::string("ply\nformat ") + (big ? "binary_big_endian" : "binary_little_endian") + " 1.0\ncomment test\n" + props;
+    auto put = [&](auto v) { big ? appendBig(ply, v) : appendLittle(ply, v); };
+    put(static_cast<std::uint8_t>(3));
+    for (int i = 0; i < 3; ++i) put(static_cast<std::int32_t>(i));
+    for (const auto& p : kPoints) {
+      put(p.x());
+      put(static_cast<float>(p.y()));
+      put(static_cast<std::uint8_t>(200));
+      put(static_cast<float>(p.z()));
+    }
+    expectPoints(parseCloud(ply, CloudFormat::Ply, "cloud.ply"), 1e-6);
+  }
+  std::string ascii = "ply\nformat ascii 1.0\n" + props + "3 0 1 2\n";
+  for (const auto& p : kPoints) ascii += std::to_string(p.x()) + " " + std::to_string(p.y()) + " 200 " + std::to_string(p.z()) + "\n";
+  expectPoints(parseCloud(ascii, CloudFormat::Ply, "ascii.ply"), 1e-6);
 }

@@ -4,6 +4,7 @@
 #include <gtest/gtest.h>
 
 #include <random>
+#include <string>
 
 #include "sonospine/perception/back_surface.hpp"
 
@@ -73,4 +74,29 @@ TEST(BackSurface, OutliersAreRemovedAndQueriesLieOnTheSurface) {
 TEST(BackSurface, TooSmallCloudIsAClearError) {
   std::vector<Eigen::Vector3d> few(10, Eigen::Vector3d::Zero());
   EXPECT_THROW((void)BackSurface::fromCloud(few), SurfaceError);
+}
+
+TEST(BackSurface, PointsBeyondSinglePrecisionAndHugeExtentsAreRefusedClearly) {
+  std::mt19937 g(43);
+  // A pose 1e308 m away moves every point out of float's range: none is finite for PCL.
+  std::vector<Eigen::Vector3d> far = cloud(g, 0);
+  for (auto& p : far) p.x() += 1e308;
+  try {
+    (void)BackSurface::fromCloud(far);
+    ADD_FAILURE() << "a cloud beyond float's range was accepted";
+  } catch (const SurfaceError& e) {
+    EXPECT_NE(std::string(e.what()).find("0 finite points"), std::string::npos) << e.what();
+  }
+  // A few stray points kilometres away: more voxels than PCL's grid can index.
+  std::vector<Eigen::Vector3d> stray = cloud(g, 0);
+  stray.emplace_back(5000.0, 5000.0, 5000.0);
+  try {
+    (void)BackSurface::fromCloud(stray);
+    ADD_FAILURE() << "a cloud spanning kilometres was accepted";
+  } catch (const SurfaceError& e) {
+    EXPECT_NE(std::string(e.what()).find("too large for 0.003 m voxels"), std::string::npos) << e.what();
+  }
+  // The same cloud without the stray point builds.
+  stray.pop_back();
+  EXPECT_GT(BackSurface::fromCloud(stray).size(), 1000u);
 }

@@ -7,6 +7,9 @@
 #include <pcl/point_types.h>
 
 #include <cmath>
+#include <cstdint>
+#include <limits>
+#include <sstream>
 #include <string>
 
 namespace sonospine::perception {
@@ -19,13 +22,45 @@ struct BackSurface::Impl {
   pcl::KdTreeFLANN<pcl::PointXY> tree_xy;
 };
 
-BackSurface BackSurface::fromCloud(const std::vector<Eigen::Vector3d>& points, const BackSurfaceConfig& cfg) {
+namespace {
+
+/// The points that are finite in single precision (PCL's): a double beyond
+/// float's range (a pose 1e308 m away) would become infinite in the kd-tree.
+pcl::PointCloud<pcl::PointXYZ>::Ptr finitePoints(const std::vector<Eigen::Vector3d>& points) {
   auto raw = pcl::make_shared<pcl::PointCloud<pcl::PointXYZ>>();
   raw->reserve(points.size());
   for (const auto& p : points) {
-    if (p.allFinite()) raw->push_back(pcl::PointXYZ(static_cast<float>(p.x()), static_cast<float>(p.y()), static_cast<float>(p.z())));
+    const pcl::PointXYZ q(static_cast<float>(p.x()), static_cast<float>(p.y()), static_cast<float>(p.z()));
+    if (std::isfinite(q.x) && std::isfinite(q.y) && std::isfinite(q.z)) raw->push_back(q);
   }
+  return raw;
+}
+
+/// PCL's voxel grid indexes voxels with 32-bit integers: on a larger bounding
+/// box it prints a warning and passes the cloud through unfiltered. Refused
+/// here instead, with the extent (a back seen by a depth camera spans a metre or two).
+void checkVoxelCount(const pcl::PointCloud<pcl::PointXYZ>& cloud, double leaf_m) {
+  Eigen::Array3d lo = Eigen::Array3d::Constant(std::numeric_limits<double>::infinity()), hi = -lo;
+  for (const auto& p : cloud) {
+    const Eigen::Array3d q(p.x, p.y, p.z);
+    lo = lo.min(q);
+    hi = hi.max(q);
+  }
+  const Eigen::Array3d cells = ((hi - lo) / leaf_m).floor() + 1.0;
+  if (cells.prod() > static_cast<double>(std::numeric_limits<std::int32_t>::max())) {
+    std::ostringstream os;
+    os << "point cloud spans " << hi(0) - lo(0) << " x " << hi(1) - lo(1) << " x " << hi(2) - lo(2) << " m, too large for "
+       << leaf_m << " m voxels (at most 2^31 of them; crop the cloud to the patient's back)";
+    throw SurfaceError(os.str());
+  }
+}
+
+}  // namespace
+
+BackSurface BackSurface::fromCloud(const std::vector<Eigen::Vector3d>& points, const BackSurfaceConfig& cfg) {
+  const auto raw = finitePoints(points);
   if (raw->size() < 50) throw SurfaceError("point cloud has " + std::to_string(raw->size()) + " finite points; need at least 50");
+  checkVoxelCount(*raw, cfg.voxel_size_m);
 
   auto voxel = pcl::make_shared<pcl::PointCloud<pcl::PointXYZ>>();
   pcl::VoxelGrid<pcl::PointXYZ> vg;

@@ -23,7 +23,7 @@ struct SurfaceSample {
   double distance_m = 0.0;  ///< from the query to the point
 };
 
-/// A cloud the surface cannot be built from (too few points after filtering).
+/// A cloud the surface cannot be built from (too few finite points, too large an extent, too few after filtering).
 class SurfaceError : public std::runtime_error {
  public:
   using std::runtime_error::runtime_error;
