@@ -72,8 +72,10 @@ void addXArmCommand(CLI::App& app, CommandContext& ctx) {
       const std::string version = client.version();
       const robot::XArmStatus st = client.status();
       if (!client.waitForReport(0, std::chrono::milliseconds(opts->timeout_ms))) {
-        std::cerr << "error: xArm " << cfg.host << ": no report on port " << cfg.report_port << " within "
-                  << opts->timeout_ms << " ms (" << client.reportHealth(robot::HwClock::now()).message << ")\n";
+        const robot::LinkHealth h = client.reportHealth(robot::HwClock::now());
+        std::cerr << "error: xArm " << cfg.host << ": ";
+        if (h.state == robot::LinkState::kLost) std::cerr << h.message << "\n";
+        else std::cerr << "no report on port " << cfg.report_port << " within " << opts->timeout_ms << " ms (" << h.message << ")\n";
         ctx.exit_code = 1;
         return;
       }
@@ -86,6 +88,12 @@ void addXArmCommand(CLI::App& app, CommandContext& ctx) {
       const auto rep = *client.latestReport();
       const auto js = *client.jointState();
       const auto health = client.reportHealth(robot::HwClock::now());
+      if (health.state == robot::LinkState::kLost) {
+        // A corrupt or implausible frame (e.g. the other report layout): nothing read from it is printed.
+        std::cerr << "error: xArm " << cfg.host << ": " << health.message << "\n";
+        ctx.exit_code = 1;
+        return;
+      }
       const char* layout = cfg.report_kind == robot::xarm::ReportKind::kRealtime ? "30000" : "30003";
       if (opts->state) {
         nlohmann::json j;

@@ -72,3 +72,20 @@ expect_rc("xarm refused" "${rc}" 1 "${err}")
 if(NOT err MATCHES "^error: xArm 127.0.0.1: command port: connect to 127.0.0.1:1: Connection refused\n$")
   message(FATAL_ERROR "xarm refused: stderr '${err}'")
 endif()
+
+# 6. The report layout that does not match the port: refused, nothing decoded printed.
+execute_process(COMMAND "${XARM_EMU}" --run "${BIN}" xarm --host 127.0.0.1 --port {command_port}
+                        --report-port {realtime_port} --report dev
+                OUTPUT_VARIABLE out ERROR_VARIABLE err RESULT_VARIABLE rc TIMEOUT 20)
+expect_rc("xarm --report dev on the 30000 port" "${rc}" 1 "${err}")
+if(NOT err MATCHES "error: xArm 127.0.0.1: report stream \\(port [0-9]+\\): report frame length 784 outside 87..495 bytes: stream corrupt, or of the other report layout \\(30000\\)"
+   OR out MATCHES "q \\(deg\\)")
+  message(FATAL_ERROR "xarm --report dev on the 30000 port: stdout '${out}' stderr '${err}'")
+endif()
+execute_process(COMMAND "${XARM_EMU}" --run "${BIN}" xarm --host 127.0.0.1 --port {command_port}
+                        --report-port {develop_port} --report realtime
+                OUTPUT_VARIABLE out ERROR_VARIABLE err RESULT_VARIABLE rc TIMEOUT 20)
+expect_rc("xarm --report realtime on the 30003 port" "${rc}" 1 "${err}")
+if(NOT err MATCHES "report frame length 87 outside 496..8192 bytes: stream corrupt, or of the other report layout \\(30003\\)")
+  message(FATAL_ERROR "xarm --report realtime on the 30003 port: stderr '${err}'")
+endif()

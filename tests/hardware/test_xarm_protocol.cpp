@@ -161,6 +161,41 @@ TEST(XArmProtocol, DevelopReportWithAndWithoutFtFields) {
   }
 }
 
+TEST(XArmProtocol, ImplausibleReportsAndTheOtherLayoutAreRefused) {
+  // A 30003 frame whose joint angle is 1e30 rad, or not a number: refused with the joint named.
+  Bytes f(87, 0);
+  u32be(f, 0, 87);
+  f[4] = 0x42;
+  x::Report r;
+  std::string why;
+  ASSERT_TRUE(x::decodeReport(x::ReportKind::kDevelop, f, r, why)) << why;
+  f32(f, 7 + 4 * 2, 1e30f);
+  EXPECT_FALSE(x::decodeReport(x::ReportKind::kDevelop, f, r, why));
+  EXPECT_NE(why.find("joint angle 3 is 1e+30 rad, not within +-12.5664"), std::string::npos) << why;
+  f32(f, 7 + 4 * 2, std::nanf(""));
+  EXPECT_FALSE(x::decodeReport(x::ReportKind::kDevelop, f, r, why));
+  EXPECT_NE(why.find("joint angle 3 is nan"), std::string::npos) << why;
+  // Two turns is still a joint angle (joints turn +-360 deg); a TCP 25 m away is not a position.
+  f32(f, 7 + 4 * 2, 12.5f);
+  EXPECT_TRUE(x::decodeReport(x::ReportKind::kDevelop, f, r, why)) << why;
+  f32(f, 35, 25000.0f);  // mm
+  EXPECT_FALSE(x::decodeReport(x::ReportKind::kDevelop, f, r, why));
+  EXPECT_NE(why.find("TCP pose 1 is 25 m or rad"), std::string::npos) << why;
+
+  // A 30000 frame (784 bytes) read with the 30003 layout: too long for it.
+  Bytes rt(784, 0);
+  u32be(rt, 0, 784);
+  EXPECT_FALSE(x::decodeReport(x::ReportKind::kDevelop, rt, r, why));
+  EXPECT_NE(why.find("longer than 495 (a stream of the 30000 layout?)"), std::string::npos) << why;
+  // And a 30003 frame read with the 30000 layout: too short.
+  EXPECT_FALSE(x::decodeReport(x::ReportKind::kRealtime, f, r, why));
+  EXPECT_NE(why.find("shorter than 496 (a stream of the 30003 layout?)"), std::string::npos) << why;
+  // A 30000 torque of 1e6 N m.
+  f32(rt, 228 + 4 * 5, 1e6f);
+  EXPECT_FALSE(x::decodeReport(x::ReportKind::kRealtime, rt, r, why));
+  EXPECT_NE(why.find("joint torque 6 is 1e+06 N m"), std::string::npos) << why;
+}
+
 TEST(XArmProtocol, RollPitchYawIsFixedXyz) {
   // R = Rz(yaw) Ry(pitch) Rx(roll): roll pi flips y and z (the documented "probe down" pose).
   const Eigen::Matrix3d R = x::rpyToRotation({std::numbers::pi, 0, 0});

@@ -406,9 +406,10 @@ void XArmClient::reportLoop() {
     std::size_t off = 0;
     while (buf.size() - off >= 4) {
       const std::uint32_t len = xarm::getU32BE(buf.data() + off);
-      if (len < spec.min_length || len > xarm::kMaxReportLength) {
+      if (len < spec.min_length || len > spec.max_length) {
         lose("report frame length " + std::to_string(len) + " outside " + std::to_string(spec.min_length) + ".." +
-             std::to_string(xarm::kMaxReportLength) + " bytes: stream corrupt");
+             std::to_string(spec.max_length) + " bytes: stream corrupt, or of the other report layout (" +
+             (config_.report_kind == xarm::ReportKind::kRealtime ? "30003" : "30000") + ")");
         return;
       }
       if (buf.size() - off < len) break;

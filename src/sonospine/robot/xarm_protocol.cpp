@@ -2,6 +2,8 @@
 
 #include <Eigen/Geometry>
 #include <bit>
+#include <cmath>
+#include <cstdio>
 #include <cstring>
 
 namespace sonospine::robot::xarm {
@@ -74,8 +76,8 @@ bool decodeReply(std::span<const std::uint8_t> frame, Reply& out, std::string& w
 
 ReportSpec reportSpec(ReportKind kind) {
   // 30000 runs at 250 Hz, or 200 Hz with an FT sensor: the slower rate is the nominal period.
-  if (kind == ReportKind::kRealtime) return {496, 784, 30000, 1.0 / 200.0};
-  return {87, 87, 30003, 1.0 / 100.0};
+  if (kind == ReportKind::kRealtime) return {496, 784, kMaxReportLength, 30000, 1.0 / 200.0};
+  return {87, 87, 495, 30003, 1.0 / 100.0};
 }
 
 namespace {
@@ -104,6 +106,53 @@ void setPose(const std::uint8_t* p, Report& r) {
   r.tcp_rpy_rad = pose.tail<3>();
 }
 
+/// The first component of v outside [-limit, limit] (or not finite), or -1.
+int firstImplausible(const Eigen::Matrix<double, 6, 1>& v, double limit) {
+  for (int i = 0; i < 6; ++i) {
+    if (!(std::abs(v[i]) <= limit)) return i;
+  }
+  return -1;
+}
+
+std::string number(double v) {
+  char buf[32];
+  std::snprintf(buf, sizeof buf, "%.6g", v);
+  return buf;
+}
+
+/// Values no xArm reports: a frame of the other layout, or a corrupt stream
+/// whose length field happens to fit. The limits are well beyond the arm's
+/// (joints +-360 deg, 180 deg/s; reach 0.7 m) so that only nonsense is refused.
+bool plausible(const Report& r, std::string& why) {
+  struct Check {
+    const char* what;
+    const Eigen::Matrix<double, 6, 1>* v;
+    double limit;
+    const char* unit;
+  };
+  Eigen::Matrix<double, 6, 1> pose;
+  pose << r.tcp_position_m, r.tcp_rpy_rad;
+  const Check checks[] = {{"joint angle", &r.q_rad, kMaxPlausibleJointRad, "rad"},
+                          {"target joint angle", &r.q_target_rad, kMaxPlausibleJointRad, "rad"},
+                          {"joint speed", &r.qd_rad_per_s, kMaxPlausibleJointSpeed, "rad/s"},
+                          {"target joint speed", &r.qd_target_rad_per_s, kMaxPlausibleJointSpeed, "rad/s"},
+                          {"joint torque", &r.tau_Nm, kMaxPlausibleTorque, "N m"},
+                          {"joint current", &r.currents_A, kMaxPlausibleCurrent, "A"},
+                          {"TCP pose", &pose, kMaxPlausiblePose, "m or rad"},
+                          {"TCP speed", &r.tcp_speed, kMaxPlausiblePose, "m/s or rad/s"},
+                          {"FT reading", &r.ft_filtered, kMaxPlausibleWrench, "N or N m"},
+                          {"raw FT reading", &r.ft_raw, kMaxPlausibleWrench, "N or N m"}};
+  for (const Check& c : checks) {
+    const int i = firstImplausible(*c.v, c.limit);
+    if (i < 0) continue;
+    why = std::string("report of ") + std::to_string(r.length) + " bytes: " + c.what + " " + std::to_string(i + 1) + " is " +
+          number((*c.v)[i]) + " " + c.unit + ", not within +-" + number(c.limit) + " (a stream of the other report layout? " +
+          (r.kind == ReportKind::kRealtime ? "this client reads the 30000 layout" : "this client reads the 30003 layout") + ")";
+    return false;
+  }
+  return true;
+}
+
 }  // namespace
 
 bool decodeReport(ReportKind kind, std::span<const std::uint8_t> frame, Report& r, std::string& why) {
@@ -117,8 +166,14 @@ bool decodeReport(ReportKind kind, std::span<const std::uint8_t> frame, Report& 
     why = "report length field " + std::to_string(length) + " disagrees with " + std::to_string(frame.size()) + " bytes";
     return false;
   }
+  if (length > spec.max_length) {
+    why = "report of " + std::to_string(length) + " bytes is longer than " + std::to_string(spec.max_length) +
+          (kind == ReportKind::kDevelop ? " (a stream of the 30000 layout?)" : "");
+    return false;
+  }
   if (length < spec.min_length) {
-    why = "report of " + std::to_string(length) + " bytes is shorter than " + std::to_string(spec.min_length);
+    why = "report of " + std::to_string(length) + " bytes is shorter than " + std::to_string(spec.min_length) +
+          (kind == ReportKind::kRealtime ? " (a stream of the 30003 layout?)" : "");
     return false;
   }
   const std::uint8_t* d = frame.data();
@@ -160,7 +215,7 @@ bool decodeReport(ReportKind kind, std::span<const std::uint8_t> frame, Report& 
       r.has_ft = true;
     }
   }
-  return true;
+  return plausible(r, why);
 }
 
 Eigen::Matrix3d rpyToRotation(const Eigen::Vector3d& rpy) {

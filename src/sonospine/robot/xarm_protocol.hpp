@@ -95,6 +95,7 @@ enum class ReportKind {
 struct ReportSpec {
   std::size_t min_length;      ///< shortest frame that holds every field used here
   std::size_t nominal_length;  ///< length of the documented frame
+  std::size_t max_length;      ///< longest frame accepted (30003 frames stay below the 30000 minimum, so the layouts cannot be mistaken)
   std::uint16_t default_port;
   double nominal_period_s;
 };
@@ -126,9 +127,19 @@ struct Report {
   bool has_ft = false;
 };
 
+/// Plausibility limits of a decoded report (well beyond the xArm 6's joint
+/// range of +-360 deg, 180 deg/s and 0.7 m reach): a value outside them, or
+/// one not finite, means the frame is of the other layout or corrupt.
+inline constexpr double kMaxPlausibleJointRad = 4.0 * 3.14159265358979;  ///< two turns
+inline constexpr double kMaxPlausibleJointSpeed = 4.0 * 3.14159265358979;  ///< rad/s
+inline constexpr double kMaxPlausibleTorque = 1000.0;                     ///< N m
+inline constexpr double kMaxPlausibleCurrent = 100.0;                     ///< A
+inline constexpr double kMaxPlausiblePose = 20.0;                         ///< m (TCP position), rad, m/s, rad/s
+inline constexpr double kMaxPlausibleWrench = 10000.0;                    ///< N, N m
+
 /// Parses one complete report frame (including its 4-byte length). Returns
-/// false and an explanation when the frame is too short or its length field
-/// disagrees with the bytes given.
+/// false and an explanation when the frame is too short, its length field
+/// disagrees with the bytes given, or a value is not plausible (above).
 bool decodeReport(ReportKind kind, std::span<const std::uint8_t> frame, Report& out, std::string& why);
 
 /// Rotation matrix of the controller's roll/pitch/yaw (fixed X-Y-Z angles).
