@@ -8,7 +8,9 @@ add_library(sonospine::emulators ALIAS sonospine_emulators)
 target_include_directories(sonospine_emulators PUBLIC ${PROJECT_SOURCE_DIR}/tools)
 target_link_libraries(sonospine_emulators PUBLIC Threads::Threads PRIVATE util sonospine_warnings)
 
+# The programs parse their options with CLI11, as the sonospine tool does (bad values exit 2).
+find_package(CLI11 REQUIRED)
 add_executable(xarm_emulator xarm_emulator_main.cpp)
-target_link_libraries(xarm_emulator PRIVATE sonospine::emulators sonospine_warnings)
+target_link_libraries(xarm_emulator PRIVATE sonospine::emulators CLI11::CLI11 sonospine_warnings)
 add_executable(ft300_emulator ft300_emulator_main.cpp)
-target_link_libraries(ft300_emulator PRIVATE sonospine::emulators sonospine_warnings)
+target_link_libraries(ft300_emulator PRIVATE sonospine::emulators CLI11::CLI11 sonospine_warnings)

@@ -9,6 +9,19 @@
 
 namespace sonospine::emulators {
 
+RunCommand splitRunCommand(int argc, char** argv) {
+  RunCommand r;
+  r.argc = argc;
+  for (int i = 1; i < argc; ++i) {
+    if (std::strcmp(argv[i], "--run") == 0) {
+      r.argc = i;
+      r.command.assign(argv + i + 1, argv + argc);
+      break;
+    }
+  }
+  return r;
+}
+
 int runChild(std::vector<std::string> argv, const std::map<std::string, std::string>& values) {
   if (argv.empty()) return 127;
   for (auto& a : argv)

@@ -8,6 +8,15 @@
 
 namespace sonospine::emulators {
 
+/// An emulator's command line split at the first "--run": argc counts the
+/// emulator's own arguments (argv[0] included), command is what follows
+/// "--run" (empty without it).
+struct RunCommand {
+  int argc = 0;
+  std::vector<std::string> command;
+};
+RunCommand splitRunCommand(int argc, char** argv);
+
 /// Exit code of the child (128 + signal if it was killed, 127 if it could not be started).
 int runChild(std::vector<std::string> argv, const std::map<std::string, std::string>& values);
 

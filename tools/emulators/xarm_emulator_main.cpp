@@ -2,12 +2,13 @@
 // the arm. Serves until SIGINT/SIGTERM, or runs one command against itself:
 //   xarm_emulator [--bind ADDR] [--command-port N] [--realtime-port N] [--develop-port N]
 //                 [--run CMD ARGS...]   ({command_port} {realtime_port} {develop_port} are replaced)
+// Ports are 0 (an ephemeral port) to 65535; a bad value exits 2 with a message.
 #include <pthread.h>
 #include <signal.h>
 
+#include <CLI/CLI.hpp>
 #include <csignal>
 #include <cstdio>
-#include <cstdlib>
 #include <string>
 #include <vector>
 
@@ -16,28 +17,21 @@
 
 int main(int argc, char** argv) {
   sonospine::emulators::XArmEmulatorConfig cfg;
-  std::vector<std::string> run;
-  for (int i = 1; i < argc; ++i) {
-    const std::string a = argv[i];
-    auto value = [&]() -> std::string {
-      if (i + 1 >= argc) {
-        std::fprintf(stderr, "xarm_emulator: %s needs a value\n", a.c_str());
-        std::exit(2);
-      }
-      return argv[++i];
-    };
-    if (a == "--bind") cfg.bind_address = value();
-    else if (a == "--command-port") cfg.command_port = static_cast<std::uint16_t>(std::stoi(value()));
-    else if (a == "--realtime-port") cfg.realtime_port = static_cast<std::uint16_t>(std::stoi(value()));
-    else if (a == "--develop-port") cfg.develop_port = static_cast<std::uint16_t>(std::stoi(value()));
-    else if (a == "--run") {
-      run.assign(argv + i + 1, argv + argc);
-      break;
-    } else {
-      std::fprintf(stderr, "usage: xarm_emulator [--bind ADDR] [--command-port N] [--realtime-port N] "
-                           "[--develop-port N] [--run CMD ARGS...]\n");
-      return 2;
-    }
+  const sonospine::emulators::RunCommand run = sonospine::emulators::splitRunCommand(argc, argv);
+  CLI::App app{"xArm controller emulator (command port, 30000 and 30003 report streams)", "xarm_emulator"};
+  app.add_option("--bind", cfg.bind_address, "Address to listen on")->capture_default_str();
+  app.add_option("--command-port", cfg.command_port, "Command port (0: an ephemeral port)")->check(CLI::Range(0, 65535));
+  app.add_option("--realtime-port", cfg.realtime_port, "Report port, 30000 layout (0: ephemeral)")->check(CLI::Range(0, 65535));
+  app.add_option("--develop-port", cfg.develop_port, "Report port, 30003 layout (0: ephemeral)")->check(CLI::Range(0, 65535));
+  app.footer("--run CMD ARGS...: run one command against the emulator ({command_port}, {realtime_port}, {develop_port} are replaced)");
+  try {
+    app.parse(run.argc, argv);
+  } catch (const CLI::ParseError& e) {
+    return app.exit(e) == 0 ? 0 : 2;
+  }
+  if (run.argc < argc && run.command.empty()) {
+    std::fprintf(stderr, "%s: --run needs a command\n", "xarm_emulator");
+    return 2;
   }
   sigset_t set;
   sigemptyset(&set);
@@ -53,9 +47,9 @@ int main(int argc, char** argv) {
   }
   std::fprintf(stderr, "xarm_emulator: command port %u, report ports %u (30000 layout) and %u (30003 layout)\n",
                emu.commandPort(), emu.realtimePort(), emu.developPort());
-  if (!run.empty()) {
+  if (!run.command.empty()) {
     pthread_sigmask(SIG_UNBLOCK, &set, nullptr);
-    return sonospine::emulators::runChild(run, {{"command_port", std::to_string(emu.commandPort())},
+    return sonospine::emulators::runChild(run.command, {{"command_port", std::to_string(emu.commandPort())},
                                                 {"realtime_port", std::to_string(emu.realtimePort())},
                                                 {"develop_port", std::to_string(emu.developPort())}});
   }
