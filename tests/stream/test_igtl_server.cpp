@@ -1,7 +1,7 @@
 // IgtlServer against an independent receiver written with OpenIGTLink's client
 // API (igtl::ClientSocket, igtl::MessageHeader, IMAGE/TRANSFORM unpack with the
 // CRC check): what arrives is what was published; a client that does not read
-// never blocks publish().
+// never blocks publish() nor starves another client.
 #include <gtest/gtest.h>
 #include <igtlClientSocket.h>
 #include <igtlImageMessage.h>
@@ -99,11 +99,12 @@ void expectMatrix(const igtl::Matrix4x4& got, const Eigen::Matrix4d& want, doubl
 
 // A client connected to `server`, once the server has accepted it (null if it never did).
 igtl::ClientSocket::Pointer connectClient(const IgtlServer& server) {
+  const std::size_t before = server.clientCount();
   igtl::ClientSocket::Pointer socket = igtl::ClientSocket::New();
   if (socket->ConnectToServer("127.0.0.1", server.port()) != 0) return nullptr;
   const auto until = std::chrono::steady_clock::now() + 5s;
-  while (!server.clientConnected() && std::chrono::steady_clock::now() < until) std::this_thread::sleep_for(1ms);
-  return server.clientConnected() ? socket : nullptr;
+  while (server.clientCount() <= before && std::chrono::steady_clock::now() < until) std::this_thread::sleep_for(1ms);
+  return server.clientCount() > before ? socket : nullptr;
 }
 
 }  // namespace
@@ -144,6 +145,9 @@ TEST(IgtlServer, ClientReceivesImagesAndTransformsAsPublished) {
                                      f.image_to_reference.block<3, 1>(0, 0) * (0.5 * f.spacing_x_mm) -
                                      f.image_to_reference.block<3, 1>(0, 1) * (0.5 * (f.height - 1) * f.spacing_y_mm);
   EXPECT_LT((top_centre - f.probe_to_reference.block<3, 1>(0, 3)).norm(), 1e-9);
+  // The sender counts a frame once its last byte is written, which may be just after the client has read it.
+  const auto until = std::chrono::steady_clock::now() + 2s;
+  while (server.counters().sent < 3 && std::chrono::steady_clock::now() < until) std::this_thread::sleep_for(1ms);
   EXPECT_EQ(server.counters().sent, 3u);
   socket->CloseSocket();
   server.stop();
@@ -225,4 +229,81 @@ TEST(IgtlServer, APortInUseIsAClearError) {
   EXPECT_FALSE(second.clientConnected());
   second.stop();  // never started: a no-op
   first.stop();
+}
+
+TEST(IgtlServer, AStalledClientDoesNotStarveAnotherOne) {
+  IgtlServerConfig cfg;
+  cfg.port = 0;
+  cfg.queue_capacity = 4;
+  IgtlServer server(cfg);
+  server.start();
+  igtl::ClientSocket::Pointer stalled = connectClient(server);  // connects and never reads
+  ASSERT_TRUE(stalled.IsNotNull()) << "the server did not accept the first client";
+  igtl::ClientSocket::Pointer reader = connectClient(server);
+  ASSERT_TRUE(reader.IsNotNull()) << "the server did not accept the second client";
+  ASSERT_EQ(server.clientCount(), 2u);
+  reader->SetReceiveTimeout(5000);
+  // 80 frames of 300 kB (24 MB) cannot all sit in the stalled client's loopback buffers.
+  const int frames = 80;
+  int received = 0;
+  double slowest_ms = 0;
+  for (int n = 1; n <= frames; ++n) {
+    const IgtlFrame f = frameNumber(n);
+    server.publish(f);
+    const auto t0 = std::chrono::steady_clock::now();
+    Received r;
+    if (!receivePair(reader, r)) break;
+    slowest_ms = std::max(slowest_ms, std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count());
+    EXPECT_NEAR(r.image_time, f.t_s, 1e-6) << "frame " << n << " arrived out of order";
+    if (!(r.pixels == f.pixels)) ADD_FAILURE() << "frame " << n << ": pixel data differ";
+    ++received;
+  }
+  const auto c = server.counters();
+  std::cerr << frames << " frames published; the reading client received " << received << " (slowest " << slowest_ms
+            << " ms), " << c.sent << " sent in all, " << c.dropped << " dropped (the stalled client's)\n";
+  EXPECT_EQ(received, frames);
+  EXPECT_GT(c.dropped, 0u);                   // the stalled client's queue overflowed
+  EXPECT_LT(c.sent, 2u * frames);             // so it did not get every frame
+  EXPECT_EQ(server.clientCount(), 2u);        // skipped, not closed: within its stall timeout
+  stalled->CloseSocket();
+  reader->CloseSocket();
+  server.stop();
+}
+
+TEST(IgtlServer, AClientThatStaysStalledIsClosedAndTheOthersStay) {
+  IgtlServerConfig cfg;
+  cfg.port = 0;
+  cfg.stall_timeout_s = 0.5;
+  cfg.max_clients = 2;
+  IgtlServer server(cfg);
+  server.start();
+  igtl::ClientSocket::Pointer stalled = connectClient(server);
+  igtl::ClientSocket::Pointer reader = connectClient(server);
+  ASSERT_TRUE(stalled.IsNotNull() && reader.IsNotNull());
+  // A third connection is over max_clients: closed at once, the two kept.
+  igtl::ClientSocket::Pointer third = igtl::ClientSocket::New();
+  ASSERT_EQ(third->ConnectToServer("127.0.0.1", server.port()), 0);
+  reader->SetReceiveTimeout(5000);
+  const auto until = std::chrono::steady_clock::now() + 10s;
+  int n = 0;
+  while (server.counters().stalled == 0 && std::chrono::steady_clock::now() < until) {
+    server.publish(frameNumber(++n));
+    Received r;
+    ASSERT_TRUE(receivePair(reader, r)) << "the reading client stopped receiving at frame " << n;
+    std::this_thread::sleep_for(20ms);
+  }
+  const auto c = server.counters();
+  std::cerr << n << " frames until the stalled client was closed; refused " << c.refused << "\n";
+  EXPECT_EQ(c.stalled, 1u);
+  EXPECT_EQ(c.refused, 1u);
+  EXPECT_EQ(server.clientCount(), 1u);
+  // The reader still receives.
+  server.publish(frameNumber(++n));
+  Received r;
+  ASSERT_TRUE(receivePair(reader, r));
+  EXPECT_NEAR(r.image_time, 0.1 * n, 1e-6);
+  third->CloseSocket();
+  stalled->CloseSocket();
+  reader->CloseSocket();
+  server.stop();
 }

@@ -8,6 +8,7 @@
 #include <netinet/in.h>
 #include <netinet/tcp.h>
 #include <poll.h>
+#include <sys/eventfd.h>
 #include <sys/socket.h>
 #include <unistd.h>
 
@@ -21,7 +22,7 @@ namespace sonospine::stream {
 namespace {
 
 // The sender thread waits on the network in slices this long, so stop() is
-// never held up by a client that does not read.
+// never held up by a client that does not read (and stall timeouts are checked).
 constexpr int kPollSliceMs = 50;
 
 void toIgtl(const Eigen::Matrix4d& m, igtl::Matrix4x4& out) {
@@ -50,7 +51,7 @@ int listenOn(int port) {
   a.sin_family = AF_INET;
   a.sin_addr.s_addr = htonl(INADDR_ANY);
   a.sin_port = htons(static_cast<std::uint16_t>(port));
-  if (::bind(fd, reinterpret_cast<sockaddr*>(&a), sizeof a) != 0 || ::listen(fd, 1) != 0) {
+  if (::bind(fd, reinterpret_cast<sockaddr*>(&a), sizeof a) != 0 || ::listen(fd, 8) != 0) {
     const std::string why = std::strerror(errno);
     ::close(fd);
     throw std::runtime_error("OpenIGTLink server: cannot listen on port " + std::to_string(port) + " (" + why + ")");
@@ -69,6 +70,7 @@ int boundPort(int fd) {
 
 IgtlServer::IgtlServer(IgtlServerConfig cfg) : cfg_(std::move(cfg)) {
   if (cfg_.queue_capacity == 0) throw std::invalid_argument("igtl server: the queue needs room for one frame");
+  if (cfg_.max_clients == 0) throw std::invalid_argument("igtl server: max_clients must be at least 1");
 }
 
 IgtlServer::~IgtlServer() { stop(); }
@@ -77,6 +79,11 @@ void IgtlServer::start() {
   if (running_) return;
   detail::initialiseIgtlOnce();
   listen_fd_ = listenOn(cfg_.port);
+  wake_fd_ = ::eventfd(0, EFD_NONBLOCK | EFD_CLOEXEC);
+  if (wake_fd_ < 0) {
+    closeFd(listen_fd_);
+    throw std::runtime_error(std::string("OpenIGTLink server: eventfd: ") + std::strerror(errno));
+  }
   port_ = boundPort(listen_fd_);
   running_ = true;
   thread_ = std::thread([this] { loop(); });
@@ -84,28 +91,37 @@ void IgtlServer::start() {
 
 void IgtlServer::stop() {
   if (!running_.exchange(false)) return;
-  cv_.notify_all();
+  wake();
   if (thread_.joinable()) thread_.join();
-  closeFd(client_fd_);
+  for (Client& c : clients_) closeFd(c.fd);
+  clients_.clear();
+  client_count_ = 0;
   closeFd(listen_fd_);
-  connected_ = false;
+  closeFd(wake_fd_);
+}
+
+void IgtlServer::wake() {
+  const std::uint64_t one = 1;
+  if (wake_fd_ >= 0) (void)!::write(wake_fd_, &one, sizeof one);
 }
 
 bool IgtlServer::publish(IgtlFrame frame) {
-  std::lock_guard<std::mutex> lock(mutex_);
-  ++counters_.published;
-  if (!connected_) {
-    ++counters_.dropped;
-    return false;
-  }
   bool kept = true;
-  while (queue_.size() >= cfg_.queue_capacity) {
-    queue_.pop_front();
-    ++counters_.dropped;
-    kept = false;
+  {
+    std::lock_guard<std::mutex> lock(mutex_);
+    ++counters_.published;
+    if (client_count_ == 0) {
+      ++counters_.dropped;
+      return false;
+    }
+    while (queue_.size() >= cfg_.queue_capacity) {
+      queue_.pop_front();
+      ++counters_.dropped;
+      kept = false;
+    }
+    queue_.push_back(std::move(frame));
   }
-  queue_.push_back(std::move(frame));
-  cv_.notify_one();
+  wake();
   return kept;
 }
 
@@ -114,90 +130,158 @@ IgtlCounters IgtlServer::counters() const {
   return counters_;
 }
 
-bool IgtlServer::acceptClient() {
-  pollfd p{listen_fd_, POLLIN, 0};
-  if (::poll(&p, 1, kPollSliceMs) <= 0) return false;
-  const int fd = ::accept4(listen_fd_, nullptr, nullptr, SOCK_NONBLOCK | SOCK_CLOEXEC);
-  if (fd < 0) return false;
-  const int one = 1;
-  ::setsockopt(fd, IPPROTO_TCP, TCP_NODELAY, &one, sizeof one);
-  client_fd_ = fd;
-  std::lock_guard<std::mutex> lock(mutex_);
-  queue_.clear();
-  ++counters_.clients;
-  connected_ = true;
+void IgtlServer::acceptClients() {
+  for (;;) {
+    const int fd = ::accept4(listen_fd_, nullptr, nullptr, SOCK_NONBLOCK | SOCK_CLOEXEC);
+    if (fd < 0) return;
+    std::lock_guard<std::mutex> lock(mutex_);
+    if (clients_.size() >= cfg_.max_clients) {
+      ::close(fd);
+      ++counters_.refused;
+      continue;
+    }
+    const int one = 1;
+    ::setsockopt(fd, IPPROTO_TCP, TCP_NODELAY, &one, sizeof one);
+    Client c;
+    c.fd = fd;
+    c.progress = std::chrono::steady_clock::now();
+    clients_.push_back(std::move(c));
+    ++counters_.clients;
+    client_count_ = clients_.size();
+  }
+}
+
+namespace {
+
+// The frame's IMAGE and TRANSFORM messages, packed into one buffer (shared by every client's queue).
+std::shared_ptr<const std::vector<std::uint8_t>> packFrame(const IgtlFrame& f, const IgtlServerConfig& cfg,
+                                                           igtl::ImageMessage* image, igtl::TransformMessage* transform) {
+  image->SetDeviceName(cfg.image_device.c_str());
+  image->SetDimensions(f.width, f.height, 1);
+  image->SetSpacing(static_cast<float>(f.spacing_x_mm), static_cast<float>(f.spacing_y_mm), 1.0f);
+  image->SetScalarTypeToUint8();
+  image->SetNumComponents(1);
+  igtl::Matrix4x4 m;
+  toIgtl(f.image_to_reference, m);
+  image->SetMatrix(m);
+  stamp(image, f.t_s);
+  image->AllocateScalars();
+  std::memcpy(image->GetScalarPointer(), f.pixels.data(), f.pixels.size());
+  image->Pack();
+  transform->SetDeviceName(cfg.transform_device.c_str());
+  toIgtl(f.probe_to_reference, m);
+  transform->SetMatrix(m);
+  stamp(transform, f.t_s);
+  transform->Pack();
+  auto out = std::make_shared<std::vector<std::uint8_t>>();
+  const auto* a = static_cast<const std::uint8_t*>(image->GetPackPointer());
+  const auto* b = static_cast<const std::uint8_t*>(transform->GetPackPointer());
+  out->reserve(static_cast<std::size_t>(image->GetPackSize() + transform->GetPackSize()));
+  out->insert(out->end(), a, a + image->GetPackSize());
+  out->insert(out->end(), b, b + transform->GetPackSize());
+  return out;
+}
+
+bool wellFormed(const IgtlFrame& f) {
+  return f.width > 0 && f.height > 0 && f.pixels.size() == static_cast<std::size_t>(f.width) * static_cast<std::size_t>(f.height);
+}
+
+}  // namespace
+
+void IgtlServer::enqueue(Client& c, const Packed& p) {
+  // The frame being sent (offset > 0) is never dropped: a torn message would desynchronise the client.
+  const std::size_t keep = c.offset > 0 ? 1 : 0;
+  while (c.queue.size() >= cfg_.queue_capacity + keep) {
+    c.queue.erase(c.queue.begin() + static_cast<std::ptrdiff_t>(keep));
+    std::lock_guard<std::mutex> lock(mutex_);
+    ++counters_.dropped;
+  }
+  if (c.queue.empty()) c.progress = std::chrono::steady_clock::now();  // the stall clock starts with waiting data
+  c.queue.push_back(p);
+}
+
+void IgtlServer::distribute(std::deque<IgtlFrame> frames, igtl::ImageMessage* image, igtl::TransformMessage* transform) {
+  for (const IgtlFrame& f : frames) {
+    if (!wellFormed(f)) continue;  // a malformed frame is not sent
+    const Packed p = packFrame(f, cfg_, image, transform);
+    for (Client& c : clients_) enqueue(c, p);
+  }
+}
+
+bool IgtlServer::flush(Client& c) {
+  while (!c.queue.empty()) {
+    const std::vector<std::uint8_t>& buf = *c.queue.front();
+    // MSG_NOSIGNAL: a client that went away is an error here, not a SIGPIPE.
+    const ssize_t k = ::send(c.fd, buf.data() + c.offset, buf.size() - c.offset, MSG_NOSIGNAL);
+    if (k < 0 && errno == EINTR) continue;
+    if (k < 0 && (errno == EAGAIN || errno == EWOULDBLOCK)) return true;
+    if (k <= 0) return false;
+    c.offset += static_cast<std::size_t>(k);
+    c.progress = std::chrono::steady_clock::now();
+    if (c.offset == buf.size()) {
+      c.queue.pop_front();
+      c.offset = 0;
+      std::lock_guard<std::mutex> lock(mutex_);
+      ++counters_.sent;
+    }
+  }
   return true;
 }
 
-IgtlServer::Sent IgtlServer::sendAll(const void* data, std::size_t n) {
-  const auto* p = static_cast<const unsigned char*>(data);
-  while (n > 0) {
-    if (!running_) return Sent::Stopped;
-    // MSG_NOSIGNAL: a client that went away is an error here, not a SIGPIPE.
-    const ssize_t k = ::send(client_fd_, p, n, MSG_NOSIGNAL);
-    if (k > 0) {
-      p += k;
-      n -= static_cast<std::size_t>(k);
-    } else if (k < 0 && (errno == EAGAIN || errno == EWOULDBLOCK)) {
-      pollfd pf{client_fd_, POLLOUT, 0};
-      ::poll(&pf, 1, kPollSliceMs);
-    } else if (k < 0 && errno == EINTR) {
-      continue;
-    } else {
-      return Sent::Closed;
+bool IgtlServer::drainIncoming(Client& c) {
+  // Clients may send (e.g. STATUS or GET_ messages); they are read and ignored, and a close is noticed.
+  unsigned char buf[4096];
+  for (int i = 0; i < 16; ++i) {
+    const ssize_t k = ::recv(c.fd, buf, sizeof buf, 0);
+    if (k > 0) continue;
+    if (k < 0 && errno == EINTR) continue;
+    return k < 0 && (errno == EAGAIN || errno == EWOULDBLOCK);
+  }
+  return true;
+}
+
+void IgtlServer::closeStalledAndGone(std::vector<bool>& gone) {
+  const auto now = std::chrono::steady_clock::now();
+  for (std::size_t i = 0; i < clients_.size(); ++i) {
+    Client& c = clients_[i];
+    const bool stalled = !c.queue.empty() && std::chrono::duration<double>(now - c.progress).count() > cfg_.stall_timeout_s;
+    if (!gone[i] && !stalled) continue;
+    closeFd(c.fd);
+    if (stalled && !gone[i]) {
+      std::lock_guard<std::mutex> lock(mutex_);
+      ++counters_.stalled;
     }
   }
-  return Sent::Ok;
+  std::erase_if(clients_, [](const Client& c) { return c.fd < 0; });
+  client_count_ = clients_.size();
 }
 
 void IgtlServer::loop() {
   igtl::ImageMessage::Pointer image = igtl::ImageMessage::New();
   igtl::TransformMessage::Pointer transform = igtl::TransformMessage::New();
+  std::vector<pollfd> fds;
   while (running_) {
-    if (client_fd_ < 0) {
-      acceptClient();
-      continue;
-    }
-    IgtlFrame f;
+    fds.assign({pollfd{listen_fd_, POLLIN, 0}, pollfd{wake_fd_, POLLIN, 0}});
+    for (const Client& c : clients_) fds.push_back(pollfd{c.fd, static_cast<short>(POLLIN | (c.queue.empty() ? 0 : POLLOUT)), 0});
+    if (::poll(fds.data(), fds.size(), kPollSliceMs) < 0 && errno != EINTR) break;
+    if (!running_) break;
+    std::uint64_t woken = 0;
+    if (fds[1].revents & POLLIN) (void)!::read(wake_fd_, &woken, sizeof woken);
+    std::deque<IgtlFrame> frames;
     {
-      std::unique_lock<std::mutex> lock(mutex_);
-      cv_.wait_for(lock, std::chrono::milliseconds(100), [&] { return !queue_.empty() || !running_; });
-      if (queue_.empty()) continue;
-      f = std::move(queue_.front());
-      queue_.pop_front();
-    }
-    if (f.width <= 0 || f.height <= 0 || f.pixels.size() != static_cast<std::size_t>(f.width) * static_cast<std::size_t>(f.height)) {
-      continue;  // a malformed frame is not sent
-    }
-    image->SetDeviceName(cfg_.image_device.c_str());
-    image->SetDimensions(f.width, f.height, 1);
-    image->SetSpacing(static_cast<float>(f.spacing_x_mm), static_cast<float>(f.spacing_y_mm), 1.0f);
-    image->SetScalarTypeToUint8();
-    image->SetNumComponents(1);
-    igtl::Matrix4x4 m;
-    toIgtl(f.image_to_reference, m);
-    image->SetMatrix(m);
-    stamp(image, f.t_s);
-    image->AllocateScalars();
-    std::memcpy(image->GetScalarPointer(), f.pixels.data(), f.pixels.size());
-    image->Pack();
-    transform->SetDeviceName(cfg_.transform_device.c_str());
-    toIgtl(f.probe_to_reference, m);
-    transform->SetMatrix(m);
-    stamp(transform, f.t_s);
-    transform->Pack();
-    Sent s = sendAll(image->GetPackPointer(), static_cast<std::size_t>(image->GetPackSize()));
-    if (s == Sent::Ok) s = sendAll(transform->GetPackPointer(), static_cast<std::size_t>(transform->GetPackSize()));
-    if (s == Sent::Stopped) break;
-    if (s == Sent::Closed) {
-      closeFd(client_fd_);
       std::lock_guard<std::mutex> lock(mutex_);
-      connected_ = false;
-      queue_.clear();
-      continue;
+      frames.swap(queue_);
     }
-    std::lock_guard<std::mutex> lock(mutex_);
-    ++counters_.sent;
+    distribute(std::move(frames), image, transform);
+    std::vector<bool> gone(clients_.size(), false);
+    for (std::size_t i = 0; i < clients_.size(); ++i) {
+      const short ev = fds[i + 2].revents;
+      if (ev & (POLLERR | POLLNVAL)) gone[i] = true;
+      else if ((ev & (POLLIN | POLLHUP)) && !drainIncoming(clients_[i])) gone[i] = true;
+      if (!gone[i] && !flush(clients_[i])) gone[i] = true;
+    }
+    closeStalledAndGone(gone);
+    if (fds[0].revents & POLLIN) acceptClients();
   }
 }
 

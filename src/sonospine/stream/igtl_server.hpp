@@ -13,20 +13,31 @@
 //              frame (the robot base I), translation in mm.
 //
 // publish() never blocks: frames go into a bounded queue that one sender
-// thread drains; when the queue is full (a slow or stalled client) the oldest
-// frame is dropped and counted. One client at a time; a client that goes
-// away is closed and the server waits for the next. The sender never blocks
-// on the network for more than a 50 ms slice, so stop() returns promptly even
-// while a client holds its connection open without reading.
+// thread drains. Up to max_clients clients are served independently: each
+// frame is packed once and queued for every client, each client's queue is
+// bounded (queue_capacity frames; when full the oldest frame not yet begun is
+// dropped and counted), and the sender writes to a socket only when it takes
+// data (non-blocking sockets, one poll over all of them). A client that does
+// not read therefore loses frames, never delays another; one that has taken
+// no byte for stall_timeout_s while frames wait is closed. Clients that go
+// away are closed; connections beyond max_clients are refused (closed at
+// once). The sender waits on the network at most a 50 ms slice, so stop()
+// returns promptly even while clients hold their connections open without reading.
 #include <Eigen/Core>
 #include <atomic>
-#include <condition_variable>
+#include <chrono>
 #include <cstdint>
 #include <deque>
+#include <memory>
 #include <mutex>
 #include <string>
 #include <thread>
 #include <vector>
+
+namespace igtl {
+class ImageMessage;
+class TransformMessage;
+}  // namespace igtl
 
 namespace sonospine::stream {
 
@@ -41,16 +52,20 @@ struct IgtlFrame {
 
 struct IgtlServerConfig {
   int port = 18944;              ///< 0: an ephemeral port (see port())
-  std::size_t queue_capacity = 4;
+  std::size_t queue_capacity = 4;   ///< frames waiting, for the publisher and for each client
+  std::size_t max_clients = 8;
+  double stall_timeout_s = 10.0;    ///< a client that takes no data this long while frames wait is closed
   std::string image_device = "Image";
   std::string transform_device = "ProbeToReference";
 };
 
 struct IgtlCounters {
   std::uint64_t published = 0;
-  std::uint64_t sent = 0;       ///< frames sent (IMAGE and TRANSFORM) to a client
-  std::uint64_t dropped = 0;    ///< frames dropped: queue full, or no client connected
+  std::uint64_t sent = 0;       ///< frames sent (IMAGE and TRANSFORM), counted once per client that received one
+  std::uint64_t dropped = 0;    ///< frames dropped: no client connected, or a queue full (once per client)
   std::uint64_t clients = 0;    ///< clients accepted so far
+  std::uint64_t stalled = 0;    ///< clients closed for not reading within stall_timeout_s
+  std::uint64_t refused = 0;    ///< connections closed at once: max_clients already served
 };
 
 class IgtlServer {
@@ -66,24 +81,36 @@ class IgtlServer {
   int port() const { return port_; }
   /// Queues a frame; returns false when it (or an older one) had to be dropped. Never blocks on the network.
   bool publish(IgtlFrame frame);
-  bool clientConnected() const { return connected_.load(); }
+  bool clientConnected() const { return client_count_.load() > 0; }
+  std::size_t clientCount() const { return client_count_.load(); }
   IgtlCounters counters() const;
 
  private:
-  enum class Sent { Ok, Closed, Stopped };
+  using Packed = std::shared_ptr<const std::vector<std::uint8_t>>;  ///< one frame's IMAGE and TRANSFORM, packed
+  struct Client {
+    int fd = -1;
+    std::deque<Packed> queue;
+    std::size_t offset = 0;  ///< bytes of queue.front() already sent
+    std::chrono::steady_clock::time_point progress;  ///< last byte taken, or the connection
+  };
   void loop();
-  bool acceptClient();
-  Sent sendAll(const void* data, std::size_t n);
+  void acceptClients();
+  void distribute(std::deque<IgtlFrame> frames, igtl::ImageMessage* image, igtl::TransformMessage* transform);
+  void enqueue(Client& c, const Packed& p);
+  bool flush(Client& c);
+  bool drainIncoming(Client& c);
+  void closeStalledAndGone(std::vector<bool>& gone);
+  void wake();
 
   IgtlServerConfig cfg_;
   int port_ = 0;
   std::thread thread_;
   std::atomic<bool> running_{false};
-  std::atomic<bool> connected_{false};
+  std::atomic<std::size_t> client_count_{0};
   int listen_fd_ = -1;  ///< owned by the sender thread while it runs
-  int client_fd_ = -1;
+  int wake_fd_ = -1;    ///< eventfd: publish() and stop() wake the sender
+  std::vector<Client> clients_;  ///< the sender thread's
   mutable std::mutex mutex_;
-  std::condition_variable cv_;
   std::deque<IgtlFrame> queue_;
   IgtlCounters counters_;
 };
