@@ -29,3 +29,12 @@ if(TARGET sonospine)
             -P ${CMAKE_CURRENT_SOURCE_DIR}/check_cli_scan_hardware.cmake)
   set_tests_properties(cli_scan_hardware PROPERTIES TIMEOUT 120 RUN_SERIAL TRUE)
 endif()
+
+# Hostile point clouds, camera poses and emulator arguments (tests/hardware/hostile_inputs.py):
+# each exits 1 or 2 with one printable error line naming what was expected, never a signal.
+if(TARGET sonospine AND Python3_Interpreter_FOUND)
+  add_test(NAME cli_hostile_inputs
+    COMMAND ${Python3_EXECUTABLE} ${CMAKE_CURRENT_SOURCE_DIR}/check_hostile_inputs.py $<TARGET_FILE:sonospine>
+            $<TARGET_FILE:xarm_emulator> $<TARGET_FILE:ft300_emulator> ${CMAKE_CURRENT_BINARY_DIR}/cli_hostile_inputs)
+  set_tests_properties(cli_hostile_inputs PROPERTIES TIMEOUT 180)
+endif()
