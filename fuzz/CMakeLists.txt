@@ -26,3 +26,14 @@ sonospine_add_fuzzer(fuzz_volume_file SOURCES fuzz_volume_file.cpp LIBS sonospin
 sonospine_add_fuzzer(fuzz_demo_csv SOURCES fuzz_demo_csv.cpp LIBS sonospine::lfd)
 sonospine_add_fuzzer(fuzz_impedance_json SOURCES fuzz_impedance_json.cpp LIBS sonospine::lfd)
 sonospine_add_fuzzer(fuzz_onnx_model SOURCES fuzz_onnx_model.cpp LIBS sonospine::detector)
+# The point cloud readers and the camera pose parser are in the scan library,
+# whose other parts (control, imaging, the hardware and stream back-ends) they
+# do not use: these targets compile cloud_input.cpp, and scan_path.cpp that it
+# calls, directly.
+find_package(PCL 1.12 REQUIRED COMPONENTS common io)
+foreach(target fuzz_cloud_file fuzz_camera_pose)
+  sonospine_add_fuzzer(${target} SOURCES ${target}.cpp ${PROJECT_SOURCE_DIR}/src/sonospine/scan/cloud_input.cpp
+                       ${PROJECT_SOURCE_DIR}/src/sonospine/scan/scan_path.cpp
+                       LIBS sonospine::sim sonospine::perception nlohmann_json::nlohmann_json ${PCL_LIBRARIES})
+  target_include_directories(${target} SYSTEM PRIVATE ${PCL_INCLUDE_DIRS})
+endforeach()

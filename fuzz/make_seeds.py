@@ -69,3 +69,32 @@ put("fuzz_impedance_json", "constant.json",
     '{"type": "constant", "schedule": {"progress": [0, 1], "kp_position": [%s, %s], "kd_position": [%s, %s],'
     ' "kp_orientation": [%s, %s], "kd_orientation": [%s, %s],'
     ' "damping": {"position": "critical", "orientation": "critical"}}}' % (kp2, kp2, kd2, kd2, kp3, kp3, kd3, kd3))
+
+# Point clouds (first byte: 0 PCD, 1 PLY): the hostile clouds of tests/hardware/hostile_inputs.py
+# and one good cloud per encoding; camera poses (first byte: 0 text, 1 matrix file, 3 JSON file).
+import sys
+sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "tests", "hardware"))
+import hostile_inputs as hi
+for name, data, _ in hi.CLOUDS:
+    put("fuzz_cloud_file", name, (b"\x01" if name.endswith(".ply") else b"\x00") + data)
+pts = [(0.01, -0.02, 0.61), (0.03, 0.04, 0.62), (-0.05, 0.06, 0.63)]
+ascii_rows = b"".join(b"%g %g %g\n" % p for p in pts)
+put("fuzz_cloud_file", "good_ascii.pcd", b"\x00" + hi.pcd_header(width=3, points=3) + ascii_rows)
+put("fuzz_cloud_file", "good_binary.pcd", b"\x00" + hi.pcd_header(width=3, points=3, data="binary") +
+    b"".join(struct.pack("<3f", *p) for p in pts))
+soa = b"".join(struct.pack("<3f", *[p[k] for p in pts]) for k in range(3))
+lzf = bytes([len(soa[:32]) - 1]) + soa[:32] + bytes([len(soa[32:]) - 1]) + soa[32:]
+put("fuzz_cloud_file", "good_compressed.pcd", b"\x00" + hi.pcd_header(width=3, points=3, data="binary_compressed") +
+    struct.pack("<II", len(lzf), len(soa)) + lzf)
+put("fuzz_cloud_file", "good_ascii.ply", b"\x01" + hi.ply_header("ascii", 3, hi.XYZ) + ascii_rows)
+put("fuzz_cloud_file", "good_face_first_be.ply", b"\x01" +
+    b"ply\nformat binary_big_endian 1.0\nelement face 1\nproperty list uchar int vertex_indices\nelement vertex 3\n"
+    b"property double x\nproperty float y\nproperty uchar red\nproperty float z\nend_header\n" +
+    struct.pack(">B3i", 3, 0, 1, 2) + b"".join(struct.pack(">dfBf", p[0], p[1], 200, p[2]) for p in pts))
+put("fuzz_camera_pose", "good.txt", b"\x00" + hi.POSE.encode())
+for i, (pose, _) in enumerate(hi.POSES):
+    put("fuzz_camera_pose", "hostile_%d.txt" % i, b"\x00" + pose.encode())
+put("fuzz_camera_pose", "matrix.txt", b"\x01" + b"0 1 0 0.334\n1 0 0 0\n0 0 -1 0.75\n0 0 0 1\n")
+put("fuzz_camera_pose", "quaternion.json", b"\x03" + b'{"position": [0.334, 0, 0.75], "quaternion_wxyz": [0, 0.7071068, 0.7071068, 0]}')
+put("fuzz_camera_pose", "matrix.json", b"\x03" + b'{"matrix": [[0, 1, 0, 0.334], [1, 0, 0, 0], [0, 0, -1, 0.75], [0, 0, 0, 1]]}')
+put("fuzz_camera_pose", "far.json", b"\x03" + b'{"matrix": [[1, 0, 0, 1e300], [0, 1, 0, 0], [0, 0, 1, 0], [0, 0, 0, 1]]}')
