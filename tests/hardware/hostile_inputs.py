@@ -74,6 +74,7 @@ EMULATOR_ARGS = [
     ("xarm", ["--realtime-port", "-1"], r"--realtime-port: Value -1 not in range 0 to 65535"),
     ("xarm", ["--develop-port"], r"--develop-port"),
     ("xarm", ["--run"], r"--run needs a command"),
+    ("xarm", ["--bind", "a\x01b"], r"--bind: expected an IPv4 address such as 127.0.0.1"),
     ("ft300", ["--wrench", "a,b,c,d,e,f"], r"Could not convert: --wrench = a,b,c,d,e,f"),
     ("ft300", ["--wrench", "1,2,3"], r"--wrench: At least 6 required but received 3"),
     ("ft300", ["--wrench", "1,2,3,4,5,nan"], r"--wrench: component 6 is nan, expected a number from -32.7 to 32.7 N m"),

@@ -3,6 +3,7 @@
 //   xarm_emulator [--bind ADDR] [--command-port N] [--realtime-port N] [--develop-port N]
 //                 [--run CMD ARGS...]   ({command_port} {realtime_port} {develop_port} are replaced)
 // Ports are 0 (an ephemeral port) to 65535; a bad value exits 2 with a message.
+#include <arpa/inet.h>
 #include <pthread.h>
 #include <signal.h>
 
@@ -19,7 +20,12 @@ int main(int argc, char** argv) {
   sonospine::emulators::XArmEmulatorConfig cfg;
   const sonospine::emulators::RunCommand run = sonospine::emulators::splitRunCommand(argc, argv);
   CLI::App app{"xArm controller emulator (command port, 30000 and 30003 report streams)", "xarm_emulator"};
-  app.add_option("--bind", cfg.bind_address, "Address to listen on")->capture_default_str();
+  app.add_option("--bind", cfg.bind_address, "Address to listen on")
+      ->capture_default_str()
+      ->check([](const std::string& a) {
+        in_addr ip{};
+        return ::inet_pton(AF_INET, a.c_str(), &ip) == 1 ? std::string() : std::string("expected an IPv4 address such as 127.0.0.1");
+      });
   app.add_option("--command-port", cfg.command_port, "Command port (0: an ephemeral port)")->check(CLI::Range(0, 65535));
   app.add_option("--realtime-port", cfg.realtime_port, "Report port, 30000 layout (0: ephemeral)")->check(CLI::Range(0, 65535));
   app.add_option("--develop-port", cfg.develop_port, "Report port, 30003 layout (0: ephemeral)")->check(CLI::Range(0, 65535));
