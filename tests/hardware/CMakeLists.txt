@@ -16,6 +16,10 @@ endif()
 
 # Planning from point cloud files (PCD/PLY) against planning on the twin.
 sonospine_add_test(test_cloud_input SOURCES test_cloud_input.cpp LIBS sonospine::scan)
+# PCL writes the reference files our readers must read (every PCD encoding, PLY).
+find_package(PCL 1.12 REQUIRED COMPONENTS common io)
+target_include_directories(test_cloud_input SYSTEM PRIVATE ${PCL_INCLUDE_DIRS})
+target_link_libraries(test_cloud_input PRIVATE ${PCL_LIBRARIES})
 
 # The scan session on HardwareScanIo against the xArm and FT300 emulators (real time, ~10 s each).
 sonospine_add_test(test_hardware_scan SERIAL SOURCES test_hardware_scan.cpp LIBS sonospine::scan sonospine::emulators)

@@ -3,6 +3,9 @@
 // camera pose, gives the path planPathOnTwin finds on an identical twin; bad
 // files and poses fail with messages that name the file and what was expected.
 #include <gtest/gtest.h>
+#include <pcl/io/pcd_io.h>
+#include <pcl/io/ply_io.h>
+#include <pcl/point_types.h>
 
 #include <unistd.h>
 
@@ -265,4 +268,38 @@ TEST(CloudInput, ReadsPlyInBothByteOrdersSkippingOtherElements) {
   std::string ascii = "ply\nformat ascii 1.0\n" + props + "3 0 1 2\n";
   for (const auto& p : kPoints) ascii += std::to_string(p.x()) + " " + std::to_string(p.y()) + " 200 " + std::to_string(p.z()) + "\n";
   expectPoints(parseCloud(ascii, CloudFormat::Ply, "ascii.ply"), 1e-6);
+}
+
+TEST(CloudInput, ReadsWhatPclWritesInEveryEncoding) {
+  // Clouds with more fields than x, y, z (colour as a packed uint32; normals and curvature), as PCL writes them.
+  pcl::PointCloud<pcl::PointXYZRGB> rgb;
+  pcl::PointCloud<pcl::PointNormal> normals;
+  std::vector<Eigen::Vector3d> want;
+  for (int i = 0; i < 3000; ++i) {
+    const Eigen::Vector3f p(0.001f * static_cast<float>(i % 60) - 0.03f, 0.0013f * static_cast<float>(i / 60), 0.55f + 1e-5f * static_cast<float>(i));
+    pcl::PointXYZRGB a;
+    a.x = p.x(), a.y = p.y(), a.z = p.z(), a.r = static_cast<std::uint8_t>(i % 256), a.g = 7, a.b = 200;
+    rgb.push_back(a);
+    pcl::PointNormal b;
+    b.x = p.x(), b.y = p.y(), b.z = p.z(), b.normal_x = 0.f, b.normal_y = 0.6f, b.normal_z = 0.8f, b.curvature = 0.01f;
+    normals.push_back(b);
+    want.emplace_back(p.cast<double>());
+  }
+  const auto dir = tempDir();
+  ASSERT_EQ(pcl::io::savePCDFileASCII((dir / "rgb_ascii.pcd").string(), rgb), 0);
+  ASSERT_EQ(pcl::io::savePCDFileBinary((dir / "rgb_binary.pcd").string(), rgb), 0);
+  ASSERT_EQ(pcl::io::savePCDFileBinaryCompressed((dir / "rgb_compressed.pcd").string(), rgb), 0);
+  ASSERT_EQ(pcl::io::savePCDFileBinaryCompressed((dir / "normals_compressed.pcd").string(), normals), 0);
+  ASSERT_EQ(pcl::io::savePLYFileASCII((dir / "rgb_ascii.ply").string(), rgb), 0);
+  ASSERT_EQ(pcl::io::savePLYFileBinary((dir / "normals_binary.ply").string(), normals), 0);
+  for (const char* name : {"rgb_ascii.pcd", "rgb_binary.pcd", "rgb_compressed.pcd", "normals_compressed.pcd", "rgb_ascii.ply",
+                           "normals_binary.ply"}) {
+    SCOPED_TRACE(name);
+    const std::vector<Eigen::Vector3d> got = loadCloud(dir / name);
+    ASSERT_EQ(got.size(), want.size());
+    double worst = 0;
+    for (std::size_t i = 0; i < got.size(); ++i) worst = std::max(worst, (got[i] - want[i]).norm());
+    EXPECT_LT(worst, 1e-6) << "largest difference (m); ascii files hold PCL's printed digits";
+  }
+  std::filesystem::remove_all(dir);
 }
