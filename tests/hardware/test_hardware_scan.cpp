@@ -95,7 +95,7 @@ class SpringSkin {
  private:
   void loop() {
     const robot::RobotModel& model = rig_.twin->robotModel();
-    const sim::ToolLoad tool{};
+    const robot::ToolLoad tool{};
     while (!stop_) {
       const auto snap = rig_.arm_emu->snapshot();
       robot::VecN q, qd;

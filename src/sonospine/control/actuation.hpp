@@ -10,7 +10,7 @@ namespace sonospine::control {
 struct VelocityCommandConfig {
   double control_period_s = 0.001;
   double command_period_s = 0.004;  ///< 250 Hz, the xArm's maximum
-  double max_speed_rad_per_s = 3.14;
+  double max_speed_rad_per_s = robot::kJointSpeedLimit_rad_per_s;
 };
 
 class VelocityCommandIntegrator {

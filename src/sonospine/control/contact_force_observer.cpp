@@ -1,15 +1,11 @@
 #include "sonospine/control/contact_force_observer.hpp"
 
-#include <mujoco/mujoco.h>
-
 #include <algorithm>
 
 namespace sonospine::control {
 
 ContactForceObserver::ContactForceObserver(const robot::RobotModel& model, ContactForceObserverConfig cfg)
-    : cfg_(cfg), damping_(robot::VecN::Zero()) {
-  const mjModel* m = model.mj();
-  for (int i = 0; i < robot::kDof && i < m->nv; ++i) damping_[i] = m->dof_damping[i];
+    : cfg_(cfg), damping_(model.jointDamping_Nm_s()) {
   reset();
 }
 

@@ -1,4 +1,4 @@
-add_library(sonospine_robot robot_model.cpp)
+add_library(sonospine_robot robot_model.cpp tool_load.cpp)
 add_library(sonospine::robot ALIAS sonospine_robot)
 target_include_directories(sonospine_robot PUBLIC ${PROJECT_SOURCE_DIR}/src)
 target_link_libraries(sonospine_robot PUBLIC sonospine::math mujoco::mujoco Eigen3::Eigen PRIVATE sonospine_warnings)

@@ -39,8 +39,10 @@ RobotModel RobotModel::load(const std::filesystem::path& file, const std::string
     rm.limits_.q_min_rad[j] = m->jnt_limited[j] ? m->jnt_range[2 * j] : -1e10;
     rm.limits_.q_max_rad[j] = m->jnt_limited[j] ? m->jnt_range[2 * j + 1] : 1e10;
     rm.armature_[j] = m->dof_armature[j];
+    rm.friction_Nm_[j] = m->dof_frictionloss[j];
+    rm.damping_Nm_s_[j] = m->dof_damping[j];
     rm.limits_.tau_max_Nm[j] = 1e10;
-    rm.limits_.qd_max_rad_per_s[j] = 3.14;  // URDF velocity limit of every xArm 6 joint
+    rm.limits_.qd_max_rad_per_s[j] = kJointSpeedLimit_rad_per_s;
   }
   for (int a = 0; a < m->nu; ++a) {
     const int j = m->actuator_trnid[2 * a];

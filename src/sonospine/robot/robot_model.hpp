@@ -35,6 +35,10 @@ class ModelError : public std::runtime_error {
 /// Default location of the robot description (the source tree's models/ folder).
 std::filesystem::path defaultRobotModelPath();
 
+/// The xArm 6's joint speed limit (its URDF's velocity limit, every joint);
+/// MJCF has no velocity limit, so the description cannot carry it.
+inline constexpr double kJointSpeedLimit_rad_per_s = 3.14;
+
 struct JointLimits {
   VecN q_min_rad, q_max_rad, qd_max_rad_per_s, tau_max_Nm;
 };
@@ -50,6 +54,10 @@ class RobotModel {
   const std::filesystem::path& file() const { return file_; }
   /// Reflected rotor inertia added to the diagonal of M (MJCF armature).
   const VecN& armature() const { return armature_; }
+  /// Dry (Coulomb) friction of each joint, N m (MJCF frictionloss).
+  const VecN& jointFriction_Nm() const { return friction_Nm_; }
+  /// Viscous damping of each joint, N m s/rad (MJCF damping).
+  const VecN& jointDamping_Nm_s() const { return damping_Nm_s_; }
 
  private:
   RobotModel() = default;
@@ -57,6 +65,8 @@ class RobotModel {
   std::filesystem::path file_;
   JointLimits limits_{};
   VecN armature_ = VecN::Zero();
+  VecN friction_Nm_ = VecN::Zero();
+  VecN damping_Nm_s_ = VecN::Zero();
   int probe_site_ = -1;
 };
 

@@ -121,7 +121,7 @@ std::optional<ForceSample> HardwareScanIo::takeForceSample() {
     Eigen::Matrix3d R_E;
     Eigen::Vector3d p_E;
     robot::probePose(model_, state_.q, *ws_, R_E, p_E);
-    f.force_N = sim::contactForceEstimate_N(w->wrench, R_E, cfg_.tool);
+    f.force_N = robot::contactForceEstimate_N(w->wrench, R_E, cfg_.tool);
     f.valid = w->wrench.allFinite() && std::isfinite(f.force_N);
   } else {
     f.force_N = std::nan("");  // the orientation (for the gravity compensation) is unknown

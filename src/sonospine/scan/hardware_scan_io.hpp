@@ -30,9 +30,9 @@
 
 #include "sonospine/robot/hardware_interfaces.hpp"
 #include "sonospine/robot/robot_model.hpp"
+#include "sonospine/robot/tool_load.hpp"
 #include "sonospine/robot/xarm_client.hpp"
 #include "sonospine/scan/scan_io.hpp"
-#include "sonospine/sim/ft_sensor.hpp"
 
 namespace sonospine::scan {
 
@@ -40,7 +40,7 @@ struct HardwareScanIoConfig {
   double control_period_s = 0.004;     ///< the report period (30000: 4 ms at 250 Hz)
   double command_duration_s = 0.05;    ///< deadman of each velocity command
   double report_wait_s = 0.05;         ///< step() waits this long at most for a fresh report
-  sim::ToolLoad tool{};                ///< what hangs below the sensor (probe and holder)
+  robot::ToolLoad tool{};                ///< what hangs below the sensor (probe and holder)
   /// Hand the report's estimated joint torques to the session (its
   /// joint-torque force estimate: the fast overload channel and the F/T
   /// consistency check). Off by default: UFACTORY calls the estimate rough,

@@ -6,8 +6,6 @@
 #include <stdexcept>
 #include <string>
 
-#include <mujoco/mujoco.h>
-
 #include "sonospine/math/so3.hpp"
 #include "sonospine/scan/session_run.hpp"
 
@@ -86,7 +84,7 @@ control::ContactForceObserverConfig observerConfig(const ScanSessionConfig& cfg,
   control::ContactForceObserverConfig c = cfg.force_observer;
   if (c.friction_Nm.isZero()) {
     const double share = cfg.mode == control::ActuationMode::Velocity ? 1.0 : cfg.torque_drive_friction_share;
-    for (int i = 0; i < robot::kDof && i < model.mj()->nv; ++i) c.friction_Nm[i] = share * model.mj()->dof_frictionloss[i];
+    c.friction_Nm = share * model.jointFriction_Nm();
   }
   return c;
 }

@@ -1,19 +1,17 @@
 #pragma once
-// Simulated 6-axis force/torque sensor (Robotiq FT300-like) and the gravity
-// compensation of its readings.
-//
-// Reading convention: the wrench the tool (probe) exerts on the sensor, in the
-// sensor frame (site ft_frame, axes parallel to frame E, origin at the tool
-// face of the FT300), force first. A probe hanging straight down reads
-// +m g along z; pressing the probe onto the skin drives F_z negative.
+// Simulated 6-axis force/torque sensor (Robotiq FT300-like). Its readings
+// follow robot/tool_load.hpp's convention (site ft_frame, axes parallel to
+// frame E, origin at the tool face of the FT300).
 #include <Eigen/Core>
 #include <cstdint>
 #include <deque>
 #include <random>
 
+#include "sonospine/robot/tool_load.hpp"
+
 namespace sonospine::sim {
 
-using Wrench = Eigen::Matrix<double, 6, 1>;
+using robot::Wrench;
 
 struct FtSensorConfig {
   double rate_hz = 100.0;
@@ -61,25 +59,10 @@ class FtSensorModel {
   double next_arrival_s_ = 0.0;
 };
 
-/// Mass and centre of mass (in the sensor frame) of what hangs below the sensor.
-struct ToolLoad {
-  double mass_kg = 0.25;
-  Eigen::Vector3d com_m{0.0, 0.0, 0.06};
-};
-
-/// Removes the tool's weight from a reading taken with the sensor at
-/// orientation R_S (sensor axes in the world frame) and the known bias:
-/// returns the external wrench on the tool, in the sensor frame, about the
-/// sensor origin (static estimate: the tool's inertia is ignored).
-Wrench compensateGravity(const Wrench& reading, const Eigen::Matrix3d& R_S, const ToolLoad& tool,
-                         const Wrench& bias = Wrench::Zero(),
-                         const Eigen::Vector3d& gravity = Eigen::Vector3d(0.0, 0.0, -9.81));
-
-/// Contact force along -z_E (f_c of DESIGN section 3) estimated from a
-/// reading: the compensated force's component along -z of the sensor frame
-/// (parallel to z_E).
-double contactForceEstimate_N(const Wrench& reading, const Eigen::Matrix3d& R_S, const ToolLoad& tool,
-                              const Wrench& bias = Wrench::Zero(),
-                              const Eigen::Vector3d& gravity = Eigen::Vector3d(0.0, 0.0, -9.81));
+// The tool load and the gravity compensation live with the robot (the real
+// sensor's readings are compensated the same way).
+using robot::compensateGravity;
+using robot::contactForceEstimate_N;
+using robot::ToolLoad;
 
 }  // namespace sonospine::sim

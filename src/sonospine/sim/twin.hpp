@@ -46,7 +46,7 @@ struct VelocityServoConfig {
   double kp_per_s2 = 6400.0;  ///< position gain (acceleration per rad), computed torque M (kp e + kd e')
   double kd_per_s = 160.0;
   double max_lead_rad = 0.05; ///< the reference never runs further than this ahead of q
-  double max_speed_rad_per_s = 3.14;
+  double max_speed_rad_per_s = robot::kJointSpeedLimit_rad_per_s;
 };
 
 struct TwinConfig {
