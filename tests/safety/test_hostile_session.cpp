@@ -98,14 +98,15 @@ TEST(HostileSession, AFailedRecordingIsAFaultThatReleasesAndRetracts) {
   }
 }
 
-TEST(HostileSession, ARetractThatPushesStopsAndLeavesWithoutTheQp) {
-  // Gains far above the learned range (1e5 1/s^2): the stop after the fault
-  // must not drive the probe into the patient.
+TEST(HostileSession, TheStiffestGainsAFileMayHoldStopSafely) {
+  // The top of the safe gain range a schedule file may hold (lfd::SafeGainRanges:
+  // 2000 1/s^2 position, 800 orientation): the stop mid-sweep must not drive
+  // the probe into the patient. (Gains beyond it are refused at load.)
   for (const ActuationMode mode : {ActuationMode::Torque, ActuationMode::Velocity}) {
     FaultScanSetup s;
     s.mode = mode;
     s.faults = {"stop@1"};
-    s.schedule = lfd::ImpedanceSchedule::constant(1e5, 1e5);
+    s.schedule = lfd::ImpedanceSchedule::constant(2000.0, 800.0);
     const FaultScanResult r = runFaultScan(s);
     const std::string name = mode == ActuationMode::Velocity ? "velocity" : "torque";
     EXPECT_TRUE(r.result.figures.aborted) << name;

@@ -329,8 +329,8 @@ void SessionRun::superviseRetractForce() {
   char cause[160];
   std::snprintf(cause, sizeof cause, "force %.1f N during the retract, %.1f N above its lowest since it began", f,
                 f - stop.retract_force_min_N);
+  if (!sup_.faulted()) stop.action = torque_mode_ ? "float on gravity compensation (no QP); hold" : "QP-free lift along -z_E; hold";
   sup_.raise(s_.t, control::Fault::RetractForce, cause);
-  stop.action = torque_mode_ ? "float on gravity compensation (no QP); hold" : "QP-free lift along -z_E; hold";
   stop.aborting = true;
   result_.figures.aborted = true;
   stop.qp_free_exit = true;
