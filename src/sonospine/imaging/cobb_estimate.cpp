@@ -332,6 +332,253 @@ CobbEstimateConfig scaledToHeight(CobbEstimateConfig cfg, double height_m) {
   return cfg;
 }
 
+namespace {
+
+/// 0. Breathing lifts the whole back while the probe sweeps, so each row of
+///    the volume (one instant) is shifted in depth by the breathing at that
+///    instant. The shift between neighbouring rows is the median difference
+///    of their bone depths (most of the surface is smooth along the spine);
+///    summed along the rows and high-passed (the back's own shape is slow),
+///    it is removed from every row.
+BoneSurface withoutBreathing(const CoronalImage& cor, const BoneSurface& bone_in, const CurveResult& spinous,
+                             const CobbEstimateConfig& cfg) {
+  BoneSurface bone = bone_in;
+  if (!(cfg.motion_smoothing_mm > 0.0)) return bone;
+  const int h = cor.image.height;
+  const double sc = cor.column_spacing_mm, sr = cor.row_spacing_mm;
+  const int reach = static_cast<int>(std::ceil(30.0 / sc));
+  const std::vector<double> centre = dataCentres(cor.image);
+  std::vector<double> level(static_cast<std::size_t>(h), kNaN), diffs;
+  double acc = 0.0;
+  for (int r = 0; r + 1 < h; ++r) {
+    double mid = spinous.line_col[static_cast<std::size_t>(r)];
+    if (!std::isfinite(mid)) mid = centre[static_cast<std::size_t>(r)];
+    if (!std::isfinite(mid)) continue;
+    diffs.clear();
+    const int m = static_cast<int>(std::lround(mid));
+    for (int c = std::max(0, m - reach); c <= std::min(bone.width - 1, m + reach); ++c) {
+      const double d0 = bone.at(c, r), d1 = bone.at(c, r + 1);
+      if (std::isfinite(d0) && std::isfinite(d1) && std::abs(d1 - d0) < 1.5) diffs.push_back(d1 - d0);
+    }
+    if (diffs.size() < 10) continue;
+    std::nth_element(diffs.begin(), diffs.begin() + static_cast<std::ptrdiff_t>(diffs.size() / 2), diffs.end());
+    acc += diffs[diffs.size() / 2];
+    level[static_cast<std::size_t>(r + 1)] = acc;
+  }
+  const std::vector<double> slow = smoothFinite(level, cfg.motion_smoothing_mm / sr);
+  for (int r = 0; r < h; ++r) {
+    const double off = level[static_cast<std::size_t>(r)] - slow[static_cast<std::size_t>(r)];
+    if (!std::isfinite(off)) continue;
+    for (int c = 0; c < bone.width; ++c)
+      bone.depth_mm[static_cast<std::size_t>(r) * static_cast<std::size_t>(bone.width) + static_cast<std::size_t>(c)] -= static_cast<float>(off);
+  }
+  return bone;
+}
+
+/// The sagittal profile of the spinous-process tips, per row: their depth and
+/// the sagittal tilt beta (rad; NaN where unknown).
+struct SagittalProfile {
+  std::vector<double> tip_depth;
+  std::vector<double> beta;
+};
+
+/// 1. Bone depth on the detected line, local linear fit.
+SagittalProfile sagittalProfile(const BoneSurface& bone, const CurveResult& spinous, double sr,
+                                const CobbEstimateConfig& cfg) {
+  const int h = bone.height;
+  std::vector<double> tip_depth_raw(static_cast<std::size_t>(h), kNaN);
+  for (int r = 0; r < h; ++r) {
+    const double c = spinous.detected_col[static_cast<std::size_t>(r)];
+    if (!std::isfinite(c)) continue;
+    tip_depth_raw[static_cast<std::size_t>(r)] = sampleDepth(bone, c, r);
+  }
+  SagittalProfile sp;
+  std::vector<double> tip_slope;
+  localLinear(tip_depth_raw, sr, cfg.sagittal_smoothing_mm, sp.tip_depth, tip_slope);
+  sp.beta.assign(static_cast<std::size_t>(h), kNaN);
+  for (int r = 0; r < h; ++r)
+    if (std::isfinite(tip_slope[static_cast<std::size_t>(r)])) {
+      // Depth growing towards the feet: the cranial end lies nearer the skin.
+      sp.beta[static_cast<std::size_t>(r)] = std::atan(tip_slope[static_cast<std::size_t>(r)]);
+    }
+  return sp;
+}
+
+/// Everything the arch fits along the line share: the motion-corrected bone
+/// surface, the line, the tip profile and the sampling of the surface in pixels.
+struct ArchSampling {
+  const BoneSurface& bone;
+  const CurveResult& spinous;
+  const SagittalProfile& sagittal;
+  const CobbEstimateConfig& cfg;
+  double sc, sr;  ///< column and row spacing, mm
+  int h;          ///< rows
+  int wr;         ///< half window along the rows
+  int reach_c;    ///< lateral reach in columns
+  int step_r;     ///< rows between fits
+  int sub_c, sub_r;  ///< surface points every ~1 mm
+};
+
+ArchSampling archSampling(const BoneSurface& bone, const CurveResult& spinous, const SagittalProfile& sagittal,
+                          const CobbEstimateConfig& cfg, double sc, double sr) {
+  return ArchSampling{bone,
+                      spinous,
+                      sagittal,
+                      cfg,
+                      sc,
+                      sr,
+                      bone.height,
+                      std::max(1, static_cast<int>(std::lround(cfg.window_mm / sr))),
+                      static_cast<int>(std::ceil(cfg.lateral_reach_mm / sc)),
+                      std::max(1, static_cast<int>(std::lround(cfg.step_mm / sr))),
+                      std::max(1, static_cast<int>(std::lround(1.0 / sc))),
+                      std::max(1, static_cast<int>(std::lround(1.0 / sr)))};
+}
+
+/// The coronal tilt (deg) at row r: from `tangent`, else from the spinous-process line.
+double tiltAt(const std::vector<double>& tangent, const CurveResult& spinous, int r) {
+  double tg = tangent[static_cast<std::size_t>(r)];
+  if (!std::isfinite(tg)) tg = spinous.tangent_deg[static_cast<std::size_t>(r)];
+  return tg;
+}
+
+/// Surface points (X, Y, Z in mm) of the window around row r0 beside the line.
+void archPoints(const ArchSampling& s, int r0, std::vector<Eigen::Vector3d>& pts) {
+  pts.clear();
+  for (int r = std::max(0, r0 - s.wr); r <= std::min(s.h - 1, r0 + s.wr); r += s.sub_r) {
+    const double xr = s.spinous.line_col[static_cast<std::size_t>(r)];
+    if (!std::isfinite(xr)) continue;
+    const int cc = static_cast<int>(std::lround(xr));
+    for (int c = std::max(0, cc - s.reach_c); c <= std::min(s.bone.width - 1, cc + s.reach_c); c += s.sub_c) {
+      const double z = s.bone.at(c, r);
+      if (std::isfinite(z)) pts.emplace_back(c * s.sc, -r * s.sr, -z);
+    }
+  }
+}
+
+/// Median of the rotation estimates from slices across the vertebra (along
+/// its lateral axis, which the fitted plane's coronal tilt turns away from
+/// the rows: a row would cut the left and right laminae of a tilted vertebra
+/// at different heights), one slice through each row of the window; the
+/// plane fit's rotation when fewer than three slices give one.
+/// A turned slice spans a few seconds of the sweep (its rows), so breathing
+/// enters, less the motion correction of step 0. The slopes are modelled
+/// with the line's coronal tilt: with the plane's fitted tilt instead,
+/// subject-3's lumbar curve reads too little rotation and its double curve single.
+double laminaRefinedRotation(const ArchSampling& s, int r0, const Eigen::Vector3d& tip, const PlaneFit& fit, double tg,
+                             std::vector<Eigen::Vector3d>& slice) {
+  const double sc = s.sc, sr = s.sr;
+  const Eigen::Vector3d across(std::cos(fit.phi), -std::sin(fit.phi), 0.0);
+  std::vector<double> ths;
+  for (int r = std::max(0, r0 - s.wr); r <= std::min(s.h - 1, r0 + s.wr); ++r) {
+    const double xr = s.spinous.line_col[static_cast<std::size_t>(r)];
+    if (!std::isfinite(xr)) continue;
+    slice.clear();
+    for (int k = -s.reach_c; k <= s.reach_c; ++k) {
+      const Eigen::Vector3d q = Eigen::Vector3d(xr * sc, -r * sr, 0.0) + (k * sc) * across;
+      const double z = sampleDepth(s.bone, q.x() / sc, -q.y() / sr);
+      if (std::isfinite(z)) slice.emplace_back(q.x(), q.y(), -z);
+    }
+    // The plane's anchor moved to this row along the vertebra's cranial direction.
+    const Eigen::Vector3d tip_r(xr * sc, -r * sr, tip.z());
+    const double tl =
+        laminaRotation(slice, across, tip_r, fit, -tg / kDeg, s.sagittal.beta[static_cast<std::size_t>(r0)], s.cfg);
+    if (std::isfinite(tl)) ths.push_back(tl);
+  }
+  if (ths.size() < 3) return fit.theta;
+  std::nth_element(ths.begin(), ths.begin() + static_cast<std::ptrdiff_t>(ths.size() / 2), ths.end());
+  return ths[ths.size() / 2];
+}
+
+/// Rotation (rad), the plane's lateral offset (mm) and its fit residual (mm)
+/// at every step along the line (NaN between steps and where no plane fits).
+struct ArchFits {
+  std::vector<double> theta, offset_mm, residual_mm;
+};
+
+/// 2. Rotation and the plane's lateral offset every step along the line;
+///    the fitted planes' coronal tilt goes into est.plane_tilt_deg.
+ArchFits fitArches(const ArchSampling& s, const std::vector<double>& tangent, CobbEstimate& est) {
+  ArchFits fits;
+  fits.theta.assign(static_cast<std::size_t>(s.h), kNaN);
+  fits.offset_mm = fits.theta;
+  fits.residual_mm = fits.theta;
+  std::vector<Eigen::Vector3d> pts, slice;
+  for (int r0 = 0; r0 < s.h; r0 += s.step_r) {
+    const std::size_t k = static_cast<std::size_t>(r0);
+    const double xl = s.spinous.line_col[k];
+    const double dt = s.sagittal.tip_depth[k];
+    const double tg = tiltAt(tangent, s.spinous, r0);
+    if (!std::isfinite(xl) || !std::isfinite(dt) || !std::isfinite(tg) || !std::isfinite(s.sagittal.beta[k])) continue;
+    archPoints(s, r0, pts);
+    if (pts.size() < 50) continue;
+    const Eigen::Vector3d tip(xl * s.sc, -r0 * s.sr, -dt);
+    const PlaneFit fit = fitPlane(pts, s.bone, s.sc, s.sr, tip, -tg / kDeg, s.sagittal.beta[k], s.cfg);
+    if (!std::isfinite(fit.theta) || !std::isfinite(fit.rms_mm)) continue;
+    fits.theta[k] = s.cfg.lamina_refine ? laminaRefinedRotation(s, r0, tip, fit, tg, slice) : fit.theta;
+    fits.offset_mm[k] = fit.offset_mm;
+    est.plane_tilt_deg[k] = -fit.phi * kDeg;
+    fits.residual_mm[k] = fit.rms_mm;
+  }
+  return fits;
+}
+
+/// 3. Body centres per row: L below each plane's anchor (beside the tip by
+///    the offset: the plane of the vertebra whose arch lies at a row need not
+///    pass through the process seen there, which in the thorax belongs to
+///    the vertebra above) along the rotated posterior axis, put onto the
+///    image rows (the centres lie at other heights than their tips).
+std::vector<double> bodyCentres(const ArchSampling& s, const std::vector<double>& theta,
+                                const std::vector<double>& offset, const std::vector<double>& tangent) {
+  const int h = s.h;
+  const double sc = s.sc, sr = s.sr;
+  std::vector<double> brow, bcol;
+  for (int r = 0; r < h; ++r) {
+    const double xc = s.spinous.line_col[static_cast<std::size_t>(r)];
+    const double th = theta[static_cast<std::size_t>(r)], off = offset[static_cast<std::size_t>(r)];
+    const double dt = s.sagittal.tip_depth[static_cast<std::size_t>(r)];
+    const double tg = tiltAt(tangent, s.spinous, r);
+    if (!std::isfinite(xc) || !std::isfinite(th) || !std::isfinite(off) || !std::isfinite(dt) || !std::isfinite(tg)) continue;
+    // centre = tip + off x0 - L (sin(theta) x0 + cos(theta) z0) + (caudal offset of the tip) t: the parts
+    // along z0 and t only slide the point along the line (z0 leans along the line's direction
+    // by the sagittal tilt), so the centre line is the tip line moved by off - L sin(theta) along x0.
+    Eigen::Vector3d x0, z0;
+    vertebraAxes(-tg / kDeg, 0.0, x0, z0);
+    const Eigen::Vector3d b = Eigen::Vector3d(xc * sc, -r * sr, -dt) + (off - s.cfg.process_length_mm * std::sin(th)) * x0;
+    brow.push_back(-b.y() / sr);
+    bcol.push_back(b.x() / sc);
+  }
+  std::vector<double> body_pts(static_cast<std::size_t>(h), kNaN);
+  for (std::size_t k = 0; k < brow.size(); ++k) {
+    const int rr = static_cast<int>(std::lround(brow[k]));
+    if (rr < 0 || rr >= h) continue;
+    double& slot = body_pts[static_cast<std::size_t>(rr)];
+    slot = std::isfinite(slot) ? 0.5 * (slot + bcol[k]) : bcol[k];  // two centres on one row: their mean
+  }
+  return body_pts;
+}
+
+/// One pass over the line: the arch fits with the coronal tilt `tangent`,
+/// their rotation into est.rotation_deg (and residuals, plane tilts), and the
+/// vertebral-body line they give.
+CurveResult bodyLinePass(const ArchSampling& s, const std::vector<double>& tangent, CobbEstimate& est) {
+  const int h = s.h;
+  const ArchFits fits = fitArches(s, tangent, est);
+  for (int r = 0; r < h; ++r) est.residual_mm[static_cast<std::size_t>(r)] = fits.residual_mm[static_cast<std::size_t>(r)];
+  const std::vector<double> theta = profileFromSteps(fits.theta, 3 * s.step_r, s.cfg.rotation_smoothing_mm / s.sr);
+  const std::vector<double> offset = profileFromSteps(fits.offset_mm, 3 * s.step_r, s.cfg.rotation_smoothing_mm / s.sr);
+  const std::vector<double> body_pts = bodyCentres(s, theta, offset, tangent);
+  CurveConfig body_cfg = s.cfg.curve;
+  body_cfg.smoothing_mm = s.cfg.body_smoothing_mm;  // the tip line is smooth already
+  est.rotation_deg.assign(static_cast<std::size_t>(h), kNaN);
+  for (int r = 0; r < h; ++r)
+    if (std::isfinite(theta[static_cast<std::size_t>(r)])) est.rotation_deg[static_cast<std::size_t>(r)] = theta[static_cast<std::size_t>(r)] * kDeg;
+  // The measured rotation also tells a structural second curve from a compensatory one.
+  return analyseLine(body_pts, s.sc, s.sr, body_cfg, &est.rotation_deg);
+}
+
+}  // namespace
+
 CobbEstimate estimateCobb(const CoronalImage& cor, const BoneSurface& bone_in, const CurveResult& spinous,
                           const CobbEstimateConfig& cfg) {
   CobbEstimate est;
@@ -350,167 +597,18 @@ CobbEstimate estimateCobb(const CoronalImage& cor, const BoneSurface& bone_in, c
     est.reason = "bone surface, coronal image and spinous-process line do not match";
     return est;
   }
-  // 0. Breathing lifts the whole back while the probe sweeps, so each row of
-  //    the volume (one instant) is shifted in depth by the breathing at that
-  //    instant. The shift between neighbouring rows is the median difference
-  //    of their bone depths (most of the surface is smooth along the spine);
-  //    summed along the rows and high-passed (the back's own shape is slow),
-  //    it is removed from every row.
-  BoneSurface bone = bone_in;
-  if (cfg.motion_smoothing_mm > 0.0) {
-    const int reach = static_cast<int>(std::ceil(30.0 / sc));
-    const std::vector<double> centre = dataCentres(cor.image);
-    std::vector<double> level(static_cast<std::size_t>(h), kNaN), diffs;
-    double acc = 0.0;
-    for (int r = 0; r + 1 < h; ++r) {
-      double mid = spinous.line_col[static_cast<std::size_t>(r)];
-      if (!std::isfinite(mid)) mid = centre[static_cast<std::size_t>(r)];
-      if (!std::isfinite(mid)) continue;
-      diffs.clear();
-      const int m = static_cast<int>(std::lround(mid));
-      for (int c = std::max(0, m - reach); c <= std::min(bone.width - 1, m + reach); ++c) {
-        const double d0 = bone.at(c, r), d1 = bone.at(c, r + 1);
-        if (std::isfinite(d0) && std::isfinite(d1) && std::abs(d1 - d0) < 1.5) diffs.push_back(d1 - d0);
-      }
-      if (diffs.size() < 10) continue;
-      std::nth_element(diffs.begin(), diffs.begin() + static_cast<std::ptrdiff_t>(diffs.size() / 2), diffs.end());
-      acc += diffs[diffs.size() / 2];
-      level[static_cast<std::size_t>(r + 1)] = acc;
-    }
-    const std::vector<double> slow = smoothFinite(level, cfg.motion_smoothing_mm / sr);
-    for (int r = 0; r < h; ++r) {
-      const double off = level[static_cast<std::size_t>(r)] - slow[static_cast<std::size_t>(r)];
-      if (!std::isfinite(off)) continue;
-      for (int c = 0; c < bone.width; ++c)
-        bone.depth_mm[static_cast<std::size_t>(r) * static_cast<std::size_t>(bone.width) + static_cast<std::size_t>(c)] -= static_cast<float>(off);
-    }
-  }
-  // 1. Sagittal profile of the tips: bone depth on the detected line, local linear fit.
-  std::vector<double> tip_depth_raw(static_cast<std::size_t>(h), kNaN);
-  for (int r = 0; r < h; ++r) {
-    const double c = spinous.detected_col[static_cast<std::size_t>(r)];
-    if (!std::isfinite(c)) continue;
-    tip_depth_raw[static_cast<std::size_t>(r)] = sampleDepth(bone, c, r);
-  }
-  std::vector<double> tip_depth, tip_slope;
-  localLinear(tip_depth_raw, sr, cfg.sagittal_smoothing_mm, tip_depth, tip_slope);
-  std::vector<double> beta(static_cast<std::size_t>(h), kNaN);
+  const BoneSurface bone = withoutBreathing(cor, bone_in, spinous, cfg);
+  const SagittalProfile sagittal = sagittalProfile(bone, spinous, sr, cfg);
   for (int r = 0; r < h; ++r)
-    if (std::isfinite(tip_slope[static_cast<std::size_t>(r)])) {
-      // Depth growing towards the feet: the cranial end lies nearer the skin.
-      beta[static_cast<std::size_t>(r)] = std::atan(tip_slope[static_cast<std::size_t>(r)]);
-      est.sagittal_deg[static_cast<std::size_t>(r)] = beta[static_cast<std::size_t>(r)] * kDeg;
-    }
-
-  const int wr = std::max(1, static_cast<int>(std::lround(cfg.window_mm / sr)));
-  const int reach_c = static_cast<int>(std::ceil(cfg.lateral_reach_mm / sc));
-  const int step_r = std::max(1, static_cast<int>(std::lround(cfg.step_mm / sr)));
-  const int sub_c = std::max(1, static_cast<int>(std::lround(1.0 / sc)));  // surface points every ~1 mm
-  const int sub_r = std::max(1, static_cast<int>(std::lround(1.0 / sr)));
+    if (std::isfinite(sagittal.beta[static_cast<std::size_t>(r)]))
+      est.sagittal_deg[static_cast<std::size_t>(r)] = sagittal.beta[static_cast<std::size_t>(r)] * kDeg;
+  const ArchSampling sampling = archSampling(bone, spinous, sagittal, cfg, sc, sr);
   // Coronal tilt of the vertebrae: from the spinous-process line in the first
   // pass, then from the body line (the two differ where the rotation changes).
   std::vector<double> tangent = spinous.tangent_deg;
-  std::vector<Eigen::Vector3d> pts, slice;
   CurveResult body;
   for (int pass = 0; pass < std::max(1, cfg.passes); ++pass) {
-    // 2. Rotation and the plane's lateral offset every step along the line.
-    std::vector<double> theta_s(static_cast<std::size_t>(h), kNaN), offset_s(theta_s), resid(theta_s);
-    for (int r0 = 0; r0 < h; r0 += step_r) {
-      const double xl = spinous.line_col[static_cast<std::size_t>(r0)];
-      const double dt = tip_depth[static_cast<std::size_t>(r0)];
-      double tg = tangent[static_cast<std::size_t>(r0)];
-      if (!std::isfinite(tg)) tg = spinous.tangent_deg[static_cast<std::size_t>(r0)];
-      if (!std::isfinite(xl) || !std::isfinite(dt) || !std::isfinite(tg) || !std::isfinite(beta[static_cast<std::size_t>(r0)]))
-        continue;
-      pts.clear();
-      for (int r = std::max(0, r0 - wr); r <= std::min(h - 1, r0 + wr); r += sub_r) {
-        const double xr = spinous.line_col[static_cast<std::size_t>(r)];
-        if (!std::isfinite(xr)) continue;
-        const int cc = static_cast<int>(std::lround(xr));
-        for (int c = std::max(0, cc - reach_c); c <= std::min(bone.width - 1, cc + reach_c); c += sub_c) {
-          const double z = bone.at(c, r);
-          if (std::isfinite(z)) pts.emplace_back(c * sc, -r * sr, -z);
-        }
-      }
-      if (pts.size() < 50) continue;
-      const Eigen::Vector3d tip(xl * sc, -r0 * sr, -dt);
-      const PlaneFit fit = fitPlane(pts, bone, sc, sr, tip, -tg / kDeg, beta[static_cast<std::size_t>(r0)], cfg);
-      if (!std::isfinite(fit.theta) || !std::isfinite(fit.rms_mm)) continue;
-      double th = fit.theta;
-      if (cfg.lamina_refine) {
-        // Median of the estimates from slices across the vertebra (along its
-        // lateral axis, which the fitted plane's coronal tilt turns away from
-        // the rows: a row would cut the left and right laminae of a tilted
-        // vertebra at different heights), one slice through each row of the window.
-        // A turned slice spans a few seconds of the sweep (its rows), so breathing
-        // enters, less the motion correction of step 0. The slopes are modelled
-        // with the line's coronal tilt: with the plane's fitted tilt instead,
-        // subject-3's lumbar curve reads too little rotation and its double curve single.
-        const Eigen::Vector3d across(std::cos(fit.phi), -std::sin(fit.phi), 0.0);
-        std::vector<double> ths;
-        for (int r = std::max(0, r0 - wr); r <= std::min(h - 1, r0 + wr); ++r) {
-          const double xr = spinous.line_col[static_cast<std::size_t>(r)];
-          if (!std::isfinite(xr)) continue;
-          slice.clear();
-          for (int k = -reach_c; k <= reach_c; ++k) {
-            const Eigen::Vector3d q = Eigen::Vector3d(xr * sc, -r * sr, 0.0) + (k * sc) * across;
-            const double z = sampleDepth(bone, q.x() / sc, -q.y() / sr);
-            if (std::isfinite(z)) slice.emplace_back(q.x(), q.y(), -z);
-          }
-          // The plane's anchor moved to this row along the vertebra's cranial direction.
-          const Eigen::Vector3d tip_r(xr * sc, -r * sr, tip.z());
-          const double tl = laminaRotation(slice, across, tip_r, fit, -tg / kDeg, beta[static_cast<std::size_t>(r0)], cfg);
-          if (std::isfinite(tl)) ths.push_back(tl);
-        }
-        if (ths.size() >= 3) {
-          std::nth_element(ths.begin(), ths.begin() + static_cast<std::ptrdiff_t>(ths.size() / 2), ths.end());
-          th = ths[ths.size() / 2];
-        }
-      }
-      theta_s[static_cast<std::size_t>(r0)] = th;
-      offset_s[static_cast<std::size_t>(r0)] = fit.offset_mm;
-      est.plane_tilt_deg[static_cast<std::size_t>(r0)] = -fit.phi * kDeg;
-      resid[static_cast<std::size_t>(r0)] = fit.rms_mm;
-    }
-    for (int r = 0; r < h; ++r) est.residual_mm[static_cast<std::size_t>(r)] = resid[static_cast<std::size_t>(r)];
-    const std::vector<double> theta = profileFromSteps(theta_s, 3 * step_r, cfg.rotation_smoothing_mm / sr);
-    const std::vector<double> offset = profileFromSteps(offset_s, 3 * step_r, cfg.rotation_smoothing_mm / sr);
-    // 3. Body centres: L below each plane's anchor (beside the tip by the
-    //    offset: the plane of the vertebra whose arch lies at a row need not
-    //    pass through the process seen there, which in the thorax belongs to
-    //    the vertebra above) along the rotated posterior axis.
-    std::vector<double> brow, bcol;
-    for (int r = 0; r < h; ++r) {
-      const double xc = spinous.line_col[static_cast<std::size_t>(r)];
-      const double th = theta[static_cast<std::size_t>(r)], off = offset[static_cast<std::size_t>(r)];
-      const double dt = tip_depth[static_cast<std::size_t>(r)];
-      double tg = tangent[static_cast<std::size_t>(r)];
-      if (!std::isfinite(tg)) tg = spinous.tangent_deg[static_cast<std::size_t>(r)];
-      if (!std::isfinite(xc) || !std::isfinite(th) || !std::isfinite(off) || !std::isfinite(dt) || !std::isfinite(tg)) continue;
-      // centre = tip + off x0 - L (sin(theta) x0 + cos(theta) z0) + (caudal offset of the tip) t: the parts
-      // along z0 and t only slide the point along the line (z0 leans along the line's direction
-      // by the sagittal tilt), so the centre line is the tip line moved by off - L sin(theta) along x0.
-      Eigen::Vector3d x0, z0;
-      vertebraAxes(-tg / kDeg, 0.0, x0, z0);
-      const Eigen::Vector3d b = Eigen::Vector3d(xc * sc, -r * sr, -dt) + (off - cfg.process_length_mm * std::sin(th)) * x0;
-      brow.push_back(-b.y() / sr);
-      bcol.push_back(b.x() / sc);
-    }
-    // Onto the image rows (the centres lie at other heights than their tips).
-    std::vector<double> body_pts(static_cast<std::size_t>(h), kNaN);
-    for (std::size_t k = 0; k < brow.size(); ++k) {
-      const int rr = static_cast<int>(std::lround(brow[k]));
-      if (rr < 0 || rr >= h) continue;
-      double& slot = body_pts[static_cast<std::size_t>(rr)];
-      slot = std::isfinite(slot) ? 0.5 * (slot + bcol[k]) : bcol[k];  // two centres on one row: their mean
-    }
-    CurveConfig body_cfg = cfg.curve;
-    body_cfg.smoothing_mm = cfg.body_smoothing_mm;  // the tip line is smooth already
-    est.rotation_deg.assign(static_cast<std::size_t>(h), kNaN);
-    for (int r = 0; r < h; ++r)
-      if (std::isfinite(theta[static_cast<std::size_t>(r)])) est.rotation_deg[static_cast<std::size_t>(r)] = theta[static_cast<std::size_t>(r)] * kDeg;
-    // The measured rotation also tells a structural second curve from a compensatory one.
-    body = analyseLine(body_pts, sc, sr, body_cfg, &est.rotation_deg);
+    body = bodyLinePass(sampling, tangent, est);
     if (!body.valid) break;
     tangent = body.tangent_deg;
   }

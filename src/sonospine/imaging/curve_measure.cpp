@@ -228,29 +228,12 @@ double curveRotation(const CurveSegment& c, const std::vector<double>& rotation_
   return (c.convex_to_positive_columns ? -1.0 : 1.0) * s / n;
 }
 
-CurveResult analyseLine(const std::vector<double>& detected_col, double sc, double sr, const CurveConfig& cfg,
-                        const std::vector<double>* rotation) {
-  CurveResult res;
-  const int h = static_cast<int>(detected_col.size());
-  res.detected_col = detected_col;
-  res.line_col.assign(static_cast<std::size_t>(h), kNaN);
-  res.tangent_deg.assign(static_cast<std::size_t>(h), kNaN);
-  if (!(sc > 0.0) || !(sr > 0.0) || !(cfg.smoothing_mm > 0.0)) {
-    res.reason = "invalid pixel spacing or smoothing";
-    return res;
-  }
-  int first = -1, last = -1, count = 0;
-  for (int r = 0; r < h; ++r)
-    if (std::isfinite(detected_col[static_cast<std::size_t>(r)])) {
-      if (first < 0) first = r;
-      last = r;
-      ++count;
-    }
-  if (count < 3) {
-    res.reason = "fewer than three points on the line";
-    return res;
-  }
-  // Local quadratic regression with Gaussian weights (t and x in mm).
+namespace {
+
+/// Local quadratic regression with Gaussian weights (t and x in mm) of the
+/// detections over rows [first, last]: res.line_col and res.tangent_deg.
+void smoothLine(const std::vector<double>& detected_col, int first, int last, double sc, double sr,
+                const CurveConfig& cfg, CurveResult& res) {
   const int reach = static_cast<int>(std::ceil(3.0 * cfg.smoothing_mm / sr));
   std::vector<double> t, x, w;
   for (int r = first; r <= last; ++r) {
@@ -279,6 +262,61 @@ CurveResult analyseLine(const std::vector<double>& detected_col, double sc, doub
     res.line_col[static_cast<std::size_t>(r)] = a / sc;
     res.tangent_deg[static_cast<std::size_t>(r)] = std::atan(b) * kDeg;
   }
+}
+
+/// The curve between two turning points of the smoothed line, with its apex:
+/// the row farthest from the chord between the ends (mm).
+CurveSegment curveBetween(const CurveResult& res, int upper_row, int lower_row, double sc, double sr) {
+  CurveSegment c;
+  c.upper_row = upper_row;
+  c.lower_row = lower_row;
+  c.upper_tangent_deg = res.tangent_deg[static_cast<std::size_t>(c.upper_row)];
+  c.lower_tangent_deg = res.tangent_deg[static_cast<std::size_t>(c.lower_row)];
+  c.angle_deg = std::abs(c.lower_tangent_deg - c.upper_tangent_deg);
+  // The tangent falling going down: the middle lies beyond the chord towards +columns.
+  c.convex_to_positive_columns = c.lower_tangent_deg < c.upper_tangent_deg;
+  const double x0 = res.line_col[static_cast<std::size_t>(c.upper_row)] * sc, y0 = c.upper_row * sr;
+  const double x1 = res.line_col[static_cast<std::size_t>(c.lower_row)] * sc, y1 = c.lower_row * sr;
+  const double len = std::hypot(x1 - x0, y1 - y0);
+  double best = -1.0;
+  c.apex_row = (c.upper_row + c.lower_row) / 2;
+  for (int r = c.upper_row; r <= c.lower_row && len > 0.0; ++r) {
+    const double xr = res.line_col[static_cast<std::size_t>(r)];
+    if (!std::isfinite(xr)) continue;
+    const double d = std::abs((x1 - x0) * (y0 - r * sr) - (x0 - xr * sc) * (y1 - y0)) / len;
+    if (d > best) {
+      best = d;
+      c.apex_row = r;
+    }
+  }
+  return c;
+}
+
+}  // namespace
+
+CurveResult analyseLine(const std::vector<double>& detected_col, double sc, double sr, const CurveConfig& cfg,
+                        const std::vector<double>* rotation) {
+  CurveResult res;
+  const int h = static_cast<int>(detected_col.size());
+  res.detected_col = detected_col;
+  res.line_col.assign(static_cast<std::size_t>(h), kNaN);
+  res.tangent_deg.assign(static_cast<std::size_t>(h), kNaN);
+  if (!(sc > 0.0) || !(sr > 0.0) || !(cfg.smoothing_mm > 0.0)) {
+    res.reason = "invalid pixel spacing or smoothing";
+    return res;
+  }
+  int first = -1, last = -1, count = 0;
+  for (int r = 0; r < h; ++r)
+    if (std::isfinite(detected_col[static_cast<std::size_t>(r)])) {
+      if (first < 0) first = r;
+      last = r;
+      ++count;
+    }
+  if (count < 3) {
+    res.reason = "fewer than three points on the line";
+    return res;
+  }
+  smoothLine(detected_col, first, last, sc, sr, cfg, res);
   int f = -1, l = -1;
   for (int r = 0; r < h; ++r)
     if (std::isfinite(res.tangent_deg[static_cast<std::size_t>(r)])) {
@@ -291,32 +329,7 @@ CurveResult analyseLine(const std::vector<double>& detected_col, double sc, doub
   }
   // Curves between turning points of the tangent profile.
   const std::vector<int> turns = turningRows(res.tangent_deg, f, l, cfg.hysteresis_deg);
-  for (std::size_t k = 0; k + 1 < turns.size(); ++k) {
-    CurveSegment c;
-    c.upper_row = turns[k];
-    c.lower_row = turns[k + 1];
-    c.upper_tangent_deg = res.tangent_deg[static_cast<std::size_t>(c.upper_row)];
-    c.lower_tangent_deg = res.tangent_deg[static_cast<std::size_t>(c.lower_row)];
-    c.angle_deg = std::abs(c.lower_tangent_deg - c.upper_tangent_deg);
-    // The tangent falling going down: the middle lies beyond the chord towards +columns.
-    c.convex_to_positive_columns = c.lower_tangent_deg < c.upper_tangent_deg;
-    // Apex: farthest from the chord between the ends (mm).
-    const double x0 = res.line_col[static_cast<std::size_t>(c.upper_row)] * sc, y0 = c.upper_row * sr;
-    const double x1 = res.line_col[static_cast<std::size_t>(c.lower_row)] * sc, y1 = c.lower_row * sr;
-    const double len = std::hypot(x1 - x0, y1 - y0);
-    double best = -1.0;
-    c.apex_row = (c.upper_row + c.lower_row) / 2;
-    for (int r = c.upper_row; r <= c.lower_row && len > 0.0; ++r) {
-      const double xr = res.line_col[static_cast<std::size_t>(r)];
-      if (!std::isfinite(xr)) continue;
-      const double d = std::abs((x1 - x0) * (y0 - r * sr) - (x0 - xr * sc) * (y1 - y0)) / len;
-      if (d > best) {
-        best = d;
-        c.apex_row = r;
-      }
-    }
-    res.curves.push_back(c);
-  }
+  for (std::size_t k = 0; k + 1 < turns.size(); ++k) res.curves.push_back(curveBetween(res, turns[k], turns[k + 1], sc, sr));
   classify(res, cfg, sr, rotation);
   if (res.primary < 0) {
     res.reason = "no curve found on the line";
@@ -331,53 +344,70 @@ CurveResult analyseLine(const std::vector<double>& detected_col, double sc, doub
   return res;
 }
 
-CurveResult measureCurve(const CoronalImage& cor, const CurveConfig& cfg) {
-  const Image8& im = cor.image;
-  const int w = im.width, h = im.height;
-  const auto invalid = [&](const std::string& why) {
-    CurveResult r;
-    r.line_col.assign(static_cast<std::size_t>(std::max(h, 0)), kNaN);
-    r.tangent_deg = r.line_col;
-    r.detected_col = r.line_col;
-    r.reason = why;
-    return r;
-  };
-  if (im.empty() || w <= 0 || h <= 0 || im.pixels.size() != static_cast<std::size_t>(w) * static_cast<std::size_t>(h))
-    return invalid("empty coronal image");
-  if (!(cor.column_spacing_mm > 0.0) || !(cor.row_spacing_mm > 0.0)) return invalid("coronal image without pixel spacing");
-  const double sc = cor.column_spacing_mm, sr = cor.row_spacing_mm;
+namespace {
 
-  // 1. Smoothed image, local background and contrast (pixels with data only).
-  cv::Mat img(h, w, CV_8UC1, const_cast<std::uint8_t*>(im.pixels.data()));
+/// An invalid result for an image of h rows: every per-row profile NaN, with the reason.
+CurveResult invalidCurve(int h, const std::string& why) {
+  CurveResult r;
+  r.line_col.assign(static_cast<std::size_t>(std::max(h, 0)), kNaN);
+  r.tangent_deg = r.line_col;
+  r.detected_col = r.line_col;
+  r.reason = why;
+  return r;
+}
+
+/// The coronal image smoothed over the pixels with data, and its contrast
+/// against the local background of each row (0 where there is no data).
+struct LocalContrast {
+  cv::Mat smooth;    ///< CV_32F
+  cv::Mat contrast;  ///< CV_32F, grey levels above the background
+};
+
+LocalContrast localContrast(const Image8& im, double sc, double sr, const CurveConfig& cfg) {
+  cv::Mat img(im.height, im.width, CV_8UC1, const_cast<std::uint8_t*>(im.pixels.data()));
   cv::Mat f, mask;
   img.convertTo(f, CV_32F);
   cv::Mat m8 = img > 0;
   m8.convertTo(mask, CV_32F, 1.0 / 255.0);
-  const cv::Mat smooth = maskedBlur(f, mask, cfg.lateral_sigma_mm / sc, cfg.lateral_sigma_mm / sr);
+  LocalContrast lc;
+  lc.smooth = maskedBlur(f, mask, cfg.lateral_sigma_mm / sc, cfg.lateral_sigma_mm / sr);
   const int bg_half = std::max(1, static_cast<int>(std::lround(cfg.background_halfwidth_mm / sc)));
-  const cv::Mat bg = maskedRowMean(smooth, mask, bg_half);
-  cv::Mat contrast = smooth - bg;
-  contrast.setTo(0.0f, m8 == 0);
+  const cv::Mat bg = maskedRowMean(lc.smooth, mask, bg_half);
+  lc.contrast = lc.smooth - bg;
+  lc.contrast.setTo(0.0f, m8 == 0);
+  return lc;
+}
 
-  // Rows with data and the middle of each row's data (where the probe was centred).
-  std::vector<double> centre(static_cast<std::size_t>(h), kNaN);
+/// The middle of each row's data (where the probe was centred; NaN: a row
+/// without data) and how many rows hold data.
+struct RowCentres {
+  std::vector<double> centre;
   int rows_with_data = 0;
-  for (int r = 0; r < h; ++r) {
+};
+
+RowCentres rowCentres(const Image8& im) {
+  RowCentres rc;
+  rc.centre.assign(static_cast<std::size_t>(im.height), kNaN);
+  for (int r = 0; r < im.height; ++r) {
     int lo = -1, hi = -1;
-    for (int c = 0; c < w; ++c)
+    for (int c = 0; c < im.width; ++c)
       if (im.at(c, r) != 0) {
         if (lo < 0) lo = c;
         hi = c;
       }
     if (lo >= 0) {
-      centre[static_cast<std::size_t>(r)] = 0.5 * (lo + hi);
-      ++rows_with_data;
+      rc.centre[static_cast<std::size_t>(r)] = 0.5 * (lo + hi);
+      ++rc.rows_with_data;
     }
   }
-  if (rows_with_data == 0) return invalid("the coronal image holds no data");
+  return rc;
+}
 
-  // 2. Dynamic programming: the path (one column per row, bounded slope)
-  //    maximising contrast minus step and off-centre costs.
+/// Dynamic programming: the path (one column per row, bounded slope)
+/// maximising contrast minus step and off-centre costs.
+std::vector<int> bestPath(const cv::Mat& contrast, const std::vector<double>& centre, double sc, double sr,
+                          const CurveConfig& cfg) {
+  const int w = contrast.cols, h = contrast.rows;
   const int kmax = std::max(1, static_cast<int>(std::floor(cfg.max_slope * sr / sc + 1e-9)));
   std::vector<float> V(static_cast<std::size_t>(w)), Vn(static_cast<std::size_t>(w));
   std::vector<int> from(static_cast<std::size_t>(w) * static_cast<std::size_t>(h), -1);
@@ -416,15 +446,20 @@ CurveResult measureCurve(const CoronalImage& cor, const CurveConfig& cfg) {
   for (int r = h - 1; r > 0; --r)
     path[static_cast<std::size_t>(r - 1)] =
         from[static_cast<std::size_t>(r) * static_cast<std::size_t>(w) + static_cast<std::size_t>(path[static_cast<std::size_t>(r)])];
+  return path;
+}
 
-  // 3. Detections: path rows with enough contrast, refined to the local
-  //    maximum of the smoothed image (sub-pixel parabola).
+/// Detections: path rows with enough contrast, refined to the local maximum
+/// of the smoothed image (sub-pixel parabola); NaN elsewhere.
+std::vector<double> pathPeaks(const std::vector<int>& path, const LocalContrast& lc, const Image8& im, double sc,
+                              const CurveConfig& cfg) {
+  const int w = im.width, h = im.height;
   std::vector<double> peak(static_cast<std::size_t>(h), kNaN);
   const int search = std::max(1, static_cast<int>(std::lround(2.0 / sc)));
   for (int r = 0; r < h; ++r) {
     const int p = path[static_cast<std::size_t>(r)];
-    const float* cr = contrast.ptr<float>(r);
-    const float* sm = smooth.ptr<float>(r);
+    const float* cr = lc.contrast.ptr<float>(r);
+    const float* sm = lc.smooth.ptr<float>(r);
     int best = p;
     for (int c = std::max(0, p - search); c <= std::min(w - 1, p + search); ++c)
       if (cr[c] > cr[best]) best = c;
@@ -437,12 +472,25 @@ CurveResult measureCurve(const CoronalImage& cor, const CurveConfig& cfg) {
     }
     peak[static_cast<std::size_t>(r)] = cc;
   }
-  // 4. Outliers: farther than max_deviation from the running median.
+  return peak;
+}
+
+/// The accepted detections (NaN: none) with their count and summed contrast.
+struct AcceptedDetections {
+  std::vector<double> col;
+  int count = 0;
+  double contrast_sum = 0.0;
+};
+
+/// The peaks no farther than max_deviation from their running median.
+AcceptedDetections keepNearMedian(const std::vector<double>& peak, const cv::Mat& contrast, double sc, double sr,
+                                  const CurveConfig& cfg) {
+  const int w = contrast.cols, h = contrast.rows;
   const int mw = std::max(1, static_cast<int>(std::lround(cfg.median_window_mm / sr / 2)));
   const double max_dev_px = cfg.max_deviation_mm / sc;
-  std::vector<double> accepted(static_cast<std::size_t>(h), kNaN), window;
-  int n_acc = 0;
-  double contrast_sum = 0.0;
+  AcceptedDetections acc;
+  acc.col.assign(static_cast<std::size_t>(h), kNaN);
+  std::vector<double> window;
   for (int r = 0; r < h; ++r) {
     if (std::isnan(peak[static_cast<std::size_t>(r)])) continue;
     window.clear();
@@ -451,13 +499,21 @@ CurveResult measureCurve(const CoronalImage& cor, const CurveConfig& cfg) {
     std::nth_element(window.begin(), window.begin() + static_cast<std::ptrdiff_t>(window.size() / 2), window.end());
     const double med = window[window.size() / 2];
     if (std::abs(peak[static_cast<std::size_t>(r)] - med) <= max_dev_px) {
-      accepted[static_cast<std::size_t>(r)] = peak[static_cast<std::size_t>(r)];
-      ++n_acc;
+      acc.col[static_cast<std::size_t>(r)] = peak[static_cast<std::size_t>(r)];
+      ++acc.count;
       const int c = static_cast<int>(std::lround(peak[static_cast<std::size_t>(r)]));
-      contrast_sum += contrast.ptr<float>(r)[std::clamp(c, 0, w - 1)];
+      acc.contrast_sum += contrast.ptr<float>(r)[std::clamp(c, 0, w - 1)];
     }
   }
-  // Runs of detections shorter than min_run_mm are specks, not bone.
+  return acc;
+}
+
+/// Drops the runs of accepted detections along the rows shorter than
+/// min_run_mm: specks, not bone.
+void dropShortRuns(AcceptedDetections& acc, const std::vector<double>& peak, const cv::Mat& contrast, double sr,
+                   const CurveConfig& cfg) {
+  const int w = contrast.cols, h = contrast.rows;
+  std::vector<double>& accepted = acc.col;
   const int min_run = std::max(1, static_cast<int>(std::lround(cfg.min_run_mm / sr)));
   for (int r = 0; r < h;) {
     if (std::isnan(accepted[static_cast<std::size_t>(r)])) {
@@ -469,34 +525,58 @@ CurveResult measureCurve(const CoronalImage& cor, const CurveConfig& cfg) {
     if (e - r + 1 < min_run)
       for (int q = r; q <= e; ++q) {
         accepted[static_cast<std::size_t>(q)] = kNaN;
-        --n_acc;
-        contrast_sum -= contrast.ptr<float>(q)[std::clamp(static_cast<int>(std::lround(peak[static_cast<std::size_t>(q)])), 0, w - 1)];
+        --acc.count;
+        acc.contrast_sum -= contrast.ptr<float>(q)[std::clamp(static_cast<int>(std::lround(peak[static_cast<std::size_t>(q)])), 0, w - 1)];
       }
     r = e + 1;
   }
-  const double fraction = static_cast<double>(n_acc) / rows_with_data;
+}
+
+}  // namespace
+
+CurveResult measureCurve(const CoronalImage& cor, const CurveConfig& cfg) {
+  const Image8& im = cor.image;
+  const int w = im.width, h = im.height;
+  if (im.empty() || w <= 0 || h <= 0 || im.pixels.size() != static_cast<std::size_t>(w) * static_cast<std::size_t>(h))
+    return invalidCurve(h, "empty coronal image");
+  if (!(cor.column_spacing_mm > 0.0) || !(cor.row_spacing_mm > 0.0))
+    return invalidCurve(h, "coronal image without pixel spacing");
+  const double sc = cor.column_spacing_mm, sr = cor.row_spacing_mm;
+
+  // 1. Smoothed image, local background and contrast (pixels with data only).
+  const LocalContrast lc = localContrast(im, sc, sr, cfg);
+  const RowCentres rc = rowCentres(im);
+  if (rc.rows_with_data == 0) return invalidCurve(h, "the coronal image holds no data");
+  // 2. The tracked path, 3. its detections, 4. without outliers and specks.
+  const std::vector<int> path = bestPath(lc.contrast, rc.centre, sc, sr, cfg);
+  const std::vector<double> peak = pathPeaks(path, lc, im, sc, cfg);
+  AcceptedDetections acc = keepNearMedian(peak, lc.contrast, sc, sr, cfg);
+  dropShortRuns(acc, peak, lc.contrast, sr, cfg);
+
+  const int n_acc = acc.count;
+  const double fraction = static_cast<double>(n_acc) / rc.rows_with_data;
   if (n_acc < 3 || fraction < cfg.min_detected_fraction) {
-    CurveResult r = invalid("spinous-process line found in " + std::to_string(n_acc) + " of " +
-                            std::to_string(rows_with_data) + " rows with data (need a fraction of " +
-                            std::to_string(cfg.min_detected_fraction) + ")");
-    r.detected_col = accepted;
+    CurveResult r = invalidCurve(h, "spinous-process line found in " + std::to_string(n_acc) + " of " +
+                                        std::to_string(rc.rows_with_data) + " rows with data (need a fraction of " +
+                                        std::to_string(cfg.min_detected_fraction) + ")");
+    r.detected_col = acc.col;
     r.detected_fraction = fraction;
-    if (n_acc > 0) r.line_contrast = contrast_sum / n_acc;
+    if (n_acc > 0) r.line_contrast = acc.contrast_sum / n_acc;
     return r;
   }
-  if (contrast_sum / n_acc < cfg.min_line_contrast) {
+  if (acc.contrast_sum / n_acc < cfg.min_line_contrast) {
     char why[160];
     std::snprintf(why, sizeof why, "line contrast %.1f below %.1f grey levels: the tracked line follows no clear bone ridge",
-                  contrast_sum / n_acc, cfg.min_line_contrast);
-    CurveResult r = invalid(why);
-    r.detected_col = accepted;
+                  acc.contrast_sum / n_acc, cfg.min_line_contrast);
+    CurveResult r = invalidCurve(h, why);
+    r.detected_col = acc.col;
     r.detected_fraction = fraction;
-    r.line_contrast = contrast_sum / n_acc;
+    r.line_contrast = acc.contrast_sum / n_acc;
     return r;
   }
-  CurveResult res = fitDetections(accepted, sc, sr, cfg);
+  CurveResult res = fitDetections(acc.col, sc, sr, cfg);
   res.detected_fraction = fraction;
-  res.line_contrast = contrast_sum / n_acc;
+  res.line_contrast = acc.contrast_sum / n_acc;
   return res;
 }
 

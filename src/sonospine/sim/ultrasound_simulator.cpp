@@ -230,18 +230,13 @@ std::vector<double> UltrasoundSimulator::columnCoupling(const Anatomy& anatomy, 
   return e;
 }
 
-UltrasoundFrame UltrasoundSimulator::render(const Anatomy& anatomy, const Matrix3d& R_E, const Vector3d& p_E, double t,
-                                            double force_N, UltrasoundWorkspace& ws) const {
+void UltrasoundSimulator::castScanLines(const Anatomy& anatomy, const Matrix3d& R_E, const Vector3d& p_E, double t,
+                                        UltrasoundWorkspace& ws) const {
   const UltrasoundConfig& c = config_;
   const int W = c.width_px, H = c.height_px;
   const size_t Wz = static_cast<size_t>(W);
   const double px_m = 1e-3 * c.pixel_mm;
   const double depth_max_m = H * px_m;
-
-  computeCoupling(anatomy, R_E, p_E, t, force_N, ws.face_depth, ws.face_k, ws.column_e);
-  for (auto* v : {&ws.skin, &ws.fat, &ws.fascia, &ws.bone, &ws.bone_amplitude, &ws.coupling}) v->resize(Wz);
-  ws.solid.resize(Wz);
-
   // One ray per scan line (or per two, interpolated) against the bones.
   const Vector3d dir = R_E.col(2);
   const int stride = c.columns_per_ray;
@@ -276,18 +271,27 @@ UltrasoundFrame UltrasoundSimulator::render(const Anatomy& anatomy, const Matrix
       }
     }
   }
+}
 
-  const double bone_shift_px = boneDisplacement(ws.bone, c.min_tissue_over_bone_mm / c.pixel_mm);
+double UltrasoundSimulator::pushBonesDown(UltrasoundWorkspace& ws) const {
+  const double bone_shift_px = boneDisplacement(ws.bone, config_.min_tissue_over_bone_mm / config_.pixel_mm);
   if (bone_shift_px > 0.0) {
     for (float& z : ws.bone) z += static_cast<float>(bone_shift_px);
   }
+  return bone_shift_px;
+}
 
-  // Layers per column: gel gap, fat (thicker away from the midline, squeezed
-  // by the indentation), superficial fascia at its base, an intermuscular
-  // fascia halfway down to the (smoothed) bone depth.
+UltrasoundSimulator::FaceContact UltrasoundSimulator::layOutSkinAndFat(const Anatomy& anatomy, const Matrix3d& R_E,
+                                                                       const Vector3d& p_E,
+                                                                       UltrasoundWorkspace& ws) const {
+  const UltrasoundConfig& c = config_;
+  const int W = c.width_px;
+  const double px_m = 1e-3 * c.pixel_mm;
+  // Gel gap and fat (thicker away from the midline, squeezed by the indentation) per column.
   const double fat0_mm = anatomy.subject().fat_thickness_mm;
   const double mid_x = anatomy.midline(p_E.y()).x();
-  double centre_coupling = 0.0, coupled = 0.0, e_max = -1e9;
+  FaceContact contact;
+  double coupled = 0.0, e_max = -1e9;
   for (int col = 0; col < W; ++col) {
     const size_t k = static_cast<size_t>(col);
     const double e = ws.column_e[k];
@@ -303,34 +307,54 @@ UltrasoundFrame UltrasoundSimulator::render(const Anatomy& anatomy, const Matrix
     ws.skin[k] = static_cast<float>(skin_mm / c.pixel_mm);
     ws.fat[k] = static_cast<float>((skin_mm + squeezed) / c.pixel_mm);
   }
-  centre_coupling = ws.coupling[static_cast<size_t>(std::clamp(static_cast<int>(std::lround(c.centre_column)), 0, W - 1))];
-  {
-    // Deep reference: bone depth (capped), box-filtered twice over +-6 mm
-    // (a smooth, quadratic-spline-like profile).
-    const int half = static_cast<int>(std::lround(6.0 / c.pixel_mm));
-    const float cap = static_cast<float>(std::min<double>(H, 48.0 / c.pixel_mm));
-    std::vector<double> prefix(Wz + 1, 0.0), pass(Wz, 0.0);
-    for (size_t k = 0; k < Wz; ++k) pass[k] = std::min(ws.bone[k], cap);
-    for (int round = 0; round < 2; ++round) {
-      for (size_t k = 0; k < Wz; ++k) prefix[k + 1] = prefix[k] + pass[k];
-      for (int col = 0; col < W; ++col) {
-        const int a = std::max(0, col - half), b = std::min(W, col + half + 1);
-        pass[static_cast<size_t>(col)] = (prefix[static_cast<size_t>(b)] - prefix[static_cast<size_t>(a)]) / (b - a);
-      }
-    }
+  contact.centre_coupling =
+      ws.coupling[static_cast<size_t>(std::clamp(static_cast<int>(std::lround(c.centre_column)), 0, W - 1))];
+  contact.coupled_fraction = coupled / W;
+  contact.indentation_mm = e_max;
+  return contact;
+}
+
+void UltrasoundSimulator::placeIntermuscularFascia(UltrasoundWorkspace& ws) const {
+  const UltrasoundConfig& c = config_;
+  const int W = c.width_px, H = c.height_px;
+  const size_t Wz = static_cast<size_t>(W);
+  // Halfway down from the fat's base to a deep reference: the bone depth
+  // (capped), box-filtered twice over +-6 mm (a smooth, quadratic-spline-like profile).
+  const int half = static_cast<int>(std::lround(6.0 / c.pixel_mm));
+  const float cap = static_cast<float>(std::min<double>(H, 48.0 / c.pixel_mm));
+  std::vector<double> prefix(Wz + 1, 0.0), pass(Wz, 0.0);
+  for (size_t k = 0; k < Wz; ++k) pass[k] = std::min(ws.bone[k], cap);
+  for (int round = 0; round < 2; ++round) {
+    for (size_t k = 0; k < Wz; ++k) prefix[k + 1] = prefix[k] + pass[k];
     for (int col = 0; col < W; ++col) {
-      const size_t k = static_cast<size_t>(col);
-      const double deep = pass[k];
-      ws.fascia[k] = deep > ws.fat[k] + 4.0 / c.pixel_mm ? static_cast<float>(ws.fat[k] + 0.5 * (deep - ws.fat[k])) : kInf;
+      const int a = std::max(0, col - half), b = std::min(W, col + half + 1);
+      pass[static_cast<size_t>(col)] = (prefix[static_cast<size_t>(b)] - prefix[static_cast<size_t>(a)]) / (b - a);
     }
   }
+  for (int col = 0; col < W; ++col) {
+    const size_t k = static_cast<size_t>(col);
+    const double deep = pass[k];
+    ws.fascia[k] = deep > ws.fat[k] + 4.0 / c.pixel_mm ? static_cast<float>(ws.fat[k] + 0.5 * (deep - ws.fat[k])) : kInf;
+  }
+}
 
-  // Random texture offsets for this frame.
+UltrasoundSimulator::TextureOffsets UltrasoundSimulator::drawTextureOffsets(UltrasoundWorkspace& ws) const {
+  const UltrasoundConfig& c = config_;
+  const int W = c.width_px, H = c.height_px;
   auto offset = [&](int range) { return std::uniform_int_distribution<int>(0, range)(ws.rng); };
-  const int fx = offset(c.texture_cols - W), fy = offset(c.texture_rows - H);
-  const int mx = offset(c.texture_cols - W), my = offset(c.texture_rows - H);
-  const int nx = offset(c.texture_cols - W), ny = offset(c.texture_rows - H);
+  TextureOffsets o;
+  o.fat_col = offset(c.texture_cols - W);
+  o.fat_row = offset(c.texture_rows - H);
+  o.muscle_col = offset(c.texture_cols - W);
+  o.muscle_row = offset(c.texture_rows - H);
+  o.noise_col = offset(c.texture_cols - W);
+  o.noise_row = offset(c.texture_rows - H);
+  return o;
+}
 
+void UltrasoundSimulator::fillTissueBackground(const TextureOffsets& tx, UltrasoundWorkspace& ws) const {
+  const UltrasoundConfig& c = config_;
+  const int W = c.width_px, H = c.height_px;
   // Row pass: tissue background, shadow and noise.
   ws.amplitude.create(H, W, CV_32F);
   const float shadow = static_cast<float>(c.shadow_level / c.muscle_level);
@@ -340,9 +364,9 @@ UltrasoundFrame UltrasoundSimulator::render(const Anatomy& anatomy, const Matrix
   const float* cpl = ws.coupling.data();
   for (int r = 0; r < H; ++r) {
     float* out = ws.amplitude.ptr<float>(r);
-    const float* ft = fat_texture_.ptr<float>(r + fy) + fx;
-    const float* mt = muscle_texture_.ptr<float>(r + my) + mx;
-    const float* nt = noise_texture_.ptr<float>(r + ny) + nx;
+    const float* ft = fat_texture_.ptr<float>(r + tx.fat_row) + tx.fat_col;
+    const float* mt = muscle_texture_.ptr<float>(r + tx.muscle_row) + tx.muscle_col;
+    const float* nt = noise_texture_.ptr<float>(r + tx.noise_row) + tx.noise_col;
     const float g = gain_row_[static_cast<size_t>(r)], nr = noise_row_[static_cast<size_t>(r)];
     const float rr = static_cast<float>(r);
     for (int k = 0; k < W; ++k) {
@@ -352,7 +376,12 @@ UltrasoundFrame UltrasoundSimulator::render(const Anatomy& anatomy, const Matrix
       out[k] = cpl[k] * g * s + nr * nt[k];
     }
   }
+}
 
+void UltrasoundSimulator::addInterfaceEchoes(const TextureOffsets& tx, UltrasoundWorkspace& ws) const {
+  const UltrasoundConfig& c = config_;
+  const int W = c.width_px, H = c.height_px;
+  const int mx = tx.muscle_col, my = tx.muscle_row;
   // Column pass: interface echoes (skin, fascias, bone) as Gaussian pulses.
   const double sig = c.echo_axial_sigma_mm / c.pixel_mm;
   const int reach = static_cast<int>(std::ceil(3.0 * sig));
@@ -395,32 +424,54 @@ UltrasoundFrame UltrasoundSimulator::render(const Anatomy& anatomy, const Matrix
       }
     }
   }
+}
 
+cv::Mat UltrasoundSimulator::blurAndCompress(UltrasoundWorkspace& ws) const {
+  const int W = config_.width_px, H = config_.height_px;
   // Point-spread function, then log compression.
   const cv::Mat* src = &ws.amplitude;
-  if (c.psf_blur) {
+  if (config_.psf_blur) {
     cv::sepFilter2D(ws.amplitude, ws.blurred, CV_32F, cv::Mat(psf_x_), cv::Mat(psf_y_), cv::Point(-1, -1), 0.0,
                     cv::BORDER_REPLICATE);
     src = &ws.blurred;
   }
-  UltrasoundFrame frame;
-  frame.image.create(H, W, CV_8UC1);
+  cv::Mat image(H, W, CV_8UC1);
   const float scale = static_cast<float>(lut_scale_);
   const std::uint8_t* lut = lut_.data();
   for (int r = 0; r < H; ++r) {
     const float* a = src->ptr<float>(r);
-    std::uint8_t* o = frame.image.ptr<std::uint8_t>(r);
+    std::uint8_t* o = image.ptr<std::uint8_t>(r);
     for (int k = 0; k < W; ++k) {
       const float i = std::clamp(a[k] * scale, 0.0f, static_cast<float>(kLutSize - 1));
       o[k] = lut[static_cast<int>(i)];
     }
   }
+  return image;
+}
+
+UltrasoundFrame UltrasoundSimulator::render(const Anatomy& anatomy, const Matrix3d& R_E, const Vector3d& p_E, double t,
+                                            double force_N, UltrasoundWorkspace& ws) const {
+  const size_t Wz = static_cast<size_t>(config_.width_px);
+  computeCoupling(anatomy, R_E, p_E, t, force_N, ws.face_depth, ws.face_k, ws.column_e);
+  for (auto* v : {&ws.skin, &ws.fat, &ws.fascia, &ws.bone, &ws.bone_amplitude, &ws.coupling}) v->resize(Wz);
+  ws.solid.resize(Wz);
+
+  castScanLines(anatomy, R_E, p_E, t, ws);
+  const double bone_shift_px = pushBonesDown(ws);
+  const FaceContact contact = layOutSkinAndFat(anatomy, R_E, p_E, ws);
+  placeIntermuscularFascia(ws);
+  const TextureOffsets tx = drawTextureOffsets(ws);
+  fillTissueBackground(tx, ws);
+  addInterfaceEchoes(tx, ws);
+
+  UltrasoundFrame frame;
+  frame.image = blurAndCompress(ws);
   frame.time = t;
   frame.force_N = force_N;
-  frame.centre_coupling = centre_coupling;
-  frame.coupled_fraction = coupled / W;
-  frame.indentation_mm = e_max;
-  frame.bone_displacement_mm = bone_shift_px * c.pixel_mm;
+  frame.centre_coupling = contact.centre_coupling;
+  frame.coupled_fraction = contact.coupled_fraction;
+  frame.indentation_mm = contact.indentation_mm;
+  frame.bone_displacement_mm = bone_shift_px * config_.pixel_mm;
   return frame;
 }
 

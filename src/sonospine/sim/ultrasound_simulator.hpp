@@ -176,6 +176,30 @@ class UltrasoundSimulator {
   double lateralOffset_mm(double u) const { return (u - config_.centre_column) * config_.pixel_mm; }
 
  private:
+  /// How the probe face couples over the frame (render()'s frame statistics).
+  struct FaceContact {
+    double centre_coupling = 0.0;
+    double coupled_fraction = 0.0;
+    double indentation_mm = 0.0;
+  };
+  /// Where this frame's window lies in each speckle texture (pixels).
+  struct TextureOffsets {
+    int fat_col = 0, fat_row = 0;
+    int muscle_col = 0, muscle_row = 0;
+    int noise_col = 0, noise_row = 0;
+  };
+  // The steps of render(), in order; each fills its part of the workspace.
+  void castScanLines(const Anatomy& anatomy, const Eigen::Matrix3d& R_E, const Eigen::Vector3d& p_E, double t,
+                     UltrasoundWorkspace& ws) const;
+  double pushBonesDown(UltrasoundWorkspace& ws) const;  ///< returns the shift in pixels
+  FaceContact layOutSkinAndFat(const Anatomy& anatomy, const Eigen::Matrix3d& R_E, const Eigen::Vector3d& p_E,
+                               UltrasoundWorkspace& ws) const;
+  void placeIntermuscularFascia(UltrasoundWorkspace& ws) const;
+  TextureOffsets drawTextureOffsets(UltrasoundWorkspace& ws) const;
+  void fillTissueBackground(const TextureOffsets& tx, UltrasoundWorkspace& ws) const;
+  void addInterfaceEchoes(const TextureOffsets& tx, UltrasoundWorkspace& ws) const;
+  cv::Mat blurAndCompress(UltrasoundWorkspace& ws) const;
+
   void computeCoupling(const Anatomy& anatomy, const Eigen::Matrix3d& R_E, const Eigen::Vector3d& p_E, double t,
                        double force_N, std::vector<double>& face_depth, std::vector<double>& face_k,
                        std::vector<double>& column_e) const;
