@@ -73,7 +73,7 @@ void addSynthUsCommand(CLI::App& app, CommandContext& ctx) {
       sim::UltrasoundWorkspace ws(opts->seed * 2 + 1);
       std::mt19937_64 rng(opts->seed);
 
-      int out_w = cfg.width_px, out_h = cfg.height_px;
+      int out_w = cfg.geometry.width_px, out_h = cfg.geometry.height_px;
       if (!opts->resize.empty()) std::sscanf(opts->resize.c_str(), "%d%*c%d", &out_w, &out_h);
 
       const std::filesystem::path dir = opts->out;
@@ -95,7 +95,7 @@ void addSynthUsCommand(CLI::App& app, CommandContext& ctx) {
         char name[32];
         std::snprintf(name, sizeof name, "frame_%05d.png", i);
         cv::Mat img = f.image;
-        if (out_w != cfg.width_px || out_h != cfg.height_px) cv::resize(f.image, img, cv::Size(out_w, out_h), 0, 0, cv::INTER_AREA);
+        if (out_w != cfg.geometry.width_px || out_h != cfg.geometry.height_px) cv::resize(f.image, img, cv::Size(out_w, out_h), 0, 0, cv::INTER_AREA);
         if (!cv::imwrite((dir / name).string(), img)) throw std::runtime_error((dir / name).string() + ": cannot write");
         const Eigen::Quaterniond q(pose.R_E);
         visible += gt.visible ? 1 : 0;
@@ -121,10 +121,10 @@ void addSynthUsCommand(CLI::App& app, CommandContext& ctx) {
       meta["visible_frames"] = visible;
       meta["image_width"] = out_w;
       meta["image_height"] = out_h;
-      meta["label_width"] = cfg.width_px;
-      meta["label_height"] = cfg.height_px;
-      meta["pixel_mm"] = cfg.pixel_mm;
-      meta["centre_column"] = cfg.centre_column;
+      meta["label_width"] = cfg.geometry.width_px;
+      meta["label_height"] = cfg.geometry.height_px;
+      meta["pixel_mm"] = cfg.geometry.pixel_mm;
+      meta["centre_column"] = cfg.geometry.centre_column;
       meta["sampling"] = {{"below_l5_m", ranges.below_l5_m},     {"above_t1_m", ranges.above_t1_m},
                           {"max_offset_m", ranges.max_offset_m}, {"max_tilt_deg", ranges.max_tilt_deg},
                           {"force_N", {ranges.min_force_N, ranges.max_force_N}}};

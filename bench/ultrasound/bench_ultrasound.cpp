@@ -67,13 +67,13 @@ void BM_RenderFrame_NaiveRayPerPixel(benchmark::State& state) {
   const sim::UltrasoundConfig cfg;
   std::mt19937_64 rng(7);
   std::normal_distribution<float> normal(0.0f, 1.0f);
-  cv::Mat img(cfg.height_px, cfg.width_px, CV_8UC1);
+  cv::Mat img(cfg.geometry.height_px, cfg.geometry.width_px, CV_8UC1);
   const Eigen::Vector3d dir = s.pose.R_E.col(2);
-  const double px = 1e-3 * cfg.pixel_mm;
+  const double px = 1e-3 * cfg.geometry.pixel_mm;
   for (auto _ : state) {
-    for (int c = 0; c < cfg.width_px; ++c) {
-      const Eigen::Vector3d o = s.pose.p_E + s.pose.R_E.col(0) * ((c - cfg.centre_column) * px);
-      for (int r = 0; r < cfg.height_px; ++r) {
+    for (int c = 0; c < cfg.geometry.width_px; ++c) {
+      const Eigen::Vector3d o = s.pose.p_E + s.pose.R_E.col(0) * ((c - cfg.geometry.centre_column) * px);
+      for (int r = 0; r < cfg.geometry.height_px; ++r) {
         const bool shadow = s.anatomy.raycastBone(o, dir, (r + 0.5) * px, 0.0).hit;
         const float a = normal(rng), b = normal(rng);
         const float speckle = std::sqrt(a * a + b * b);

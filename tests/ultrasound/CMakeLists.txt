@@ -8,3 +8,6 @@ if(TARGET sonospine)
   target_compile_definitions(test_detect_cli PRIVATE SONOSPINE_APP="$<TARGET_FILE:sonospine>")
   add_dependencies(test_detect_cli sonospine)
 endif()
+# The frame geometry shared by the simulator, the detectors, tracked frames and the OpenIGTLink server.
+sonospine_add_test(test_frame_geometry SOURCES test_frame_geometry.cpp
+  LIBS sonospine::ultrasound sonospine::detector sonospine::imaging sonospine::stream)

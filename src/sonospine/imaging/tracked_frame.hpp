@@ -8,13 +8,15 @@
 
 #include <Eigen/Core>
 
+#include "sonospine/imaging/bmode_geometry.hpp"
+
 namespace sonospine::imaging {
 
-/// Image geometry of the scanner's B-mode frames.
-inline constexpr int kImageWidth = 640;            ///< pixels, lateral (probe x_E)
-inline constexpr int kImageHeight = 480;           ///< pixels, depth (probe z_E)
-inline constexpr double kPixelSpacing_mm = 0.125;  ///< 80 mm x 60 mm
-inline constexpr double kCentreColumn = 320.0;     ///< column of the probe centre line; row 0 is the skin contact line
+/// The scanner's frame geometry (kScannerGeometry) as single numbers.
+inline constexpr int kImageWidth = kScannerGeometry.width_px;             ///< pixels, lateral (probe x_E)
+inline constexpr int kImageHeight = kScannerGeometry.height_px;           ///< pixels, depth (probe z_E)
+inline constexpr double kPixelSpacing_mm = kScannerGeometry.pixel_mm;     ///< 80 mm x 60 mm
+inline constexpr double kCentreColumn = kScannerGeometry.centre_column;  ///< probe centre line; row 0 is the skin line
 
 /// 8-bit grey image, row-major, `pixels[row * width + col]`.
 struct Image8 {
@@ -47,16 +49,17 @@ struct TrackedFrame {
   bool usable() const { return transform_ok && image_ok; }
 };
 
-/// The default image-to-probe calibration (PLUS `ImageToProbe`): pixel (i, j)
-/// (column, row) maps to x = (i - 320) * 0.125 mm, z = j * 0.125 mm, y = 0 in
-/// frame E. The image's third axis (PLUS image frame z = x cross y) maps to
-/// -y_E so the matrix is a proper similarity (positive determinant).
-inline Eigen::Matrix4d defaultImageToProbe() {
+/// The image-to-probe calibration (PLUS `ImageToProbe`) of frames of geometry
+/// g: pixel (i, j) (column, row) maps to x = (i - centre_column) * pixel_mm,
+/// z = j * pixel_mm, y = 0 in frame E. The image's third axis (PLUS image
+/// frame z = x cross y) maps to -y_E so the matrix is a proper similarity
+/// (positive determinant). Default: the scanner's, (i - 320) * 0.125 mm.
+inline Eigen::Matrix4d defaultImageToProbe(const BModeGeometry& g = kScannerGeometry) {
   Eigen::Matrix4d m = Eigen::Matrix4d::Zero();
-  m(0, 0) = kPixelSpacing_mm;
-  m(0, 3) = -kCentreColumn * kPixelSpacing_mm;
-  m(1, 2) = -kPixelSpacing_mm;
-  m(2, 1) = kPixelSpacing_mm;
+  m(0, 0) = g.pixel_mm;
+  m(0, 3) = -g.centre_column * g.pixel_mm;
+  m(1, 2) = -g.pixel_mm;
+  m(2, 1) = g.pixel_mm;
   m(3, 3) = 1.0;
   return m;
 }

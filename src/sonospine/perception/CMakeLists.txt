@@ -12,5 +12,5 @@ add_library(sonospine_detector spinous_detector.cpp)
 add_library(sonospine::detector ALIAS sonospine_detector)
 target_include_directories(sonospine_detector PUBLIC ${PROJECT_SOURCE_DIR}/src)
 target_compile_definitions(sonospine_detector PRIVATE SONOSPINE_MODEL_DIR="${SONOSPINE_MODEL_DIR}")
-target_link_libraries(sonospine_detector PUBLIC opencv_core opencv_dnn opencv_imgproc
+target_link_libraries(sonospine_detector PUBLIC sonospine::bmode_geometry opencv_core opencv_dnn opencv_imgproc
                       PRIVATE nlohmann_json::nlohmann_json sonospine_warnings)

@@ -239,7 +239,7 @@ std::string shapeString(const std::vector<std::int64_t>& dims) {
   return s.empty() ? std::string("(no shape)") : s;
 }
 
-void checkImage(const cv::Mat& image, const ImageGeometry& g) {
+void checkImage(const cv::Mat& image, const imaging::BModeGeometry& g) {
   if (image.empty()) throw DetectorError("image: empty");
   if (image.type() != CV_8UC1) {
     throw DetectorError("image: expected a grey 8-bit image (CV_8UC1), got type " + std::to_string(image.type()) +
@@ -251,11 +251,11 @@ void checkImage(const cv::Mat& image, const ImageGeometry& g) {
   }
 }
 
-void fillPosition(SpinousDetection& d, double u, double v, const ImageGeometry& g) {
+void fillPosition(SpinousDetection& d, double u, double v, const imaging::BModeGeometry& g) {
   d.u = u;
   d.v = v;
-  d.lateral_offset_mm = (u - g.centre_column) * g.pixel_mm;
-  d.depth_mm = v * g.pixel_mm;
+  d.lateral_offset_mm = g.lateral_mm(u);
+  d.depth_mm = g.depth_mm(v);
 }
 
 /// Vertex offset of a parabola through (-1, a), (0, b), (1, c), within +-0.5.
@@ -403,7 +403,7 @@ SpinousDetection HeatmapDetector::detect(const cv::Mat& image) {
   double cx = at.x, cy = at.y;
   if (at.x > 0 && at.x < out_w_ - 1) cx += parabolaOffset(logv(at.y, at.x - 1), logv(at.y, at.x), logv(at.y, at.x + 1));
   if (at.y > 0 && at.y < out_h_ - 1) cy += parabolaOffset(logv(at.y - 1, at.x), logv(at.y, at.x), logv(at.y + 1, at.x));
-  const ImageGeometry& g = options_.geometry;
+  const imaging::BModeGeometry& g = options_.geometry;
   SpinousDetection d;
   fillPosition(d, (cx + 0.5) * g.width_px / out_w_ - 0.5, (cy + 0.5) * g.height_px / out_h_ - 0.5, g);
   d.confidence = std::clamp(peak, 0.0, 1.0);
@@ -423,7 +423,7 @@ ClassicalDetector::ClassicalDetector(const ClassicalDetectorOptions& options) : 
 
 SpinousDetection ClassicalDetector::detect(const cv::Mat& image) {
   const ClassicalDetectorOptions& o = options_;
-  const ImageGeometry& g = o.geometry;
+  const imaging::BModeGeometry& g = o.geometry;
   checkImage(image, g);
   const int f = o.downsample;
   const int W = g.width_px / f, H = g.height_px / f;

@@ -8,7 +8,8 @@
 //   if (d.detected) steer_x(d.lateral_offset_mm);      // else hold the last estimate
 //
 // The lateral offset is measured from the probe centre line (column 320),
-// positive towards +x_E, in millimetres (0.125 mm per pixel).
+// positive towards +x_E, in millimetres (0.125 mm per pixel): the frames have
+// the scanner's geometry (imaging::kScannerGeometry) unless the options say otherwise.
 #include <opencv2/core.hpp>
 #include <opencv2/dnn.hpp>
 
@@ -18,6 +19,8 @@
 #include <string>
 #include <vector>
 
+#include "sonospine/imaging/bmode_geometry.hpp"
+
 namespace sonospine::perception {
 
 /// A model file that cannot be used, or an image the detector cannot take.
@@ -25,14 +28,6 @@ namespace sonospine::perception {
 class DetectorError : public std::runtime_error {
  public:
   using std::runtime_error::runtime_error;
-};
-
-/// Geometry of the B-mode frames (DESIGN section 3).
-struct ImageGeometry {
-  int width_px = 640;
-  int height_px = 480;
-  double pixel_mm = 0.125;
-  double centre_column = 320.0;
 };
 
 struct SpinousDetection {
@@ -51,7 +46,7 @@ class SpinousDetector {
   /// throws DetectorError for another type or size.
   virtual SpinousDetection detect(const cv::Mat& image) = 0;
   virtual std::string name() const = 0;
-  virtual const ImageGeometry& geometry() const = 0;
+  virtual const imaging::BModeGeometry& geometry() const = 0;
 };
 
 /// models/detector/spinous_heatmap.onnx (its settings: spinous_heatmap.json).
@@ -61,7 +56,7 @@ struct HeatmapDetectorOptions {
   /// Detection threshold on the heatmap peak; NaN: from the settings file
   /// next to the model (<model>.json, key "threshold"), else 0.5.
   double threshold = std::numeric_limits<double>::quiet_NaN();
-  ImageGeometry geometry;
+  imaging::BModeGeometry geometry = imaging::kScannerGeometry;  ///< of the frames the detector takes
 };
 
 /// A fully convolutional heatmap network from an ONNX file (DESIGN section 6):
@@ -80,7 +75,7 @@ class HeatmapDetector final : public SpinousDetector {
 
   SpinousDetection detect(const cv::Mat& image) override;
   std::string name() const override { return "heatmap"; }
-  const ImageGeometry& geometry() const override { return options_.geometry; }
+  const imaging::BModeGeometry& geometry() const override { return options_.geometry; }
 
   int inputWidth() const { return in_w_; }
   int inputHeight() const { return in_h_; }
@@ -101,7 +96,7 @@ class HeatmapDetector final : public SpinousDetector {
 };
 
 struct ClassicalDetectorOptions {
-  ImageGeometry geometry;
+  imaging::BModeGeometry geometry = imaging::kScannerGeometry;  ///< of the frames the detector takes
   int downsample = 4;              ///< works on the frame reduced by this factor (area)
   double min_depth_mm = 0.0;       ///< ignore echoes above this depth
   double ridge_min_grey = 140.0;   ///< brightness of a bone echo
@@ -128,7 +123,7 @@ class ClassicalDetector final : public SpinousDetector {
   explicit ClassicalDetector(const ClassicalDetectorOptions& options = {});
   SpinousDetection detect(const cv::Mat& image) override;
   std::string name() const override { return "classical"; }
-  const ImageGeometry& geometry() const override { return options_.geometry; }
+  const imaging::BModeGeometry& geometry() const override { return options_.geometry; }
 
  private:
   ClassicalDetectorOptions options_;
@@ -153,14 +148,14 @@ struct DetectionStats {
 
 class DetectionEvaluator {
  public:
-  explicit DetectionEvaluator(const ImageGeometry& geometry = {}) : geometry_(geometry) {}
+  explicit DetectionEvaluator(const imaging::BModeGeometry& geometry = imaging::kScannerGeometry) : geometry_(geometry) {}
   /// One frame: the truth (visible, pixel) and the detection with its time.
   /// Returns the frame's error in mm (NaN unless visible and detected).
   double add(bool visible, double u, double v, const SpinousDetection& d, double ms);
   DetectionStats stats(const std::string& detector) const;
 
  private:
-  ImageGeometry geometry_;
+  imaging::BModeGeometry geometry_;
   int frames_ = 0, visible_ = 0, invisible_ = 0, hits_ = 0, false_positives_ = 0;
   double ms_ = 0.0;
   std::vector<double> errors_, lateral_errors_;

@@ -26,7 +26,7 @@ ScanImaging::ScanImaging(const std::filesystem::path& out_dir, const ScanImaging
   if (detector_) detector_name_ = detector_->name();
   std::filesystem::create_directories(out_);
   writer_ = std::make_unique<io::SequenceFileWriter>(out_ / "scan.seq.mha");
-  frame_.image = imaging::Image8(imaging::kImageWidth, imaging::kImageHeight);
+  frame_.image = imaging::Image8(imaging::kScannerGeometry.width_px, imaging::kScannerGeometry.height_px);
 }
 
 std::optional<FrameObservation> ScanImaging::onFrame(double t, const Eigen::Matrix3d& R_E, const Eigen::Vector3d& p_E,
@@ -43,10 +43,11 @@ std::optional<FrameObservation> ScanImaging::onFrame(double t, const Eigen::Matr
 std::optional<FrameObservation> ScanImaging::recordFrame(double t, const imaging::Image8& image, const Eigen::Matrix3d& R_E,
                                                          const Eigen::Vector3d& p_E, double force_N,
                                                          const std::map<std::string, std::string>& fields) {
-  if (image.width != imaging::kImageWidth || image.height != imaging::kImageHeight) {
+  const imaging::BModeGeometry& g = imaging::kScannerGeometry;
+  if (image.width != g.width_px || image.height != g.height_px) {
     throw std::invalid_argument("ScanImaging::recordFrame: a " + std::to_string(image.width) + " x " + std::to_string(image.height) +
-                                " frame; the recorder takes " + std::to_string(imaging::kImageWidth) + " x " +
-                                std::to_string(imaging::kImageHeight));
+                                " frame; the recorder takes " + std::to_string(g.width_px) + " x " +
+                                std::to_string(g.height_px));
   }
   // Tracked frame: ProbeToTracker in mm, the tracker being the robot base.
   frame_.probe_to_tracker.setIdentity();

@@ -99,8 +99,8 @@ class ScanImaging {
   /// The session's image callback on the twin: simulates the frame, then recordFrame().
   std::optional<FrameObservation> onFrame(double t, const Eigen::Matrix3d& R_E, const Eigen::Vector3d& p_E,
                                           double force_N);
-  /// Records a frame of the scanner's geometry (imaging::kImageWidth x
-  /// kImageHeight, kPixelSpacing_mm) taken at scan time `t` with the probe at
+  /// Records a frame of the scanner's geometry (imaging::kScannerGeometry:
+  /// 640 x 480 pixels at 0.125 mm, the simulator's) taken at scan time `t` with the probe at
   /// R_E, p_E (m) in the tracker frame, and detects the spinous process in it.
   /// A pose whose rotation is not orthonormal is recorded as INVALID (not reconstructed).
   std::optional<FrameObservation> recordFrame(double t, const imaging::Image8& image, const Eigen::Matrix3d& R_E,

@@ -13,7 +13,7 @@ find_package(OpenCV REQUIRED COMPONENTS core imgproc)
 add_library(sonospine_ultrasound ultrasound_simulator.cpp)
 add_library(sonospine::ultrasound ALIAS sonospine_ultrasound)
 target_include_directories(sonospine_ultrasound PUBLIC ${PROJECT_SOURCE_DIR}/src)
-target_link_libraries(sonospine_ultrasound PUBLIC sonospine::sim opencv_core opencv_imgproc PRIVATE sonospine_warnings)
+target_link_libraries(sonospine_ultrasound PUBLIC sonospine::sim sonospine::bmode_geometry opencv_core opencv_imgproc PRIVATE sonospine_warnings)
 
 # Scripted expert demonstrations on a subject's anatomy (for sonospine demos / learn).
 add_library(sonospine_demos expert_demos.cpp)

@@ -97,13 +97,13 @@ double boneDisplacement(const std::vector<T>& bone_depth, double min_layer) {
 
 UltrasoundSimulator::UltrasoundSimulator(const UltrasoundConfig& config) : config_(config) {
   const UltrasoundConfig& c = config_;
-  if (c.width_px < 8 || c.height_px < 8 || !(c.pixel_mm > 0.0)) {
+  if (c.geometry.width_px < 8 || c.geometry.height_px < 8 || !(c.geometry.pixel_mm > 0.0)) {
     throw std::invalid_argument("ultrasound: the image needs at least 8 x 8 pixels of positive size");
   }
   if (c.columns_per_ray != 1 && c.columns_per_ray != 2) {
     throw std::invalid_argument("ultrasound: columns_per_ray must be 1 or 2, not " + std::to_string(c.columns_per_ray));
   }
-  if (c.texture_rows < c.height_px || c.texture_cols < c.width_px) {
+  if (c.texture_rows < c.geometry.height_px || c.texture_cols < c.geometry.width_px) {
     throw std::invalid_argument("ultrasound: the speckle textures must be at least as large as the image");
   }
   if (!(c.dynamic_range_dB > 0.0) || !(c.white_amplitude > 0.0) || !(c.coupling_scale_mm > 0.0) || c.gel_gap_mm < 0.0) {
@@ -115,9 +115,9 @@ UltrasoundSimulator::UltrasoundSimulator(const UltrasoundConfig& config) : confi
 
   // Textures: fat (dark, with septa) and muscle (brighter, with perimysium streaks).
   cv::RNG rng(c.texture_seed);
-  const double sx = c.psf_lateral_sigma_mm / c.pixel_mm, sy = c.psf_axial_sigma_mm / c.pixel_mm;
+  const double sx = c.psf_lateral_sigma_mm / c.geometry.pixel_mm, sy = c.psf_axial_sigma_mm / c.geometry.pixel_mm;
   const int R = c.texture_rows, C = c.texture_cols;
-  const double mm = 1.0 / c.pixel_mm;
+  const double mm = 1.0 / c.geometry.pixel_mm;
   {
     cv::Mat sp = speckle(R, C, sx, sy, rng);
     const int n = std::max(1, R * C / 5500);
@@ -135,10 +135,10 @@ UltrasoundSimulator::UltrasoundSimulator(const UltrasoundConfig& config) : confi
   noise_texture_ = speckle(R, C, 0.0, 0.0, rng);
 
   // Attenuation (round trip) partly restored by the TGC; the TGC also amplifies the noise.
-  gain_row_.resize(static_cast<size_t>(c.height_px));
-  noise_row_.resize(static_cast<size_t>(c.height_px));
-  for (int r = 0; r < c.height_px; ++r) {
-    const double z_cm = r * c.pixel_mm * 0.1;
+  gain_row_.resize(static_cast<size_t>(c.geometry.height_px));
+  noise_row_.resize(static_cast<size_t>(c.geometry.height_px));
+  for (int r = 0; r < c.geometry.height_px; ++r) {
+    const double z_cm = r * c.geometry.pixel_mm * 0.1;
     const double att_dB = 2.0 * c.attenuation_dB_per_cm_MHz * c.frequency_MHz * z_cm;
     gain_row_[static_cast<size_t>(r)] = static_cast<float>(std::pow(10.0, -(1.0 - c.tgc_compensation) * att_dB / 20.0));
     noise_row_[static_cast<size_t>(r)] =
@@ -158,7 +158,7 @@ UltrasoundSimulator::UltrasoundSimulator(const UltrasoundConfig& config) : confi
 }
 
 Eigen::Vector2d UltrasoundSimulator::pixelOf(double x_E_m, double z_E_m) const {
-  return Eigen::Vector2d(config_.centre_column + 1e3 * x_E_m / config_.pixel_mm, 1e3 * z_E_m / config_.pixel_mm);
+  return Eigen::Vector2d(config_.geometry.centre_column + 1e3 * x_E_m / config_.geometry.pixel_mm, 1e3 * z_E_m / config_.geometry.pixel_mm);
 }
 
 double UltrasoundSimulator::transmission(double e_mm) const {
@@ -177,8 +177,8 @@ void UltrasoundSimulator::computeCoupling(const Anatomy& anatomy, const Matrix3d
   const UltrasoundConfig& c = config_;
   // Sample the face line y_E = 0 every millimetre: depth below the skin along
   // its normal (as the tissue model measures it) and the local stiffness.
-  const double x0_mm = -c.centre_column * c.pixel_mm;
-  const double x1_mm = (c.width_px - 1 - c.centre_column) * c.pixel_mm;
+  const double x0_mm = -c.geometry.centre_column * c.geometry.pixel_mm;
+  const double x1_mm = (c.geometry.width_px - 1 - c.geometry.centre_column) * c.geometry.pixel_mm;
   const int n = std::max(2, static_cast<int>(std::ceil(x1_mm - x0_mm)) + 1);
   const double step_mm = (x1_mm - x0_mm) / (n - 1);
   face_depth.resize(static_cast<size_t>(n));
@@ -211,9 +211,9 @@ void UltrasoundSimulator::computeCoupling(const Anatomy& anatomy, const Matrix3d
     }
     delta = 0.5 * (lo + hi);
   }
-  column_e.resize(static_cast<size_t>(c.width_px));
-  for (int col = 0; col < c.width_px; ++col) {
-    const double x_mm = (col - c.centre_column) * c.pixel_mm;
+  column_e.resize(static_cast<size_t>(c.geometry.width_px));
+  for (int col = 0; col < c.geometry.width_px; ++col) {
+    const double x_mm = (col - c.geometry.centre_column) * c.geometry.pixel_mm;
     const double s = std::clamp((x_mm - x0_mm) / step_mm, 0.0, static_cast<double>(n - 1));
     const int i = std::min(n - 2, static_cast<int>(s));
     const double w = s - i;
@@ -233,15 +233,15 @@ std::vector<double> UltrasoundSimulator::columnCoupling(const Anatomy& anatomy, 
 void UltrasoundSimulator::castScanLines(const Anatomy& anatomy, const Matrix3d& R_E, const Vector3d& p_E, double t,
                                         UltrasoundWorkspace& ws) const {
   const UltrasoundConfig& c = config_;
-  const int W = c.width_px, H = c.height_px;
+  const int W = c.geometry.width_px, H = c.geometry.height_px;
   const size_t Wz = static_cast<size_t>(W);
-  const double px_m = 1e-3 * c.pixel_mm;
+  const double px_m = 1e-3 * c.geometry.pixel_mm;
   const double depth_max_m = H * px_m;
   // One ray per scan line (or per two, interpolated) against the bones.
   const Vector3d dir = R_E.col(2);
   const int stride = c.columns_per_ray;
   for (int col = 0; col < W; col += stride) {
-    const Vector3d o = p_E + R_E.col(0) * ((col - c.centre_column) * px_m);
+    const Vector3d o = p_E + R_E.col(0) * ((col - c.geometry.centre_column) * px_m);
     const RayHit hit = scanLine(anatomy, o, dir, depth_max_m, t);
     const size_t k = static_cast<size_t>(col);
     if (hit.hit) {
@@ -274,7 +274,7 @@ void UltrasoundSimulator::castScanLines(const Anatomy& anatomy, const Matrix3d& 
 }
 
 double UltrasoundSimulator::pushBonesDown(UltrasoundWorkspace& ws) const {
-  const double bone_shift_px = boneDisplacement(ws.bone, config_.min_tissue_over_bone_mm / config_.pixel_mm);
+  const double bone_shift_px = boneDisplacement(ws.bone, config_.min_tissue_over_bone_mm / config_.geometry.pixel_mm);
   if (bone_shift_px > 0.0) {
     for (float& z : ws.bone) z += static_cast<float>(bone_shift_px);
   }
@@ -285,8 +285,8 @@ UltrasoundSimulator::FaceContact UltrasoundSimulator::layOutSkinAndFat(const Ana
                                                                        const Vector3d& p_E,
                                                                        UltrasoundWorkspace& ws) const {
   const UltrasoundConfig& c = config_;
-  const int W = c.width_px;
-  const double px_m = 1e-3 * c.pixel_mm;
+  const int W = c.geometry.width_px;
+  const double px_m = 1e-3 * c.geometry.pixel_mm;
   // Gel gap and fat (thicker away from the midline, squeezed by the indentation) per column.
   const double fat0_mm = anatomy.subject().fat_thickness_mm;
   const double mid_x = anatomy.midline(p_E.y()).x();
@@ -299,16 +299,16 @@ UltrasoundSimulator::FaceContact UltrasoundSimulator::layOutSkinAndFat(const Ana
     const double T = transmission(e);
     ws.coupling[k] = static_cast<float>(T);
     if (T >= 0.5) coupled += 1.0;
-    const double x_world = p_E.x() + R_E(0, 0) * (col - c.centre_column) * px_m;
+    const double x_world = p_E.x() + R_E(0, 0) * (col - c.geometry.centre_column) * px_m;
     const double d = std::min(1.0, std::pow((x_world - mid_x) / 0.045, 2));
     const double fat_mm = fat0_mm * (1.0 + 0.35 * d);
     const double squeezed = std::max(0.4 * fat_mm, fat_mm - 0.6 * std::max(0.0, e));
     const double skin_mm = std::max(0.0, -e);
-    ws.skin[k] = static_cast<float>(skin_mm / c.pixel_mm);
-    ws.fat[k] = static_cast<float>((skin_mm + squeezed) / c.pixel_mm);
+    ws.skin[k] = static_cast<float>(skin_mm / c.geometry.pixel_mm);
+    ws.fat[k] = static_cast<float>((skin_mm + squeezed) / c.geometry.pixel_mm);
   }
   contact.centre_coupling =
-      ws.coupling[static_cast<size_t>(std::clamp(static_cast<int>(std::lround(c.centre_column)), 0, W - 1))];
+      ws.coupling[static_cast<size_t>(std::clamp(static_cast<int>(std::lround(c.geometry.centre_column)), 0, W - 1))];
   contact.coupled_fraction = coupled / W;
   contact.indentation_mm = e_max;
   return contact;
@@ -316,12 +316,12 @@ UltrasoundSimulator::FaceContact UltrasoundSimulator::layOutSkinAndFat(const Ana
 
 void UltrasoundSimulator::placeIntermuscularFascia(UltrasoundWorkspace& ws) const {
   const UltrasoundConfig& c = config_;
-  const int W = c.width_px, H = c.height_px;
+  const int W = c.geometry.width_px, H = c.geometry.height_px;
   const size_t Wz = static_cast<size_t>(W);
   // Halfway down from the fat's base to a deep reference: the bone depth
   // (capped), box-filtered twice over +-6 mm (a smooth, quadratic-spline-like profile).
-  const int half = static_cast<int>(std::lround(6.0 / c.pixel_mm));
-  const float cap = static_cast<float>(std::min<double>(H, 48.0 / c.pixel_mm));
+  const int half = static_cast<int>(std::lround(6.0 / c.geometry.pixel_mm));
+  const float cap = static_cast<float>(std::min<double>(H, 48.0 / c.geometry.pixel_mm));
   std::vector<double> prefix(Wz + 1, 0.0), pass(Wz, 0.0);
   for (size_t k = 0; k < Wz; ++k) pass[k] = std::min(ws.bone[k], cap);
   for (int round = 0; round < 2; ++round) {
@@ -334,13 +334,13 @@ void UltrasoundSimulator::placeIntermuscularFascia(UltrasoundWorkspace& ws) cons
   for (int col = 0; col < W; ++col) {
     const size_t k = static_cast<size_t>(col);
     const double deep = pass[k];
-    ws.fascia[k] = deep > ws.fat[k] + 4.0 / c.pixel_mm ? static_cast<float>(ws.fat[k] + 0.5 * (deep - ws.fat[k])) : kInf;
+    ws.fascia[k] = deep > ws.fat[k] + 4.0 / c.geometry.pixel_mm ? static_cast<float>(ws.fat[k] + 0.5 * (deep - ws.fat[k])) : kInf;
   }
 }
 
 UltrasoundSimulator::TextureOffsets UltrasoundSimulator::drawTextureOffsets(UltrasoundWorkspace& ws) const {
   const UltrasoundConfig& c = config_;
-  const int W = c.width_px, H = c.height_px;
+  const int W = c.geometry.width_px, H = c.geometry.height_px;
   auto offset = [&](int range) { return std::uniform_int_distribution<int>(0, range)(ws.rng); };
   TextureOffsets o;
   o.fat_col = offset(c.texture_cols - W);
@@ -354,7 +354,7 @@ UltrasoundSimulator::TextureOffsets UltrasoundSimulator::drawTextureOffsets(Ultr
 
 void UltrasoundSimulator::fillTissueBackground(const TextureOffsets& tx, UltrasoundWorkspace& ws) const {
   const UltrasoundConfig& c = config_;
-  const int W = c.width_px, H = c.height_px;
+  const int W = c.geometry.width_px, H = c.geometry.height_px;
   // Row pass: tissue background, shadow and noise.
   ws.amplitude.create(H, W, CV_32F);
   const float shadow = static_cast<float>(c.shadow_level / c.muscle_level);
@@ -380,14 +380,14 @@ void UltrasoundSimulator::fillTissueBackground(const TextureOffsets& tx, Ultraso
 
 void UltrasoundSimulator::addInterfaceEchoes(const TextureOffsets& tx, UltrasoundWorkspace& ws) const {
   const UltrasoundConfig& c = config_;
-  const int W = c.width_px, H = c.height_px;
+  const int W = c.geometry.width_px, H = c.geometry.height_px;
   const int mx = tx.muscle_col, my = tx.muscle_row;
   // Column pass: interface echoes (skin, fascias, bone) as Gaussian pulses.
-  const double sig = c.echo_axial_sigma_mm / c.pixel_mm;
+  const double sig = c.echo_axial_sigma_mm / c.geometry.pixel_mm;
   const int reach = static_cast<int>(std::ceil(3.0 * sig));
   const double inv2s2 = 1.0 / (2.0 * sig * sig);
-  const double skin_rows = c.skin_thickness_mm / c.pixel_mm;
-  const double tail_rows = 0.45 / c.pixel_mm;
+  const double skin_rows = c.skin_thickness_mm / c.geometry.pixel_mm;
+  const double tail_rows = 0.45 / c.geometry.pixel_mm;
   for (int col = 0; col < W; ++col) {
     const size_t k = static_cast<size_t>(col);
     const float T = ws.coupling[k];
@@ -427,7 +427,7 @@ void UltrasoundSimulator::addInterfaceEchoes(const TextureOffsets& tx, Ultrasoun
 }
 
 cv::Mat UltrasoundSimulator::blurAndCompress(UltrasoundWorkspace& ws) const {
-  const int W = config_.width_px, H = config_.height_px;
+  const int W = config_.geometry.width_px, H = config_.geometry.height_px;
   // Point-spread function, then log compression.
   const cv::Mat* src = &ws.amplitude;
   if (config_.psf_blur) {
@@ -451,7 +451,7 @@ cv::Mat UltrasoundSimulator::blurAndCompress(UltrasoundWorkspace& ws) const {
 
 UltrasoundFrame UltrasoundSimulator::render(const Anatomy& anatomy, const Matrix3d& R_E, const Vector3d& p_E, double t,
                                             double force_N, UltrasoundWorkspace& ws) const {
-  const size_t Wz = static_cast<size_t>(config_.width_px);
+  const size_t Wz = static_cast<size_t>(config_.geometry.width_px);
   computeCoupling(anatomy, R_E, p_E, t, force_N, ws.face_depth, ws.face_k, ws.column_e);
   for (auto* v : {&ws.skin, &ws.fat, &ws.fascia, &ws.bone, &ws.bone_amplitude, &ws.coupling}) v->resize(Wz);
   ws.solid.resize(Wz);
@@ -471,15 +471,15 @@ UltrasoundFrame UltrasoundSimulator::render(const Anatomy& anatomy, const Matrix
   frame.centre_coupling = contact.centre_coupling;
   frame.coupled_fraction = contact.coupled_fraction;
   frame.indentation_mm = contact.indentation_mm;
-  frame.bone_displacement_mm = bone_shift_px * config_.pixel_mm;
+  frame.bone_displacement_mm = bone_shift_px * config_.geometry.pixel_mm;
   return frame;
 }
 
 SpinousGroundTruth UltrasoundSimulator::groundTruth(const Anatomy& anatomy, const Matrix3d& R_E, const Vector3d& p_E,
                                                     double t, double force_N) const {
   const UltrasoundConfig& c = config_;
-  const int W = c.width_px, H = c.height_px;
-  const double px_m = 1e-3 * c.pixel_mm;
+  const int W = c.geometry.width_px, H = c.geometry.height_px;
+  const double px_m = 1e-3 * c.geometry.pixel_mm;
   SpinousGroundTruth gt;
 
   // Nearest tip in elevation.
@@ -510,7 +510,7 @@ SpinousGroundTruth UltrasoundSimulator::groundTruth(const Anatomy& anatomy, cons
   std::vector<int> first_solid(static_cast<size_t>(W), -1);
   int best_col = -1;
   for (int col = 0; col < W; ++col) {
-    const Vector3d o = p_E + R_E.col(0) * ((col - c.centre_column) * px_m);
+    const Vector3d o = p_E + R_E.col(0) * ((col - c.geometry.centre_column) * px_m);
     const RayHit hit = scanLine(anatomy, o, dir, H * px_m, t);
     const size_t k = static_cast<size_t>(col);
     if (hit.hit) {
@@ -524,8 +524,8 @@ SpinousGroundTruth UltrasoundSimulator::groundTruth(const Anatomy& anatomy, cons
     if (best_col < 0 || depth[k] < depth[static_cast<size_t>(best_col)]) best_col = col;
   }
   // The spine pushed down the beam as render() shows it.
-  const double shift_px = boneDisplacement(any_bone, c.min_tissue_over_bone_mm / c.pixel_mm);
-  gt.bone_displacement_mm = shift_px * c.pixel_mm;
+  const double shift_px = boneDisplacement(any_bone, c.min_tissue_over_bone_mm / c.geometry.pixel_mm);
+  gt.bone_displacement_mm = shift_px * c.geometry.pixel_mm;
   gt.tip_v += shift_px;
   gt.tip_in_slice = gt.tip_in_slice && gt.tip_v <= H - 1;
   for (size_t k = 0; k < static_cast<size_t>(W); ++k) {
@@ -560,20 +560,20 @@ SpinousGroundTruth UltrasoundSimulator::groundTruth(const Anatomy& anatomy, cons
   gt.u = u;
   gt.v = v;
   gt.lateral_mm = lateralOffset_mm(u);
-  gt.depth_mm = v * c.pixel_mm;
+  gt.depth_mm = v * c.geometry.pixel_mm;
   gt.level = solids[static_cast<size_t>(solid[b])].level;
   gt.incidence_cos = cosi[b];
   gt.coupling = coupling[b];
   // The spinous process must stand out: any other bone within the
   // neighbourhood lies deeper by visible_prominence_mm (a cut through its base
   // between the laminae is not what a sonographer calls the spinous process).
-  const int hood = static_cast<int>(std::lround(c.visible_neighbourhood_mm / c.pixel_mm));
+  const int hood = static_cast<int>(std::lround(c.visible_neighbourhood_mm / c.geometry.pixel_mm));
   double neighbours = std::numeric_limits<double>::infinity();
   for (int col = std::max(0, best_col - hood); col <= std::min(W - 1, best_col + hood); ++col) {
     if (first_solid[static_cast<size_t>(col)] == solid[b]) continue;
     neighbours = std::min(neighbours, any_bone[static_cast<size_t>(col)]);
   }
-  gt.prominence_mm = (neighbours - v) * c.pixel_mm;
+  gt.prominence_mm = (neighbours - v) * c.geometry.pixel_mm;
   const bool prominent = gt.prominence_mm >= c.visible_prominence_mm;
   const bool interior = run0 > 0 && run1 < W - 1;
   gt.visible = interior && prominent && v < H - 1 && gt.incidence_cos >= c.visible_min_cos &&

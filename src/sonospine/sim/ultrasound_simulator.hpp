@@ -2,10 +2,11 @@
 // Transverse B-mode ultrasound simulator of the digital twin (DESIGN sections 3
 // and 7; method and figures: docs/ultrasound.md).
 //
-// The image is 640 x 480 pixels, 80 mm along x_E (lateral, column 320 is the
-// probe centre line x_E = 0) by 60 mm along z_E (depth, row 0 is the skin
-// contact line), 0.125 mm per pixel: pixel (u, v) is the point
-// x_E = (u - 320) * 0.125 mm, z_E = v * 0.125 mm of the image plane y_E = 0.
+// The image has the scanner's geometry (imaging::kScannerGeometry): 640 x 480
+// pixels, 80 mm along x_E (lateral, column 320 is the probe centre line
+// x_E = 0) by 60 mm along z_E (depth, row 0 is the skin contact line),
+// 0.125 mm per pixel: pixel (u, v) is the point x_E = (u - 320) * 0.125 mm,
+// z_E = v * 0.125 mm of the image plane y_E = 0.
 //
 // Each column is one scan line: one ray against the subject's bones
 // (Anatomy::raycastBone) gives the first bone surface and its incidence; the
@@ -31,16 +32,14 @@
 #include <random>
 #include <vector>
 
+#include "sonospine/imaging/bmode_geometry.hpp"
 #include "sonospine/sim/anatomy.hpp"
 
 namespace sonospine::sim {
 
 struct UltrasoundConfig {
-  // Image geometry (DESIGN section 3).
-  int width_px = 640;
-  int height_px = 480;
-  double pixel_mm = 0.125;     ///< both axes
-  double centre_column = 320;  ///< column of x_E = 0
+  /// Image size, pixel spacing and centre column (DESIGN section 3).
+  imaging::BModeGeometry geometry = imaging::kScannerGeometry;
   /// 1: one bone ray per column; 2: one per two columns, the others interpolated.
   int columns_per_ray = 1;
 
@@ -173,7 +172,7 @@ class UltrasoundSimulator {
 
   /// Pixel <-> image plane (metres in frame E).
   Eigen::Vector2d pixelOf(double x_E_m, double z_E_m) const;
-  double lateralOffset_mm(double u) const { return (u - config_.centre_column) * config_.pixel_mm; }
+  double lateralOffset_mm(double u) const { return config_.geometry.lateral_mm(u); }
 
  private:
   /// How the probe face couples over the frame (render()'s frame statistics).
@@ -252,6 +251,6 @@ ScanSample sampleScanPose(const Anatomy& anatomy, std::mt19937_64& rng, const Sc
 /// mean grey of a band 3 mm wide and 0.75 mm high centred on the echo minus the
 /// mean grey of the 3 mm wide window 2.5..7.5 mm deeper. The clarity measure
 /// of docs/ultrasound.md (it grows with the contact force).
-double echoContrast(const cv::Mat& image, double u, double v, double pixel_mm = 0.125);
+double echoContrast(const cv::Mat& image, double u, double v, double pixel_mm = imaging::kScannerGeometry.pixel_mm);
 
 }  // namespace sonospine::sim

@@ -28,13 +28,16 @@
 #include <thread>
 #include <vector>
 
+#include "sonospine/imaging/bmode_geometry.hpp"
+
 namespace sonospine::stream {
 
+/// One frame to serve; size and spacing default to the scanner's frames (imaging::kScannerGeometry).
 struct IgtlFrame {
   double t_s = 0.0;  ///< time stamp (s, the scan clock)
-  int width = 640, height = 480;
+  int width = imaging::kScannerGeometry.width_px, height = imaging::kScannerGeometry.height_px;
   std::vector<std::uint8_t> pixels;  ///< row-major, width x height
-  double spacing_x_mm = 0.1, spacing_y_mm = 0.1;
+  double spacing_x_mm = imaging::kScannerGeometry.pixel_mm, spacing_y_mm = imaging::kScannerGeometry.pixel_mm;
   Eigen::Matrix4d image_to_reference = Eigen::Matrix4d::Identity();  ///< unit axes, translation = image centre (mm)
   Eigen::Matrix4d probe_to_reference = Eigen::Matrix4d::Identity();  ///< translation in mm
 };
