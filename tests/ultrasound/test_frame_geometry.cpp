@@ -84,7 +84,8 @@ TEST(FrameGeometry, SimulatorDetectorsAndTrackedFramesAgree) {
   // A point of the image plane: the simulator's pixel, mapped back by the
   // tracked frames' ImageToProbe, is the point again (mm in frame E).
   const Eigen::Matrix4d image_to_probe = imaging::defaultImageToProbe();
-  for (const Eigen::Vector2d& xz_m : {Eigen::Vector2d(0.0, 0.0), Eigen::Vector2d(-0.031, 0.012), Eigen::Vector2d(0.017, 0.055)}) {
+  for (const Eigen::Vector2d& xz_m :
+       {Eigen::Vector2d(0.0, 0.0), Eigen::Vector2d(-0.031, 0.012), Eigen::Vector2d(0.017, 0.055)}) {
     const Eigen::Vector2d uv = us.pixelOf(xz_m.x(), xz_m.y());
     const Eigen::Vector4d p = image_to_probe * Eigen::Vector4d(uv.x(), uv.y(), 0.0, 1.0);
     EXPECT_NEAR(p.x(), 1e3 * xz_m.x(), 1e-9);

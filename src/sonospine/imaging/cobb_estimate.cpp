@@ -370,7 +370,8 @@ BoneSurface withoutBreathing(const CoronalImage& cor, const BoneSurface& bone_in
     const double off = level[static_cast<std::size_t>(r)] - slow[static_cast<std::size_t>(r)];
     if (!std::isfinite(off)) continue;
     for (int c = 0; c < bone.width; ++c)
-      bone.depth_mm[static_cast<std::size_t>(r) * static_cast<std::size_t>(bone.width) + static_cast<std::size_t>(c)] -= static_cast<float>(off);
+      bone.depth_mm[static_cast<std::size_t>(r) * static_cast<std::size_t>(bone.width) + static_cast<std::size_t>(c)] -=
+          static_cast<float>(off);
   }
   return bone;
 }
@@ -411,11 +412,11 @@ struct ArchSampling {
   const CurveResult& spinous;
   const SagittalProfile& sagittal;
   const CobbEstimateConfig& cfg;
-  double sc, sr;  ///< column and row spacing, mm
-  int h;          ///< rows
-  int wr;         ///< half window along the rows
-  int reach_c;    ///< lateral reach in columns
-  int step_r;     ///< rows between fits
+  double sc, sr;     ///< column and row spacing, mm
+  int h;             ///< rows
+  int wr;            ///< half window along the rows
+  int reach_c;       ///< lateral reach in columns
+  int step_r;        ///< rows between fits
   int sub_c, sub_r;  ///< surface points every ~1 mm
 };
 
@@ -538,13 +539,15 @@ std::vector<double> bodyCentres(const ArchSampling& s, const std::vector<double>
     const double th = theta[static_cast<std::size_t>(r)], off = offset[static_cast<std::size_t>(r)];
     const double dt = s.sagittal.tip_depth[static_cast<std::size_t>(r)];
     const double tg = tiltAt(tangent, s.spinous, r);
-    if (!std::isfinite(xc) || !std::isfinite(th) || !std::isfinite(off) || !std::isfinite(dt) || !std::isfinite(tg)) continue;
+    if (!std::isfinite(xc) || !std::isfinite(th) || !std::isfinite(off) || !std::isfinite(dt) || !std::isfinite(tg))
+      continue;
     // centre = tip + off x0 - L (sin(theta) x0 + cos(theta) z0) + (caudal offset of the tip) t: the parts
     // along z0 and t only slide the point along the line (z0 leans along the line's direction
     // by the sagittal tilt), so the centre line is the tip line moved by off - L sin(theta) along x0.
     Eigen::Vector3d x0, z0;
     vertebraAxes(-tg / kDeg, 0.0, x0, z0);
-    const Eigen::Vector3d b = Eigen::Vector3d(xc * sc, -r * sr, -dt) + (off - s.cfg.process_length_mm * std::sin(th)) * x0;
+    const Eigen::Vector3d b =
+        Eigen::Vector3d(xc * sc, -r * sr, -dt) + (off - s.cfg.process_length_mm * std::sin(th)) * x0;
     brow.push_back(-b.y() / sr);
     bcol.push_back(b.x() / sc);
   }
@@ -564,7 +567,8 @@ std::vector<double> bodyCentres(const ArchSampling& s, const std::vector<double>
 CurveResult bodyLinePass(const ArchSampling& s, const std::vector<double>& tangent, CobbEstimate& est) {
   const int h = s.h;
   const ArchFits fits = fitArches(s, tangent, est);
-  for (int r = 0; r < h; ++r) est.residual_mm[static_cast<std::size_t>(r)] = fits.residual_mm[static_cast<std::size_t>(r)];
+  for (int r = 0; r < h; ++r)
+    est.residual_mm[static_cast<std::size_t>(r)] = fits.residual_mm[static_cast<std::size_t>(r)];
   const std::vector<double> theta = profileFromSteps(fits.theta, 3 * s.step_r, s.cfg.rotation_smoothing_mm / s.sr);
   const std::vector<double> offset = profileFromSteps(fits.offset_mm, 3 * s.step_r, s.cfg.rotation_smoothing_mm / s.sr);
   const std::vector<double> body_pts = bodyCentres(s, theta, offset, tangent);
@@ -572,7 +576,8 @@ CurveResult bodyLinePass(const ArchSampling& s, const std::vector<double>& tange
   body_cfg.smoothing_mm = s.cfg.body_smoothing_mm;  // the tip line is smooth already
   est.rotation_deg.assign(static_cast<std::size_t>(h), kNaN);
   for (int r = 0; r < h; ++r)
-    if (std::isfinite(theta[static_cast<std::size_t>(r)])) est.rotation_deg[static_cast<std::size_t>(r)] = theta[static_cast<std::size_t>(r)] * kDeg;
+    if (std::isfinite(theta[static_cast<std::size_t>(r)]))
+      est.rotation_deg[static_cast<std::size_t>(r)] = theta[static_cast<std::size_t>(r)] * kDeg;
   // The measured rotation also tells a structural second curve from a compensatory one.
   return analyseLine(body_pts, s.sc, s.sr, body_cfg, &est.rotation_deg);
 }

@@ -329,7 +329,8 @@ CurveResult analyseLine(const std::vector<double>& detected_col, double sc, doub
   }
   // Curves between turning points of the tangent profile.
   const std::vector<int> turns = turningRows(res.tangent_deg, f, l, cfg.hysteresis_deg);
-  for (std::size_t k = 0; k + 1 < turns.size(); ++k) res.curves.push_back(curveBetween(res, turns[k], turns[k + 1], sc, sr));
+  for (std::size_t k = 0; k + 1 < turns.size(); ++k)
+    res.curves.push_back(curveBetween(res, turns[k], turns[k + 1], sc, sr));
   classify(res, cfg, sr, rotation);
   if (res.primary < 0) {
     res.reason = "no curve found on the line";
@@ -526,7 +527,8 @@ void dropShortRuns(AcceptedDetections& acc, const std::vector<double>& peak, con
       for (int q = r; q <= e; ++q) {
         accepted[static_cast<std::size_t>(q)] = kNaN;
         --acc.count;
-        acc.contrast_sum -= contrast.ptr<float>(q)[std::clamp(static_cast<int>(std::lround(peak[static_cast<std::size_t>(q)])), 0, w - 1)];
+        const int c = std::clamp(static_cast<int>(std::lround(peak[static_cast<std::size_t>(q)])), 0, w - 1);
+        acc.contrast_sum -= contrast.ptr<float>(q)[c];
       }
     r = e + 1;
   }
@@ -566,7 +568,8 @@ CurveResult measureCurve(const CoronalImage& cor, const CurveConfig& cfg) {
   }
   if (acc.contrast_sum / n_acc < cfg.min_line_contrast) {
     char why[160];
-    std::snprintf(why, sizeof why, "line contrast %.1f below %.1f grey levels: the tracked line follows no clear bone ridge",
+    std::snprintf(why, sizeof why,
+                  "line contrast %.1f below %.1f grey levels: the tracked line follows no clear bone ridge",
                   acc.contrast_sum / n_acc, cfg.min_line_contrast);
     CurveResult r = invalidCurve(h, why);
     r.detected_col = acc.col;

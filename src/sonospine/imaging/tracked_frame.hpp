@@ -13,9 +13,9 @@
 namespace sonospine::imaging {
 
 /// The scanner's frame geometry (kScannerGeometry) as single numbers.
-inline constexpr int kImageWidth = kScannerGeometry.width_px;             ///< pixels, lateral (probe x_E)
-inline constexpr int kImageHeight = kScannerGeometry.height_px;           ///< pixels, depth (probe z_E)
-inline constexpr double kPixelSpacing_mm = kScannerGeometry.pixel_mm;     ///< 80 mm x 60 mm
+inline constexpr int kImageWidth = kScannerGeometry.width_px;            ///< pixels, lateral (probe x_E)
+inline constexpr int kImageHeight = kScannerGeometry.height_px;          ///< pixels, depth (probe z_E)
+inline constexpr double kPixelSpacing_mm = kScannerGeometry.pixel_mm;    ///< 80 mm x 60 mm
 inline constexpr double kCentreColumn = kScannerGeometry.centre_column;  ///< probe centre line; row 0 is the skin line
 
 /// 8-bit grey image, row-major, `pixels[row * width + col]`.

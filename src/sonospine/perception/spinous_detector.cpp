@@ -421,17 +421,17 @@ ClassicalDetector::ClassicalDetector(const ClassicalDetectorOptions& options) : 
   }
 }
 
-SpinousDetection ClassicalDetector::detect(const cv::Mat& image) {
-  const ClassicalDetectorOptions& o = options_;
-  const imaging::BModeGeometry& g = o.geometry;
-  checkImage(image, g);
-  const int f = o.downsample;
-  const int W = g.width_px / f, H = g.height_px / f;
-  const double mm = g.pixel_mm * f;  // per reduced pixel
-  cv::Mat small;
-  cv::resize(image, small, cv::Size(W, H), 0, 0, cv::INTER_AREA);
-  small.convertTo(small, CV_32F);
+namespace {
 
+/// The top-most echo with a shadow below it in each column of the reduced
+/// frame (row -1: none) and its contrast against the shadow.
+struct ColumnEchoes {
+  std::vector<int> row;
+  std::vector<float> strength;
+};
+
+ColumnEchoes columnEchoes(const cv::Mat& small, double mm, const ClassicalDetectorOptions& o) {
+  const int W = small.cols, H = small.rows;
   // Column prefix sums for the mean below an echo.
   cv::Mat prefix(H + 1, W, CV_32F, cv::Scalar(0));
   for (int r = 0; r < H; ++r) {
@@ -443,10 +443,9 @@ SpinousDetection ClassicalDetector::detect(const cv::Mat& image) {
   const int b0 = std::max(1, static_cast<int>(std::lround(1.5 / mm)));
   const int b1 = std::max(b0 + 1, static_cast<int>(std::lround(7.0 / mm)));
   const int r_min = std::max(1, static_cast<int>(std::lround(o.min_depth_mm / mm)));
-
-  // Top-most echo with a shadow, per column.
-  std::vector<int> row(static_cast<size_t>(W), -1);
-  std::vector<float> strength(static_cast<size_t>(W), 0.0f);
+  ColumnEchoes e;
+  e.row.assign(static_cast<size_t>(W), -1);
+  e.strength.assign(static_cast<size_t>(W), 0.0f);
   for (int c = 0; c < W; ++c) {
     for (int r = r_min; r + b1 < H; ++r) {
       const float v = small.at<float>(r, c);
@@ -455,94 +454,103 @@ SpinousDetection ClassicalDetector::detect(const cv::Mat& image) {
       if (small.at<float>(r + 1, c) > v) continue;
       const float below = (prefix.at<float>(r + b1 + 1, c) - prefix.at<float>(r + b0, c)) / static_cast<float>(b1 - b0 + 1);
       if (below > o.shadow_max_grey || v - below < o.contrast_min_grey) continue;
-      row[static_cast<size_t>(c)] = r;
-      strength[static_cast<size_t>(c)] = v - below;
+      e.row[static_cast<size_t>(c)] = r;
+      e.strength[static_cast<size_t>(c)] = v - below;
       break;
     }
   }
+  return e;
+}
 
-  // Segments of adjacent columns with echoes at similar depth.
-  struct Segment {
-    int c0, c1;
-    double summit_row, summit_col, strength;
-  };
-  std::vector<Segment> segs;
+/// Adjacent columns with echoes at similar depth: their extent, summit
+/// (shallowest row, mean column of the summit rows) and mean strength.
+struct EchoSegment {
+  int c0, c1;
+  double summit_row, summit_col, strength;
+};
+
+std::vector<EchoSegment> echoSegments(const ColumnEchoes& e, double mm) {
+  const std::vector<int>& row = e.row;
+  const int W = static_cast<int>(row.size());
+  std::vector<EchoSegment> segs;
   const int jump = std::max(1, static_cast<int>(std::lround(1.5 / mm)));
   for (int c = 0; c < W;) {
     if (row[static_cast<size_t>(c)] < 0) {
       ++c;
       continue;
     }
-    int e = c;
-    while (e + 1 < W && row[static_cast<size_t>(e + 1)] >= 0 &&
-           std::abs(row[static_cast<size_t>(e + 1)] - row[static_cast<size_t>(e)]) <= jump) {
-      ++e;
+    int end = c;
+    while (end + 1 < W && row[static_cast<size_t>(end + 1)] >= 0 &&
+           std::abs(row[static_cast<size_t>(end + 1)] - row[static_cast<size_t>(end)]) <= jump) {
+      ++end;
     }
-    Segment s{c, e, 1e9, 0.0, 0.0};
-    for (int k = c; k <= e; ++k) s.summit_row = std::min<double>(s.summit_row, row[static_cast<size_t>(k)]);
+    EchoSegment s{c, end, 1e9, 0.0, 0.0};
+    for (int k = c; k <= end; ++k) s.summit_row = std::min<double>(s.summit_row, row[static_cast<size_t>(k)]);
     double n = 0.0;
-    for (int k = c; k <= e; ++k) {
-      s.strength += strength[static_cast<size_t>(k)];
+    for (int k = c; k <= end; ++k) {
+      s.strength += e.strength[static_cast<size_t>(k)];
       if (row[static_cast<size_t>(k)] <= s.summit_row + 0.5) {
         s.summit_col += k;
         n += 1.0;
       }
     }
     s.summit_col /= n;
-    s.strength /= (e - c + 1);
+    s.strength /= (end - c + 1);
     segs.push_back(s);
-    c = e + 1;
+    c = end + 1;
   }
+  return segs;
+}
 
-  // Score: a convex cap (summit inside the segment, both ends deeper), strong
-  // echo, prominent over the bone beside it, near the centre line, shallow.
-  const double centre = (g.centre_column + 0.5) / f - 0.5;
-  double best_score = -1e9;
-  const Segment* best = nullptr;
+/// Prominence: how much deeper (or absent) the echoes are 3..8 mm beside the segment (mm, at most 12 a side).
+double segmentProminence_mm(const EchoSegment& s, const std::vector<int>& row, int H, double mm) {
+  const int W = static_cast<int>(row.size());
   const int near = static_cast<int>(std::lround(3.0 / mm)), far = static_cast<int>(std::lround(8.0 / mm));
-  for (const Segment& s : segs) {
-    const double width_mm = (s.c1 - s.c0 + 1) * mm;
-    if (width_mm < o.min_width_mm || width_mm > o.max_width_mm) continue;
-    // Prominence: how much deeper (or absent) the echoes are 3..8 mm beside the segment.
-    double beside = 0.0;
-    int counted = 0;
-    for (int side : {-1, 1}) {
-      const int edge = side < 0 ? s.c0 : s.c1;
-      double shallowest = H;  // absent bone counts as the bottom of the image
-      bool inside = false;
-      for (int d = near; d <= far; ++d) {
-        const int c = edge + side * d;
-        if (c < 0 || c >= W) continue;
-        inside = true;
-        if (row[static_cast<size_t>(c)] >= 0) shallowest = std::min<double>(shallowest, row[static_cast<size_t>(c)]);
-      }
-      if (!inside) continue;
-      beside += std::min(12.0, (shallowest - s.summit_row) * mm);
-      ++counted;
+  double beside = 0.0;
+  int counted = 0;
+  for (int side : {-1, 1}) {
+    const int edge = side < 0 ? s.c0 : s.c1;
+    double shallowest = H;  // absent bone counts as the bottom of the image
+    bool inside = false;
+    for (int d = near; d <= far; ++d) {
+      const int c = edge + side * d;
+      if (c < 0 || c >= W) continue;
+      inside = true;
+      if (row[static_cast<size_t>(c)] >= 0) shallowest = std::min<double>(shallowest, row[static_cast<size_t>(c)]);
     }
-    const double prominence_mm = counted ? beside / counted : 0.0;
-    // Cap: the echo falls away on both sides of an interior summit.
-    const double drop0 = (row[static_cast<size_t>(s.c0)] - s.summit_row) * mm;
-    const double drop1 = (row[static_cast<size_t>(s.c1)] - s.summit_row) * mm;
-    const double cap = std::clamp(std::min(drop0, drop1) / o.cap_min_drop_mm, 0.0, 1.0) *
-                       std::clamp(std::max(drop0, drop1) / o.cap_max_drop_mm, 0.0, 1.0);
-    const double lateral_mm = std::abs(s.summit_col - centre) * mm;
-    const double score = o.w_cap * cap + o.w_prominence * prominence_mm + o.w_strength * (s.strength - 100.0) -
-                         o.w_lateral * lateral_mm - o.w_depth * s.summit_row * mm;
-    if (score > best_score) {
-      best_score = score;
-      best = &s;
-    }
+    if (!inside) continue;
+    beside += std::min(12.0, (shallowest - s.summit_row) * mm);
+    ++counted;
   }
-  SpinousDetection d;
-  if (!best) return d;
+  return counted ? beside / counted : 0.0;
+}
 
-  // Refine on the full frame: peak row of the echo averaged over +-0.5 mm of columns.
-  const double u0 = (best->summit_col + 0.5) * f - 0.5;
+/// Score of a segment (NaN: too narrow or too wide for a spinous process): a
+/// convex cap (summit inside the segment, both ends deeper), strong echo,
+/// prominent over the bone beside it, near the centre line (`centre`, reduced
+/// columns), shallow.
+double segmentScore(const EchoSegment& s, const std::vector<int>& row, int H, double mm, double centre,
+                    const ClassicalDetectorOptions& o) {
+  const double width_mm = (s.c1 - s.c0 + 1) * mm;
+  if (width_mm < o.min_width_mm || width_mm > o.max_width_mm) return std::numeric_limits<double>::quiet_NaN();
+  const double prominence_mm = segmentProminence_mm(s, row, H, mm);
+  // Cap: the echo falls away on both sides of an interior summit.
+  const double drop0 = (row[static_cast<size_t>(s.c0)] - s.summit_row) * mm;
+  const double drop1 = (row[static_cast<size_t>(s.c1)] - s.summit_row) * mm;
+  const double cap = std::clamp(std::min(drop0, drop1) / o.cap_min_drop_mm, 0.0, 1.0) *
+                     std::clamp(std::max(drop0, drop1) / o.cap_max_drop_mm, 0.0, 1.0);
+  const double lateral_mm = std::abs(s.summit_col - centre) * mm;
+  return o.w_cap * cap + o.w_prominence * prominence_mm + o.w_strength * (s.strength - 100.0) -
+         o.w_lateral * lateral_mm - o.w_depth * s.summit_row * mm;
+}
+
+/// The echo's row on the full frame near reduced row `summit_row`: the peak of
+/// the rows' grey averaged over +-0.5 mm of columns around column u0 (sub-pixel).
+double echoRowOnFrame(const cv::Mat& image, double u0, double summit_row, int f, const imaging::BModeGeometry& g) {
   const int uc = static_cast<int>(std::lround(u0));
   const int half = std::max(1, static_cast<int>(std::lround(0.5 / g.pixel_mm)));
   const int c0 = std::max(0, uc - half), c1 = std::min(g.width_px - 1, uc + half);
-  const int rc = static_cast<int>(std::lround((best->summit_row + 0.5) * f - 0.5));
+  const int rc = static_cast<int>(std::lround((summit_row + 0.5) * f - 0.5));
   const int r0 = std::max(1, rc - 2 * f), r1 = std::min(g.height_px - 2, rc + 2 * f);
   std::vector<double> prof(static_cast<size_t>(g.height_px), 0.0);
   int peak = r0;
@@ -554,9 +562,40 @@ SpinousDetection ClassicalDetector::detect(const cv::Mat& image) {
   for (int r = r0; r <= r1; ++r) {
     if (prof[static_cast<size_t>(r)] > prof[static_cast<size_t>(peak)]) peak = r;
   }
-  const double v = peak + parabolaOffset(prof[static_cast<size_t>(peak - 1)], prof[static_cast<size_t>(peak)],
-                                         prof[static_cast<size_t>(peak + 1)]);
-  fillPosition(d, u0, v, g);
+  return peak + parabolaOffset(prof[static_cast<size_t>(peak - 1)], prof[static_cast<size_t>(peak)],
+                               prof[static_cast<size_t>(peak + 1)]);
+}
+
+}  // namespace
+
+SpinousDetection ClassicalDetector::detect(const cv::Mat& image) {
+  const ClassicalDetectorOptions& o = options_;
+  const imaging::BModeGeometry& g = o.geometry;
+  checkImage(image, g);
+  const int f = o.downsample;
+  const int W = g.width_px / f, H = g.height_px / f;
+  const double mm = g.pixel_mm * f;  // per reduced pixel
+  cv::Mat small;
+  cv::resize(image, small, cv::Size(W, H), 0, 0, cv::INTER_AREA);
+  small.convertTo(small, CV_32F);
+
+  const ColumnEchoes echoes = columnEchoes(small, mm, o);
+  const std::vector<EchoSegment> segs = echoSegments(echoes, mm);
+  const double centre = (g.centre_column + 0.5) / f - 0.5;
+  double best_score = -1e9;
+  const EchoSegment* best = nullptr;
+  for (const EchoSegment& s : segs) {
+    const double score = segmentScore(s, echoes.row, H, mm, centre, o);
+    if (score > best_score) {
+      best_score = score;
+      best = &s;
+    }
+  }
+  SpinousDetection d;
+  if (!best) return d;
+  // Refine on the full frame.
+  const double u0 = (best->summit_col + 0.5) * f - 0.5;
+  fillPosition(d, u0, echoRowOnFrame(image, u0, best->summit_row, f, g), g);
   d.confidence = 1.0 / (1.0 + std::exp(-o.confidence_gain * (best_score - o.score_offset)));
   d.detected = d.confidence >= o.threshold;
   return d;

@@ -148,7 +148,8 @@ struct DetectionStats {
 
 class DetectionEvaluator {
  public:
-  explicit DetectionEvaluator(const imaging::BModeGeometry& geometry = imaging::kScannerGeometry) : geometry_(geometry) {}
+  explicit DetectionEvaluator(const imaging::BModeGeometry& geometry = imaging::kScannerGeometry)
+      : geometry_(geometry) {}
   /// One frame: the truth (visible, pixel) and the detection with its time.
   /// Returns the frame's error in mm (NaN unless visible and detected).
   double add(bool visible, double u, double v, const SpinousDetection& d, double ms);

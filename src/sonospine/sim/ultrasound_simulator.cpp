@@ -158,7 +158,8 @@ UltrasoundSimulator::UltrasoundSimulator(const UltrasoundConfig& config) : confi
 }
 
 Eigen::Vector2d UltrasoundSimulator::pixelOf(double x_E_m, double z_E_m) const {
-  return Eigen::Vector2d(config_.geometry.centre_column + 1e3 * x_E_m / config_.geometry.pixel_mm, 1e3 * z_E_m / config_.geometry.pixel_mm);
+  return Eigen::Vector2d(config_.geometry.centre_column + 1e3 * x_E_m / config_.geometry.pixel_mm,
+                         1e3 * z_E_m / config_.geometry.pixel_mm);
 }
 
 double UltrasoundSimulator::transmission(double e_mm) const {
@@ -334,7 +335,8 @@ void UltrasoundSimulator::placeIntermuscularFascia(UltrasoundWorkspace& ws) cons
   for (int col = 0; col < W; ++col) {
     const size_t k = static_cast<size_t>(col);
     const double deep = pass[k];
-    ws.fascia[k] = deep > ws.fat[k] + 4.0 / c.geometry.pixel_mm ? static_cast<float>(ws.fat[k] + 0.5 * (deep - ws.fat[k])) : kInf;
+    ws.fascia[k] =
+        deep > ws.fat[k] + 4.0 / c.geometry.pixel_mm ? static_cast<float>(ws.fat[k] + 0.5 * (deep - ws.fat[k])) : kInf;
   }
 }
 
@@ -475,13 +477,103 @@ UltrasoundFrame UltrasoundSimulator::render(const Anatomy& anatomy, const Matrix
   return frame;
 }
 
-SpinousGroundTruth UltrasoundSimulator::groundTruth(const Anatomy& anatomy, const Matrix3d& R_E, const Vector3d& p_E,
-                                                    double t, double force_N) const {
-  const UltrasoundConfig& c = config_;
+namespace {
+
+/// The first bone on every scan line of a frame (depths in pixels below the face).
+struct BoneColumns {
+  std::vector<double> depth;     ///< the first bone where it is a spinous process, else inf
+  std::vector<int> solid;        ///< that spinous process's solid (-1: none)
+  std::vector<double> cosi;      ///< |cos(incidence)| there
+  std::vector<double> any_bone;  ///< the first bone of any part (inf: none)
+  std::vector<int> first_solid;  ///< its solid (-1: none)
+  int best_col = -1;             ///< the column of the shallowest spinous process (-1: none)
+};
+
+BoneColumns castBoneColumns(const UltrasoundConfig& c, const Anatomy& anatomy, const Matrix3d& R_E, const Vector3d& p_E,
+                            double t) {
   const int W = c.geometry.width_px, H = c.geometry.height_px;
   const double px_m = 1e-3 * c.geometry.pixel_mm;
-  SpinousGroundTruth gt;
+  const Vector3d dir = R_E.col(2);
+  const auto& solids = anatomy.solids();
+  BoneColumns b;
+  b.depth.assign(static_cast<size_t>(W), std::numeric_limits<double>::infinity());
+  b.solid.assign(static_cast<size_t>(W), -1);
+  b.cosi.assign(static_cast<size_t>(W), 0.0);
+  b.any_bone.assign(static_cast<size_t>(W), std::numeric_limits<double>::infinity());
+  b.first_solid.assign(static_cast<size_t>(W), -1);
+  for (int col = 0; col < W; ++col) {
+    const Vector3d o = p_E + R_E.col(0) * ((col - c.geometry.centre_column) * px_m);
+    const RayHit hit = scanLine(anatomy, o, dir, H * px_m, t);
+    const size_t k = static_cast<size_t>(col);
+    if (hit.hit) {
+      b.any_bone[k] = hit.t / px_m;
+      b.first_solid[k] = hit.solid;
+    }
+    if (!hit.hit || solids[static_cast<size_t>(hit.solid)].part != BonePart::SpinousProcess) continue;
+    b.depth[k] = hit.t / px_m;
+    b.solid[k] = hit.solid;
+    b.cosi[k] = std::abs(hit.normal.dot(dir));
+    if (b.best_col < 0 || b.depth[k] < b.depth[static_cast<size_t>(b.best_col)]) b.best_col = col;
+  }
+  return b;
+}
 
+/// The summit of the shallowest spinous process: the run of columns of its
+/// flat top (the face pressed onto the bone spans several), the middle
+/// column, and the sub-pixel position (u, v) of the summit.
+struct Summit {
+  int run0 = -1, run1 = -1, col = -1;
+  double u = 0.0, v = 0.0;
+};
+
+Summit summitOf(const BoneColumns& b, int W) {
+  Summit s;
+  const int best_col = b.best_col;
+  int run0 = best_col, run1 = best_col;
+  const double flat = b.depth[static_cast<size_t>(best_col)] + 0.25;
+  while (run0 > 0 && b.solid[static_cast<size_t>(run0 - 1)] == b.solid[static_cast<size_t>(best_col)] &&
+         b.depth[static_cast<size_t>(run0 - 1)] <= flat) {
+    --run0;
+  }
+  while (run1 < W - 1 && b.solid[static_cast<size_t>(run1 + 1)] == b.solid[static_cast<size_t>(best_col)] &&
+         b.depth[static_cast<size_t>(run1 + 1)] <= flat) {
+    ++run1;
+  }
+  s.run0 = run0;
+  s.run1 = run1;
+  s.col = (run0 + run1) / 2;
+  const size_t k = static_cast<size_t>(s.col);
+  s.u = 0.5 * (run0 + run1);
+  s.v = b.depth[k];
+  if (run0 == run1 && s.col > 0 && s.col < W - 1 && b.solid[k - 1] == b.solid[k] && b.solid[k + 1] == b.solid[k]) {
+    const double ym = b.depth[k - 1], y0 = b.depth[k], yp = b.depth[k + 1];
+    const double den = ym - 2.0 * y0 + yp;
+    if (den > 1e-12) {
+      const double off = std::clamp(0.5 * (ym - yp) / den, -0.5, 0.5);
+      s.u += off;
+      s.v = y0 - 0.25 * (ym - yp) * off;
+    }
+  }
+  return s;
+}
+
+/// The shallowest bone of other solids within `hood` columns of `col` (pixels; inf: none).
+double shallowestNeighbour(const BoneColumns& b, int col, int hood, int W) {
+  const int own = b.solid[static_cast<size_t>(col)];
+  double neighbours = std::numeric_limits<double>::infinity();
+  for (int k = std::max(0, col - hood); k <= std::min(W - 1, col + hood); ++k) {
+    if (b.first_solid[static_cast<size_t>(k)] == own) continue;
+    neighbours = std::min(neighbours, b.any_bone[static_cast<size_t>(k)]);
+  }
+  return neighbours;
+}
+
+}  // namespace
+
+void UltrasoundSimulator::findNearestTip(const Anatomy& anatomy, const Matrix3d& R_E, const Vector3d& p_E, double t,
+                                         SpinousGroundTruth& gt) const {
+  const UltrasoundConfig& c = config_;
+  const int W = c.geometry.width_px, H = c.geometry.height_px;
   // Nearest tip in elevation.
   double best = 1e9;
   for (const Vertebra& v : anatomy.vertebrae()) {
@@ -498,85 +590,46 @@ SpinousGroundTruth UltrasoundSimulator::groundTruth(const Anatomy& anatomy, cons
   }
   gt.tip_in_slice = std::abs(gt.tip_elevation_mm) <= c.slice_half_thickness_mm && gt.tip_u >= 0.0 &&
                     gt.tip_u <= W - 1 && gt.tip_v >= 0.0 && gt.tip_v <= H - 1;
+}
+
+SpinousGroundTruth UltrasoundSimulator::groundTruth(const Anatomy& anatomy, const Matrix3d& R_E, const Vector3d& p_E,
+                                                    double t, double force_N) const {
+  const UltrasoundConfig& c = config_;
+  const int W = c.geometry.width_px, H = c.geometry.height_px;
+  SpinousGroundTruth gt;
+  findNearestTip(anatomy, R_E, p_E, t, gt);
 
   // Summit of the spinous process cut by the image plane: the shallowest
   // scan line whose first bone is a spinous process.
-  const Vector3d dir = R_E.col(2);
-  const auto& solids = anatomy.solids();
-  std::vector<double> depth(static_cast<size_t>(W), std::numeric_limits<double>::infinity());
-  std::vector<int> solid(static_cast<size_t>(W), -1);
-  std::vector<double> cosi(static_cast<size_t>(W), 0.0);
-  std::vector<double> any_bone(static_cast<size_t>(W), std::numeric_limits<double>::infinity());
-  std::vector<int> first_solid(static_cast<size_t>(W), -1);
-  int best_col = -1;
-  for (int col = 0; col < W; ++col) {
-    const Vector3d o = p_E + R_E.col(0) * ((col - c.geometry.centre_column) * px_m);
-    const RayHit hit = scanLine(anatomy, o, dir, H * px_m, t);
-    const size_t k = static_cast<size_t>(col);
-    if (hit.hit) {
-      any_bone[k] = hit.t / px_m;
-      first_solid[k] = hit.solid;
-    }
-    if (!hit.hit || solids[static_cast<size_t>(hit.solid)].part != BonePart::SpinousProcess) continue;
-    depth[k] = hit.t / px_m;
-    solid[k] = hit.solid;
-    cosi[k] = std::abs(hit.normal.dot(dir));
-    if (best_col < 0 || depth[k] < depth[static_cast<size_t>(best_col)]) best_col = col;
-  }
+  BoneColumns bones = castBoneColumns(c, anatomy, R_E, p_E, t);
   // The spine pushed down the beam as render() shows it.
-  const double shift_px = boneDisplacement(any_bone, c.min_tissue_over_bone_mm / c.geometry.pixel_mm);
+  const double shift_px = boneDisplacement(bones.any_bone, c.min_tissue_over_bone_mm / c.geometry.pixel_mm);
   gt.bone_displacement_mm = shift_px * c.geometry.pixel_mm;
   gt.tip_v += shift_px;
   gt.tip_in_slice = gt.tip_in_slice && gt.tip_v <= H - 1;
   for (size_t k = 0; k < static_cast<size_t>(W); ++k) {
-    depth[k] += shift_px;
-    any_bone[k] += shift_px;
+    bones.depth[k] += shift_px;
+    bones.any_bone[k] += shift_px;
   }
-  if (best_col < 0) return gt;
-  // A flat summit (the face pressed onto the bone) spans several columns: take the middle.
-  int run0 = best_col, run1 = best_col;
-  const double flat = depth[static_cast<size_t>(best_col)] + 0.25;
-  while (run0 > 0 && solid[static_cast<size_t>(run0 - 1)] == solid[static_cast<size_t>(best_col)] &&
-         depth[static_cast<size_t>(run0 - 1)] <= flat) {
-    --run0;
-  }
-  while (run1 < W - 1 && solid[static_cast<size_t>(run1 + 1)] == solid[static_cast<size_t>(best_col)] &&
-         depth[static_cast<size_t>(run1 + 1)] <= flat) {
-    ++run1;
-  }
-  best_col = (run0 + run1) / 2;
-  const size_t b = static_cast<size_t>(best_col);
-  double u = 0.5 * (run0 + run1), v = depth[b];
-  if (run0 == run1 && best_col > 0 && best_col < W - 1 && solid[b - 1] == solid[b] && solid[b + 1] == solid[b]) {
-    const double ym = depth[b - 1], y0 = depth[b], yp = depth[b + 1];
-    const double den = ym - 2.0 * y0 + yp;
-    if (den > 1e-12) {
-      const double off = std::clamp(0.5 * (ym - yp) / den, -0.5, 0.5);
-      u += off;
-      v = y0 - 0.25 * (ym - yp) * off;
-    }
-  }
+  if (bones.best_col < 0) return gt;
+  const Summit summit = summitOf(bones, W);
+  const size_t b = static_cast<size_t>(summit.col);
   const std::vector<double> coupling = columnCoupling(anatomy, R_E, p_E, t, force_N);
-  gt.u = u;
-  gt.v = v;
-  gt.lateral_mm = lateralOffset_mm(u);
-  gt.depth_mm = v * c.geometry.pixel_mm;
-  gt.level = solids[static_cast<size_t>(solid[b])].level;
-  gt.incidence_cos = cosi[b];
+  gt.u = summit.u;
+  gt.v = summit.v;
+  gt.lateral_mm = lateralOffset_mm(summit.u);
+  gt.depth_mm = summit.v * c.geometry.pixel_mm;
+  gt.level = anatomy.solids()[static_cast<size_t>(bones.solid[b])].level;
+  gt.incidence_cos = bones.cosi[b];
   gt.coupling = coupling[b];
   // The spinous process must stand out: any other bone within the
   // neighbourhood lies deeper by visible_prominence_mm (a cut through its base
   // between the laminae is not what a sonographer calls the spinous process).
   const int hood = static_cast<int>(std::lround(c.visible_neighbourhood_mm / c.geometry.pixel_mm));
-  double neighbours = std::numeric_limits<double>::infinity();
-  for (int col = std::max(0, best_col - hood); col <= std::min(W - 1, best_col + hood); ++col) {
-    if (first_solid[static_cast<size_t>(col)] == solid[b]) continue;
-    neighbours = std::min(neighbours, any_bone[static_cast<size_t>(col)]);
-  }
-  gt.prominence_mm = (neighbours - v) * c.geometry.pixel_mm;
+  gt.prominence_mm = (shallowestNeighbour(bones, summit.col, hood, W) - summit.v) * c.geometry.pixel_mm;
   const bool prominent = gt.prominence_mm >= c.visible_prominence_mm;
-  const bool interior = run0 > 0 && run1 < W - 1;
-  gt.visible = interior && prominent && v < H - 1 && gt.incidence_cos >= c.visible_min_cos &&
+  const bool interior = summit.run0 > 0 && summit.run1 < W - 1;
+  gt.visible = interior && prominent && summit.v < H - 1 && gt.incidence_cos >= c.visible_min_cos &&
                gt.coupling >= c.visible_min_coupling;
   return gt;
 }

@@ -199,6 +199,9 @@ class UltrasoundSimulator {
   void addInterfaceEchoes(const TextureOffsets& tx, UltrasoundWorkspace& ws) const;
   cv::Mat blurAndCompress(UltrasoundWorkspace& ws) const;
 
+  /// The tip_* fields of the ground truth: the nearest spinous-process tip in elevation.
+  void findNearestTip(const Anatomy& anatomy, const Eigen::Matrix3d& R_E, const Eigen::Vector3d& p_E, double t,
+                      SpinousGroundTruth& gt) const;
   void computeCoupling(const Anatomy& anatomy, const Eigen::Matrix3d& R_E, const Eigen::Vector3d& p_E, double t,
                        double force_N, std::vector<double>& face_depth, std::vector<double>& face_k,
                        std::vector<double>& column_e) const;
