@@ -95,7 +95,8 @@ void addSynthUsCommand(CLI::App& app, CommandContext& ctx) {
         char name[32];
         std::snprintf(name, sizeof name, "frame_%05d.png", i);
         cv::Mat img = f.image;
-        if (out_w != cfg.geometry.width_px || out_h != cfg.geometry.height_px) cv::resize(f.image, img, cv::Size(out_w, out_h), 0, 0, cv::INTER_AREA);
+        if (out_w != cfg.geometry.width_px || out_h != cfg.geometry.height_px)
+          cv::resize(f.image, img, cv::Size(out_w, out_h), 0, 0, cv::INTER_AREA);
         if (!cv::imwrite((dir / name).string(), img)) throw std::runtime_error((dir / name).string() + ": cannot write");
         const Eigen::Quaterniond q(pose.R_E);
         visible += gt.visible ? 1 : 0;

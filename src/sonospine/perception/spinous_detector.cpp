@@ -274,8 +274,10 @@ std::filesystem::path defaultDetectorModelPath() {
 // ---------------------------------------------------------------------------
 // HeatmapDetector
 
-HeatmapDetector::HeatmapDetector(const std::filesystem::path& onnx, const HeatmapDetectorOptions& options)
-    : path_(onnx), options_(options) {
+namespace {
+
+/// The dims of the model's one input, checked to be 1x1xHxW (H, W may be -1: free).
+std::vector<std::int64_t> declaredImageInput(const std::filesystem::path& onnx) {
   const std::string file = onnx.string();
   std::error_code ec;
   if (!std::filesystem::is_regular_file(onnx, ec)) throw DetectorError(file + ": no such model file");
@@ -299,26 +301,60 @@ HeatmapDetector::HeatmapDetector(const std::filesystem::path& onnx, const Heatma
   }
   const std::vector<std::int64_t>& dims = inputs.front().dims;
   if (dims.size() != 4 || (dims[0] != 1 && dims[0] != -1) || dims[1] != 1) {
-    throw DetectorError(file + ": the input '" + inputs.front().name + "' must be 1x1xHxW (one grey image), the model declares " +
-                        shapeString(dims));
+    throw DetectorError(file + ": the input '" + inputs.front().name +
+                        "' must be 1x1xHxW (one grey image), the model declares " + shapeString(dims));
   }
+  return dims;
+}
 
-  // Settings next to the model: threshold, and the input size when the model leaves it free.
-  std::filesystem::path settings = onnx;
-  settings.replace_extension(".json");
-  int json_w = -1, json_h = -1;
-  double json_threshold = 0.5;
-  if (std::filesystem::is_regular_file(settings, ec)) {
-    try {
-      std::ifstream in(settings);
-      const nlohmann::json j = nlohmann::json::parse(in);
-      if (j.contains("input_width")) json_w = j.at("input_width").get<int>();
-      if (j.contains("input_height")) json_h = j.at("input_height").get<int>();
-      if (j.contains("threshold")) json_threshold = j.at("threshold").get<double>();
-    } catch (const std::exception& e) {
-      throw DetectorError(settings.string() + ": malformed detector settings (" + e.what() + ")");
-    }
+/// The settings next to a model (<model>.json): threshold, and the input size
+/// when the model leaves it free (-1: not given).
+struct DetectorSettings {
+  std::filesystem::path path;
+  int input_width = -1, input_height = -1;
+  double threshold = 0.5;
+};
+
+DetectorSettings detectorSettings(const std::filesystem::path& onnx) {
+  DetectorSettings st;
+  st.path = onnx;
+  st.path.replace_extension(".json");
+  std::error_code ec;
+  if (!std::filesystem::is_regular_file(st.path, ec)) return st;
+  try {
+    std::ifstream in(st.path);
+    const nlohmann::json j = nlohmann::json::parse(in);
+    if (j.contains("input_width")) st.input_width = j.at("input_width").get<int>();
+    if (j.contains("input_height")) st.input_height = j.at("input_height").get<int>();
+    if (j.contains("threshold")) st.threshold = j.at("threshold").get<double>();
+  } catch (const std::exception& e) {
+    throw DetectorError(st.path.string() + ": malformed detector settings (" + e.what() + ")");
   }
+  return st;
+}
+
+/// The network from the ONNX file on OpenCV's CPU backend.
+cv::dnn::Net loadNetwork(const std::string& file) {
+  cv::dnn::Net net;
+  try {
+    net = cv::dnn::readNetFromONNX(file);
+  } catch (const cv::Exception& e) {
+    throw DetectorError(file + ": OpenCV DNN cannot load the model (" + e.msg + ")");
+  }
+  if (net.empty()) throw DetectorError(file + ": OpenCV DNN loaded an empty network");
+  net.setPreferableBackend(cv::dnn::DNN_BACKEND_OPENCV);
+  net.setPreferableTarget(cv::dnn::DNN_TARGET_CPU);
+  return net;
+}
+
+}  // namespace
+
+HeatmapDetector::HeatmapDetector(const std::filesystem::path& onnx, const HeatmapDetectorOptions& options)
+    : path_(onnx), options_(options) {
+  const std::string file = onnx.string();
+  const std::vector<std::int64_t> dims = declaredImageInput(onnx);
+  const DetectorSettings settings = detectorSettings(onnx);
+  const int json_w = settings.input_width, json_h = settings.input_height;
   in_h_ = static_cast<int>(dims[2]);
   in_w_ = static_cast<int>(dims[3]);
   if (in_w_ < 0 || in_h_ < 0) {
@@ -330,7 +366,7 @@ HeatmapDetector::HeatmapDetector(const std::filesystem::path& onnx, const Heatma
     in_h_ = json_h;
   } else if ((json_w > 0 && json_w != in_w_) || (json_h > 0 && json_h != in_h_)) {
     throw DetectorError(file + ": the model's input is " + std::to_string(in_w_) + "x" + std::to_string(in_h_) +
-                        " (W x H) but " + settings.filename().string() + " says " + std::to_string(json_w) + "x" +
+                        " (W x H) but " + settings.path.filename().string() + " says " + std::to_string(json_w) + "x" +
                         std::to_string(json_h));
   }
   if (in_w_ < 8 || in_h_ < 8 || in_w_ > options_.geometry.width_px || in_h_ > options_.geometry.height_px) {
@@ -338,17 +374,12 @@ HeatmapDetector::HeatmapDetector(const std::filesystem::path& onnx, const Heatma
                         " is outside 8x8 .. " + std::to_string(options_.geometry.width_px) + "x" +
                         std::to_string(options_.geometry.height_px));
   }
-  if (std::isnan(options_.threshold)) options_.threshold = json_threshold;
+  if (std::isnan(options_.threshold)) options_.threshold = settings.threshold;
+  net_ = loadNetwork(file);
+  checkOutputContract(file);
+}
 
-  try {
-    net_ = cv::dnn::readNetFromONNX(file);
-  } catch (const cv::Exception& e) {
-    throw DetectorError(file + ": OpenCV DNN cannot load the model (" + e.msg + ")");
-  }
-  if (net_.empty()) throw DetectorError(file + ": OpenCV DNN loaded an empty network");
-  net_.setPreferableBackend(cv::dnn::DNN_BACKEND_OPENCV);
-  net_.setPreferableTarget(cv::dnn::DNN_TARGET_CPU);
-
+void HeatmapDetector::checkOutputContract(const std::string& file) {
   // One pass on a blank frame checks the output contract.
   cv::Mat out;
   try {

@@ -87,6 +87,8 @@ class HeatmapDetector final : public SpinousDetector {
 
  private:
   cv::Mat forward(const cv::Mat& image);
+  /// Runs a blank frame: the output must be 1x1xhxw (sets the heatmap size); throws DetectorError.
+  void checkOutputContract(const std::string& file);
 
   std::filesystem::path path_;
   HeatmapDetectorOptions options_;

@@ -45,9 +45,9 @@ std::optional<FrameObservation> ScanImaging::recordFrame(double t, const imaging
                                                          const std::map<std::string, std::string>& fields) {
   const imaging::BModeGeometry& g = imaging::kScannerGeometry;
   if (image.width != g.width_px || image.height != g.height_px) {
-    throw std::invalid_argument("ScanImaging::recordFrame: a " + std::to_string(image.width) + " x " + std::to_string(image.height) +
-                                " frame; the recorder takes " + std::to_string(g.width_px) + " x " +
-                                std::to_string(g.height_px));
+    throw std::invalid_argument("ScanImaging::recordFrame: a " + std::to_string(image.width) + " x " +
+                                std::to_string(image.height) + " frame; the recorder takes " +
+                                std::to_string(g.width_px) + " x " + std::to_string(g.height_px));
   }
   // Tracked frame: ProbeToTracker in mm, the tracker being the robot base.
   frame_.probe_to_tracker.setIdentity();
