@@ -1,5 +1,7 @@
 #include "sonospine/robot/tool_load.hpp"
 
+#include <Eigen/Geometry>
+
 namespace sonospine::robot {
 
 Wrench compensateGravity(const Wrench& reading, const Eigen::Matrix3d& R_S, const ToolLoad& tool, const Wrench& bias,
