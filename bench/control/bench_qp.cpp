@@ -16,6 +16,7 @@
 #include <algorithm>
 #include <chrono>
 #include <cmath>
+#include <numbers>
 #include <random>
 #include <vector>
 
@@ -116,7 +117,7 @@ std::vector<QpProblem> warmSequence(int count) {
   std::vector<QpProblem> qps(static_cast<size_t>(count));
   for (int k = 0; k < count; ++k) {
     const double t = 1e-3 * k;
-    buildQp(s, std::cos(M_PI * t) * a + std::sin(M_PI * t) * c, qps[static_cast<size_t>(k)]);
+    buildQp(s, std::cos(std::numbers::pi * t) * a + std::sin(std::numbers::pi * t) * c, qps[static_cast<size_t>(k)]);
   }
   return qps;
 }

@@ -6,6 +6,7 @@
 
 #include <Eigen/Cholesky>
 #include <cmath>
+#include <numbers>
 #include <random>
 
 #include "sonospine/lfd/gmm.hpp"
@@ -60,7 +61,7 @@ void naiveGmr(const Gmm& g, double d, Eigen::VectorXd& mean, Eigen::MatrixXd& co
     const Eigen::VectorXd mu = g.means().col(k);
     const double sii = S(0, 0);
     const Eigen::VectorXd soi = S.col(0).tail(O);
-    w[k] = g.priors()[k] * std::exp(-0.5 * (d - mu[0]) * (d - mu[0]) / sii) / std::sqrt(2.0 * M_PI * sii);
+    w[k] = g.priors()[k] * std::exp(-0.5 * (d - mu[0]) * (d - mu[0]) / sii) / std::sqrt(2.0 * std::numbers::pi * sii);
     mk[k] = mu.tail(O) + soi / sii * (d - mu[0]);
     ck[k] = S.bottomRightCorner(O, O) - soi * soi.transpose() / sii;
   }

@@ -4,6 +4,7 @@
 
 #include <cmath>
 #include <memory>
+#include <numbers>
 
 #include "sonospine/control/contact_force_observer.hpp"
 #include "sonospine/math/so3.hpp"
@@ -63,7 +64,7 @@ TEST(ContactForceObserver, ReadsZeroInFreeMotionAndTheAppliedForceInContact) {
     double push = 0.0;
     Vector3d target = p0;
     if (i < 1000) {
-      target.z() += 0.01 * std::sin(2.0 * M_PI * i * dt);
+      target.z() += 0.01 * std::sin(2.0 * std::numbers::pi * i * dt);
     } else {
       push = i < 2500 ? 5.0 : 12.0;
     }
@@ -111,8 +112,8 @@ TEST(ContactForceObserver, FollowsAPushFromThePatientWithinTheObserverTimeConsta
     if (i > 0) obs.update(t, s.qd, twin->appliedTorque(), dt);
     if (i >= push_step) {
       const double u = std::min(1.0, (i - push_step) / static_cast<double>(push_steps));
-      const double a = 0.5 * (1.0 - std::cos(M_PI * u));
-      const double da = u < 1.0 ? 0.5 * M_PI * std::sin(M_PI * u) / (push_steps * dt) : 0.0;
+      const double a = 0.5 * (1.0 - std::cos(std::numbers::pi * u));
+      const double da = u < 1.0 ? 0.5 * std::numbers::pi * std::sin(std::numbers::pi * u) / (push_steps * dt) : 0.0;
       twin->setSurfaceOffset(Vector3d(0, 0, 0.002 * a), Vector3d(0, 0, 0.002 * da));
       trace.emplace_back(twin->contact().force_along_minus_zE_N, obs.normalForce_N());
     }

@@ -11,6 +11,7 @@
 #include <cstdio>
 #include <cstdlib>
 #include <memory>
+#include <numbers>
 
 #include "sonospine/control/controller.hpp"
 #include "sonospine/math/so3.hpp"
@@ -177,7 +178,7 @@ TEST(Controller, OrientationStepOfTwentyDegreesConverges) {
   const robot::RobotTerms t0 = termsAt(sim.state());
   TaskReferences ref;
   ref.q = kStart;
-  ref.R = math::expSO3(Eigen::Vector3d(1, 1, 0).normalized() * (20.0 * M_PI / 180.0)) * t0.R_E;
+  ref.R = math::expSO3(Eigen::Vector3d(1, 1, 0).normalized() * (20.0 * std::numbers::pi / 180.0)) * t0.R_E;
   ImpedanceGains g;
   g.kp_posture.setZero();
   g.kd_posture.setConstant(5.0);
@@ -186,7 +187,7 @@ TEST(Controller, OrientationStepOfTwentyDegreesConverges) {
   const auto e = run(sim, ctl, ref, g, 2.0, [&](const robot::RobotState&, const robot::RobotTerms& t) {
     return math::rotationAngle(ref.R.transpose() * t.R_E);
   });
-  EXPECT_NEAR(e.front(), 20.0 * M_PI / 180.0, 1e-6);
+  EXPECT_NEAR(e.front(), 20.0 * std::numbers::pi / 180.0, 1e-6);
   expectMonotoneDecayAfter(e, 4, 1e-3);
 }
 

@@ -3,6 +3,7 @@
 #include <gtest/gtest.h>
 
 #include <cmath>
+#include <numbers>
 #include <random>
 
 #include <Eigen/Geometry>
@@ -78,7 +79,7 @@ void checkSphere(const Eigen::Matrix3d& q, const Eigen::Vector3d& t, VolumeAxes 
   const Eigen::Vector3d want = q * c + t;
   EXPECT_LT((b.centroid - want).norm(), s) << b.centroid.transpose() << " vs " << want.transpose();
   const double vol_mm3 = static_cast<double>(b.count) * s * s * s;
-  EXPECT_NEAR(vol_mm3, 4.0 / 3.0 * M_PI * r * r * r, 0.05 * 4.0 / 3.0 * M_PI * r * r * r);
+  EXPECT_NEAR(vol_mm3, 4.0 / 3.0 * std::numbers::pi * r * r * r, 0.05 * 4.0 / 3.0 * std::numbers::pi * r * r * r);
   if (axes == VolumeAxes::ScanAligned || q.isIdentity()) {
     // Box-aligned with the sweep: the diameter along each axis within a voxel.
     for (int k = 0; k < 3; ++k) EXPECT_NEAR(b.hi[k] - b.lo[k] + s, 2 * r, s + 1e-9) << "axis " << k;

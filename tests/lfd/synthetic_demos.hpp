@@ -4,6 +4,7 @@
 // is small near the ends of the scan and large around the middle (a "bony"
 // region at progress 0.4 .. 0.6).
 #include <cmath>
+#include <numbers>
 #include <random>
 #include <vector>
 
@@ -20,7 +21,7 @@ inline double spreadEnvelope(double d, double low = 1.0, double high = 6.0) {
 inline std::vector<Demonstration> syntheticDemos(int m = 5, int n = 200, unsigned seed = 7, double high = 6.0) {
   std::mt19937 g(seed);
   std::normal_distribution<double> nd(0.0, 1.0);
-  std::uniform_real_distribution<double> ph(0.0, 2.0 * M_PI);
+  std::uniform_real_distribution<double> ph(0.0, 2.0 * std::numbers::pi);
   const double T = 0.05 * (n - 1);
   std::vector<Demonstration> out;
   for (int k = 0; k < m; ++k) {
@@ -36,16 +37,16 @@ inline std::vector<Demonstration> syntheticDemos(int m = 5, int n = 200, unsigne
     const double speed = 1.0 + 0.03 * nd(g);
     auto dev = [&](int i, double d) {
       double s = 0.0;
-      for (int j = 0; j < 3; ++j) s += amp[i][j] * (std::sin(2 * M_PI * freq[j] * d + phase[i][j]) - std::sin(phase[i][j]));
+      for (int j = 0; j < 3; ++j) s += amp[i][j] * (std::sin(2 * std::numbers::pi * freq[j] * d + phase[i][j]) - std::sin(phase[i][j]));
       return spreadEnvelope(d, 1.0, high) * s;
     };
     // Pose as a function of time: [px, py, rx, ry, rz].
     auto pose = [&](double t, double out5[5]) {
       const double d = t / T;
-      out5[0] = 0.010 * std::sin(M_PI * d) + 0.0006 * dev(0, d);
+      out5[0] = 0.010 * std::sin(std::numbers::pi * d) + 0.0006 * dev(0, d);
       out5[1] = 0.25 * speed * d + 0.0006 * dev(1, d);
-      out5[2] = 0.08 * std::sin(M_PI * d) + 0.008 * dev(2, d);
-      out5[3] = 0.05 * (1.0 - std::cos(M_PI * d)) + 0.008 * dev(3, d);
+      out5[2] = 0.08 * std::sin(std::numbers::pi * d) + 0.008 * dev(2, d);
+      out5[3] = 0.05 * (1.0 - std::cos(std::numbers::pi * d)) + 0.008 * dev(3, d);
       out5[4] = 0.03 * d + 0.008 * dev(4, d);
     };
     Demonstration demo;

@@ -2,6 +2,7 @@
 
 #include <Eigen/LU>
 #include <cmath>
+#include <numbers>
 
 #include "mixture_sampler.hpp"
 #include "sonospine/lfd/gmm.hpp"
@@ -217,7 +218,7 @@ TEST(Gmm, LogDensityMatchesAnalyticAndStaysFiniteFarAway) {
   const Eigen::VectorXd ld = one.logDensities(x);
   for (int i = 0; i < 2; ++i) {
     const Eigen::Vector2d e = x.row(i).transpose() - Eigen::Vector2d(1.0, -1.0);
-    const double expect = -std::log(2 * M_PI) - 0.5 * std::log(S.determinant()) - 0.5 * e.dot(S.inverse() * e);
+    const double expect = -std::log(2 * std::numbers::pi) - 0.5 * std::log(S.determinant()) - 0.5 * e.dot(S.inverse() * e);
     EXPECT_NEAR(ld[i], expect, 1e-9 * std::abs(expect));
   }
   // Two components far from a point: exp() of each underflows, log-sum-exp does not.
@@ -226,7 +227,7 @@ TEST(Gmm, LogDensityMatchesAnalyticAndStaysFiniteFarAway) {
   const Gmm two(Eigen::Vector2d(0.5, 0.5), mu, {Eigen::MatrixXd::Identity(2, 2), Eigen::MatrixXd::Identity(2, 2)});
   Eigen::MatrixXd far(1, 2);
   far << 100.0, 0.0;
-  const double a = -std::log(2 * M_PI) - 0.5 * 100.0 * 100.0, b = -std::log(2 * M_PI) - 0.5 * 99.0 * 99.0;
+  const double a = -std::log(2 * std::numbers::pi) - 0.5 * 100.0 * 100.0, b = -std::log(2 * std::numbers::pi) - 0.5 * 99.0 * 99.0;
   const double expect = b + std::log(0.5 + 0.5 * std::exp(a - b));
   EXPECT_NEAR(two.logDensities(far)[0], expect, 1e-9 * std::abs(expect));
   EXPECT_EQ(two.parameterCount(), 1 + 4 + 6);

@@ -2,6 +2,7 @@
 
 #include <Eigen/Eigenvalues>
 #include <fstream>
+#include <numbers>
 #include <nlohmann/json.hpp>
 #include <random>
 #include <unistd.h>
@@ -64,7 +65,7 @@ TEST(Schedule, LowerCovarianceGivesHigherStiffnessWithinBounds) {
   const Eigen::VectorXd d = Eigen::VectorXd::LinSpaced(P, 0, 1);
   // sigma from 0.2 mm to 20 mm and back: spans beyond the clamping range.
   Eigen::VectorXd sigma(P);
-  for (int i = 0; i < P; ++i) sigma[i] = 1e-3 * std::pow(10.0, 2.0 * std::sin(M_PI * d[i]) - 0.7);
+  for (int i = 0; i < P; ++i) sigma[i] = 1e-3 * std::pow(10.0, 2.0 * std::sin(std::numbers::pi * d[i]) - 0.7);
   StiffnessMapping m;
   m.smoothing = 0.0;
   const auto K = stiffnessFromCovariance(d, isotropic(sigma, 2), m);

@@ -1,5 +1,6 @@
 #include <gtest/gtest.h>
 
+#include <numbers>
 #include <random>
 
 #include "sonospine/math/so3.hpp"
@@ -24,7 +25,7 @@ TEST(So3, HatVeeRoundTripAndCross) {
 
 TEST(So3, ExpMatchesAngleAxis) {
   std::mt19937 g(1);
-  std::uniform_real_distribution<double> a(0.0, M_PI);
+  std::uniform_real_distribution<double> a(0.0, std::numbers::pi);
   for (int i = 0; i < 1000; ++i) {
     const Vec3 n = randomUnit(g);
     const double t = a(g);
@@ -35,7 +36,7 @@ TEST(So3, ExpMatchesAngleAxis) {
 
 TEST(So3, ExpLogRoundTripIncludingNearZeroAndPi) {
   std::mt19937 g(2);
-  std::uniform_real_distribution<double> a(0.0, M_PI);
+  std::uniform_real_distribution<double> a(0.0, std::numbers::pi);
   std::uniform_real_distribution<double> tiny(0.0, 1e-6);
   int count = 0;
   for (int i = 0; i < 10000; ++i) {
@@ -43,15 +44,15 @@ TEST(So3, ExpLogRoundTripIncludingNearZeroAndPi) {
     double t;
     switch (i % 4) {
       case 0: t = tiny(g); break;              // within 1e-6 of 0
-      case 1: t = M_PI - tiny(g); break;       // within 1e-6 of pi
+      case 1: t = std::numbers::pi - tiny(g); break;       // within 1e-6 of pi
       default: t = a(g);
     }
     const Mat3 R = angleAxis(t, n);
     const Vec3 w = logSO3(R);
-    ASSERT_LE(w.norm(), M_PI + 1e-12);
+    ASSERT_LE(w.norm(), std::numbers::pi + 1e-12);
     EXPECT_LT((expSO3(w) - R).norm(), 1e-9) << "angle " << t;
     EXPECT_NEAR(rotationAngle(R), t, 1e-9);
-    if (t < M_PI - 1e-5) {
+    if (t < std::numbers::pi - 1e-5) {
       // Away from pi the rotation vector is unique.
       EXPECT_LT((w - t * n).norm(), 1e-9) << "angle " << t;
     }
@@ -62,9 +63,9 @@ TEST(So3, ExpLogRoundTripIncludingNearZeroAndPi) {
 
 TEST(So3, LogOfExactPiRotations) {
   for (const Vec3& n : {Vec3(Vec3::UnitX()), Vec3(Vec3::UnitY()), Vec3(Vec3::UnitZ()), Vec3(Vec3(1, 1, 0).normalized())}) {
-    const Mat3 R = angleAxis(M_PI, n);
+    const Mat3 R = angleAxis(std::numbers::pi, n);
     const Vec3 w = logSO3(R);
-    EXPECT_NEAR(w.norm(), M_PI, 1e-12);
+    EXPECT_NEAR(w.norm(), std::numbers::pi, 1e-12);
     EXPECT_LT((expSO3(w) - R).norm(), 1e-12);
   }
 }

@@ -3,6 +3,7 @@
 // are checked against the surface's own.
 #include <gtest/gtest.h>
 
+#include <numbers>
 #include <random>
 #include <string>
 
@@ -12,9 +13,9 @@ using namespace sonospine::perception;
 
 namespace {
 // z = z0 + a cos(2 pi x / Lx) + b y^2 : a back-like patch.
-double height(double x, double y) { return 0.05 + 0.01 * std::cos(2 * M_PI * (x - 0.4) / 0.3) - 0.1 * y * y; }
+double height(double x, double y) { return 0.05 + 0.01 * std::cos(2 * std::numbers::pi * (x - 0.4) / 0.3) - 0.1 * y * y; }
 Eigen::Vector3d normal(double x, double y) {
-  const double hx = -0.01 * 2 * M_PI / 0.3 * std::sin(2 * M_PI * (x - 0.4) / 0.3);
+  const double hx = -0.01 * 2 * std::numbers::pi / 0.3 * std::sin(2 * std::numbers::pi * (x - 0.4) / 0.3);
   const double hy = -0.2 * y;
   return Eigen::Vector3d(-hx, -hy, 1.0).normalized();
 }
@@ -43,7 +44,7 @@ TEST(BackSurface, NormalsMatchTheAnalyticSurfaceAndPointTowardsTheCamera) {
   for (std::size_t i = 0; i < s.size(); i += 7) {
     const Eigen::Vector3d& p = s.points()[i];
     if (p.x() < 0.27 || p.x() > 0.53 || std::abs(p.y()) > 0.23) continue;  // away from the border
-    const double ang = std::acos(std::clamp(s.normals()[i].dot(normal(p.x(), p.y())), -1.0, 1.0)) * 180 / M_PI;
+    const double ang = std::acos(std::clamp(s.normals()[i].dot(normal(p.x(), p.y())), -1.0, 1.0)) * 180 / std::numbers::pi;
     worst_deg = std::max(worst_deg, ang);
     sum_deg += ang;
     ++n;
@@ -67,7 +68,7 @@ TEST(BackSurface, OutliersAreRemovedAndQueriesLieOnTheSurface) {
     const SurfaceSample q = s.nearest(Eigen::Vector3d(x, y, height(x, y) + 0.01));
     EXPECT_LT(q.distance_m, 0.0125);
     const SurfaceSample m = s.smoothed(b.point, 0.01);
-    EXPECT_LT(std::acos(std::clamp(m.normal_out.dot(normal(x, y)), -1.0, 1.0)), 3.0 * M_PI / 180);
+    EXPECT_LT(std::acos(std::clamp(m.normal_out.dot(normal(x, y)), -1.0, 1.0)), 3.0 * std::numbers::pi / 180);
   }
 }
 

@@ -8,6 +8,7 @@
 #include <filesystem>
 #include <fstream>
 #include <iterator>
+#include <numbers>
 #include <random>
 
 #include "sonospine/math/so3.hpp"
@@ -168,7 +169,7 @@ TEST(ScanReport, DataKeepsPhasesAndDecimatesTheSeries) {
 TEST(ScanReport, OrientationAnglesAreFromTheProbeDownPose) {
   const Eigen::Matrix3d R0 = sim::probeOrientationOnSkin(Eigen::Vector3d::UnitZ());
   auto log = syntheticLog(10.0);
-  const double a = 5.0 * M_PI / 180.0;
+  const double a = 5.0 * std::numbers::pi / 180.0;
   // 5 degrees about the probe-down frame's x_E, then -3 degrees about its y_E (reference).
   for (auto& r : log) {
     r.rotvec = math::logSO3(R0 * math::expSO3(Eigen::Vector3d(a, 0, 0)));

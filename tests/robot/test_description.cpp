@@ -5,6 +5,7 @@
 
 #include <Eigen/Geometry>
 #include <array>
+#include <numbers>
 #include <random>
 #include <string>
 
@@ -30,7 +31,7 @@ Eigen::Isometry3d bodyPose(const mjModel* m, const mjData* d, const char* name) 
 // Craig modified DH: T = RotX(alpha) TransX(a) RotZ(theta) TransZ(d), lengths in mm.
 Eigen::Isometry3d mdhFlange(const Eigen::Matrix<double, 6, 1>& q) {
   const double d[6] = {267, 0, 0, 342.5, 0, 97};
-  const double alpha[6] = {0, -M_PI / 2, 0, -M_PI / 2, M_PI / 2, -M_PI / 2};
+  const double alpha[6] = {0, -std::numbers::pi / 2, 0, -std::numbers::pi / 2, std::numbers::pi / 2, -std::numbers::pi / 2};
   const double a[6] = {0, 0, 289.48866, 77.5, 0, 76};
   const double off[6] = {0, -1.3849179, 1.3849179, 0, 0, 0};
   Eigen::Isometry3d T = Eigen::Isometry3d::Identity();
@@ -51,7 +52,7 @@ TEST(RobotDescription, UrdfAndMjcfAgreeOnKinematicsAndMassMatrix) {
   mjData* du = mj_makeData(mu);
   mjData* dx = mj_makeData(mx);
   std::mt19937 g(21);
-  std::uniform_real_distribution<double> U(-M_PI, M_PI);
+  std::uniform_real_distribution<double> U(-std::numbers::pi, std::numbers::pi);
   const int site = mj_name2id(mx, mjOBJ_SITE, "probe_face");
   ASSERT_GE(site, 0);
   std::vector<double> Mu(36), Mx(36);
@@ -89,7 +90,7 @@ TEST(RobotDescription, MjcfFlangeMatchesModifiedDhTable) {
   ASSERT_TRUE(m);
   mjData* d = mj_makeData(m);
   std::mt19937 g(22);
-  std::uniform_real_distribution<double> U(-M_PI, M_PI);
+  std::uniform_real_distribution<double> U(-std::numbers::pi, std::numbers::pi);
   for (int trial = 0; trial < 100; ++trial) {
     Eigen::Matrix<double, 6, 1> q;
     for (int i = 0; i < 6; ++i) d->qpos[i] = q[i] = U(g);

@@ -2,6 +2,7 @@
 #include <mujoco/mujoco.h>
 
 #include <fstream>
+#include <numbers>
 #include <random>
 
 #include "sonospine/math/so3.hpp"
@@ -20,7 +21,7 @@ VecN randomQ(std::mt19937& g) {
   const auto& L = model().limits();
   VecN q;
   for (int i = 0; i < kDof; ++i) {
-    const double lo = std::max(L.q_min_rad[i], -M_PI), hi = std::min(L.q_max_rad[i], M_PI);
+    const double lo = std::max(L.q_min_rad[i], -std::numbers::pi), hi = std::min(L.q_max_rad[i], std::numbers::pi);
     q[i] = std::uniform_real_distribution<double>(lo, hi)(g);
   }
   return q;

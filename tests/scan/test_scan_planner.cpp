@@ -4,6 +4,7 @@
 #include <gtest/gtest.h>
 
 #include <cmath>
+#include <numbers>
 #include <random>
 
 #include "sonospine/scan/scan_planner.hpp"
@@ -12,7 +13,7 @@ using namespace sonospine;
 using namespace sonospine::scan;
 
 namespace {
-double grooveX(double y) { return 0.40 + 0.012 * std::sin(M_PI * (y + 0.25) / 0.5); }
+double grooveX(double y) { return 0.40 + 0.012 * std::sin(std::numbers::pi * (y + 0.25) / 0.5); }
 // A rounded back (higher at the midline) with a 3 mm deep, 2 cm wide groove on the midline.
 double height(double x, double y) {
   const double dx = x - grooveX(y);

@@ -4,6 +4,7 @@
 #include <gtest/gtest.h>
 
 #include <cmath>
+#include <numbers>
 
 #include "sonospine/scan/spine_line_tracker.hpp"
 
@@ -73,7 +74,7 @@ TEST(SpineLineTracker, OffsetAlongATurnedProbeAxis) {
   // by about 20 sin(12 deg) mm.
   SpineLineTracker t(kAlong, kAcross);
   t.add(at(0.180, 0.104));
-  const double phi = 12.0 * M_PI / 180.0;
+  const double phi = 12.0 * std::numbers::pi / 180.0;
   const Vector3d axis(std::cos(phi), std::sin(phi), 0.0), origin = at(0.200, 0.100, 0.003);
   const double d = *t.offsetAt(origin, axis);
   EXPECT_NEAR(d, 0.004 / std::cos(phi), 1e-12);

@@ -3,6 +3,7 @@
 #include <Eigen/Geometry>
 
 #include <cmath>
+#include <numbers>
 #include <random>
 #include <optional>
 #include <sstream>
@@ -68,7 +69,7 @@ double distanceToSkin(const Anatomy& a, const Vector3d& p, double bound, double 
   double best = a.skin(p.x(), p.y(), t).z - p.z();
   for (double r = 2.5e-4; r <= bound; r += 2.5e-4) {
     for (int k = 0; k < 96; ++k) {
-      const double ang = 2.0 * M_PI * k / 96.0;
+      const double ang = 2.0 * std::numbers::pi * k / 96.0;
       const double x = p.x() + r * std::cos(ang), y = p.y() + r * std::sin(ang);
       best = std::min(best, std::hypot(r, a.skin(x, y, t).z - p.z()));
     }
@@ -143,7 +144,7 @@ TEST(Anatomy, CobbFromVertebraTiltsEqualsTheSubjectsForRandomSubjects) {
     // The tilts come from the vertebra rotations: check they agree.
     for (const Vertebra& v : a.vertebrae()) {
       const Vector3d y = v.R.col(1);
-      ASSERT_NEAR(v.coronal_tilt_deg, std::atan2(y.x(), y.y()) * 180.0 / M_PI, 1e-9);
+      ASSERT_NEAR(v.coronal_tilt_deg, std::atan2(y.x(), y.y()) * 180.0 / std::numbers::pi, 1e-9);
     }
     if (s.spine.curve == CurveType::Double) {
       ++doubles;

@@ -6,6 +6,7 @@
 #include <array>
 #include <filesystem>
 #include <fstream>
+#include <numbers>
 
 #include "sonospine/sim/anatomy.hpp"
 #include "sonospine/sim/tissue.hpp"
@@ -135,7 +136,7 @@ TEST(Tissue, DampingAndGelFriction) {
   cfg.gel_viscosity_N_s_per_m = 5.0;
   const TissueContactModel tissue(cfg);
   const FlatPatch patch(0.0, 1.0, 0.02);
-  Matrix3d R = Eigen::AngleAxisd(M_PI, Vector3d::UnitX()).toRotationMatrix();  // z_E down
+  Matrix3d R = Eigen::AngleAxisd(std::numbers::pi, Vector3d::UnitX()).toRotationMatrix();  // z_E down
   ContactState still, pressing, sliding, leaving;
   tissue.compute(patch, 0.0, R, Vector3d(0, 0, -0.005), Vector3d::Zero(), Vector3d::Zero(), still);
   tissue.compute(patch, 0.0, R, Vector3d(0, 0, -0.005), Vector3d(0, 0, -0.01), Vector3d::Zero(), pressing);
@@ -154,7 +155,7 @@ TEST(Tissue, BreathingRaisesThePenetrationByTheAmplitude) {
   const Anatomy a(s);
   const TissueContactModel tissue;
   const Vector3d skin = a.vertebrae()[5].skin_above_tip;  // T6
-  Matrix3d R = Eigen::AngleAxisd(M_PI, Vector3d::UnitX()).toRotationMatrix();
+  Matrix3d R = Eigen::AngleAxisd(std::numbers::pi, Vector3d::UnitX()).toRotationMatrix();
   ContactState c0, c1;
   const Vector3d p_E = skin - Vector3d(0, 0, 0.004);
   tissue.compute(a, 0.0, R, p_E, Vector3d::Zero(), Vector3d::Zero(), c0);

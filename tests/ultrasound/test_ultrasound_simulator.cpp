@@ -7,6 +7,7 @@
 
 #include <cmath>
 #include <cstdio>
+#include <numbers>
 
 #include "sonospine/sim/ultrasound_simulator.hpp"
 
@@ -208,7 +209,7 @@ int darkColumns(const cv::Mat& img) {
 TEST(UltrasoundSimulator, CouplingLossAtLowForceAndTilt) {
   const double y = tipY(10);  // T11
   const ProbePose level = probePoseOnBack(anatomy(), y, 0.0, 0.0, 0.0, 10.0);
-  const ProbePose tilted = probePoseOnBack(anatomy(), y, 0.0, 10.0 * M_PI / 180.0, 0.0, 10.0);
+  const ProbePose tilted = probePoseOnBack(anatomy(), y, 0.0, 10.0 * std::numbers::pi / 180.0, 0.0, 10.0);
   UltrasoundWorkspace ws(21);
   const int level_10 = darkColumns(simulator().render(anatomy(), level.R_E, level.p_E, 0.0, 10.0, ws).image);
   const int level_1 = darkColumns(simulator().render(anatomy(), level.R_E, level.p_E, 0.0, 1.0, ws).image);

@@ -1,6 +1,7 @@
 #include "sonospine/lfd/orientation.hpp"
 
 #include <cmath>
+#include <numbers>
 
 namespace sonospine::lfd {
 
@@ -23,8 +24,8 @@ math::Vec3 closestEquivalent(const math::Vec3& r, const math::Vec3& near) {
   // Candidates (theta + 2 pi k) n: the best k minimises |(theta + 2 pi k) n - near|,
   // i.e. theta + 2 pi k closest to n . near.
   const double target = n.dot(near);
-  const double k = std::round((target - theta) / (2.0 * M_PI));
-  return (theta + 2.0 * M_PI * k) * n;
+  const double k = std::round((target - theta) / (2.0 * std::numbers::pi));
+  return (theta + 2.0 * std::numbers::pi * k) * n;
 }
 
 std::vector<math::Vec3> toExpCoordinates(const std::vector<math::Mat3>& Rs, const math::Mat3& R_ref) {

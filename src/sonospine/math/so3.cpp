@@ -2,6 +2,7 @@
 
 #include <Eigen/SVD>
 #include <cmath>
+#include <numbers>
 
 namespace sonospine::math {
 
@@ -47,7 +48,7 @@ Vec3 logSO3(const Mat3& R) {
     // theta / sin(theta) ~ 1 + theta^2 / 6
     return (1.0 + theta * theta / 6.0) * s;
   }
-  if (theta < M_PI - 1e-3) {
+  if (theta < std::numbers::pi - 1e-3) {
     return (theta / sn) * s;
   }
   // Near pi: (R + R^T)/2 - cos(theta) I = (1 - cos(theta)) n n^T.

@@ -247,12 +247,12 @@ void FaultInjector::updatePatient(double t) {
       const double r = std::clamp(profile_.cough_rise_fraction, 0.05, 0.95);
       double a, da;
       if (u < r) {
-        a = 0.5 * (1.0 - std::cos(M_PI * u / r));
-        da = 0.5 * M_PI / (r * D) * std::sin(M_PI * u / r);
+        a = 0.5 * (1.0 - std::cos(std::numbers::pi * u / r));
+        da = 0.5 * std::numbers::pi / (r * D) * std::sin(std::numbers::pi * u / r);
       } else {
         const double w = (u - r) / (1.0 - r);
-        a = 0.5 * (1.0 + std::cos(M_PI * w));
-        da = -0.5 * M_PI / ((1.0 - r) * D) * std::sin(M_PI * w);
+        a = 0.5 * (1.0 + std::cos(std::numbers::pi * w));
+        da = -0.5 * std::numbers::pi / ((1.0 - r) * D) * std::sin(std::numbers::pi * w);
       }
       offset += cough_dir_[i] * (profile_.cough_m * a);
       rate += cough_dir_[i] * (profile_.cough_m * da);

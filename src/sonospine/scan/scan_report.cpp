@@ -4,6 +4,7 @@
 #include <cmath>
 #include <fstream>
 #include <iterator>
+#include <numbers>
 #include <stdexcept>
 
 #include "sonospine/math/so3.hpp"
@@ -97,7 +98,7 @@ nlohmann::json reportData(const nlohmann::json& summary, const std::vector<LogRo
   // Orientation as angles: the rotation from the probe-down pose (z_E = -z,
   // y_E = +y) as rotation-vector components about its axes, in degrees.
   const Eigen::Matrix3d R0 = sim::probeOrientationOnSkin(Eigen::Vector3d::UnitZ());
-  const double deg = 180.0 / M_PI;
+  const double deg = 180.0 / std::numbers::pi;
   auto angles = [&](const Eigen::Vector3d& rotvec) -> Eigen::Vector3d {
     return math::logSO3(R0.transpose() * math::expSO3(rotvec)) * deg;
   };

@@ -2,6 +2,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <numbers>
 #include <random>
 
 #include "sonospine/math/so3.hpp"
@@ -67,7 +68,7 @@ std::vector<lfd::Demonstration> expertDemonstrations(const Anatomy& anatomy, int
       const std::size_t ii = static_cast<std::size_t>(i);
       const double u = static_cast<double>(i) / N;
       // Pace: a smooth start and stop with a small random variation of the progress.
-      const double s = std::clamp(u + cfg.pace_std * std::sin(M_PI * u) * e_pace[ii], 0.0, 1.0);
+      const double s = std::clamp(u + cfg.pace_std * std::sin(std::numbers::pi * u) * e_pace[ii], 0.0, 1.0);
       const double y = y0 + s * (y1 - y0);
       const double var = expertVariability(anatomy, y, cfg);
       const Eigen::Vector2d line = anatomy.midline(y);
@@ -77,7 +78,7 @@ std::vector<lfd::Demonstration> expertDemonstrations(const Anatomy& anatomy, int
       const double dx = cfg.lateral_std_mm * 1e-3 * var * e_lat[ii];
       const Eigen::Vector3d xy = Eigen::Vector3d(line.x(), y, 0.0) + dx * R_skin.col(0);
       const SkinSample sk = anatomy.skin(xy.x(), xy.y(), 0.0);
-      const double tilt = cfg.tilt_std_deg * M_PI / 180.0 * var;
+      const double tilt = cfg.tilt_std_deg * std::numbers::pi / 180.0 * var;
       const Eigen::Matrix3d Rn = probeOrientationOnSkin(sk.normal());
       R[ii] = Rn * math::expSO3(Eigen::Vector3d(tilt * e_pitch[ii], tilt * e_roll[ii], 0.0));
       P[ii] = Eigen::Vector3d(xy.x(), xy.y(), sk.z);
