@@ -62,7 +62,7 @@ void addXArmCommand(CLI::App& app, CommandContext& ctx) {
       robot::XArmConfig cfg;
       cfg.host = opts->host;
       cfg.command_port = static_cast<std::uint16_t>(opts->port);
-      cfg.report_kind = opts->report == "dev" ? robot::xarm::ReportKind::kDevelop : robot::xarm::ReportKind::kRealtime;
+      cfg.report_kind = opts->report == "dev" ? robot::xarm::ReportKind::Develop : robot::xarm::ReportKind::Realtime;
       cfg.report_port = opts->report_port > 0 ? static_cast<std::uint16_t>(opts->report_port)
                                               : robot::xarm::reportSpec(cfg.report_kind).default_port;
       cfg.connect_timeout = std::chrono::milliseconds(opts->timeout_ms);
@@ -74,7 +74,7 @@ void addXArmCommand(CLI::App& app, CommandContext& ctx) {
       if (!client.waitForReport(0, std::chrono::milliseconds(opts->timeout_ms))) {
         const robot::LinkHealth h = client.reportHealth(robot::HwClock::now());
         std::cerr << "error: xArm " << cfg.host << ": ";
-        if (h.state == robot::LinkState::kLost) std::cerr << h.message << "\n";
+        if (h.state == robot::LinkState::Lost) std::cerr << h.message << "\n";
         else std::cerr << "no report on port " << cfg.report_port << " within " << opts->timeout_ms << " ms (" << h.message << ")\n";
         ctx.exit_code = 1;
         return;
@@ -88,13 +88,13 @@ void addXArmCommand(CLI::App& app, CommandContext& ctx) {
       const auto rep = *client.latestReport();
       const auto js = *client.jointState();
       const auto health = client.reportHealth(robot::HwClock::now());
-      if (health.state == robot::LinkState::kLost) {
+      if (health.state == robot::LinkState::Lost) {
         // A corrupt or implausible frame (e.g. the other report layout): nothing read from it is printed.
         std::cerr << "error: xArm " << cfg.host << ": " << health.message << "\n";
         ctx.exit_code = 1;
         return;
       }
-      const char* layout = cfg.report_kind == robot::xarm::ReportKind::kRealtime ? "30000" : "30003";
+      const char* layout = cfg.report_kind == robot::xarm::ReportKind::Realtime ? "30000" : "30003";
       if (opts->state) {
         nlohmann::json j;
         j["host"] = cfg.host;

@@ -76,7 +76,7 @@ TEST_F(Ft300Test, OpensAndReadsTheInformationRegisters) {
   const auto w = sensor_->readWrench();
   EXPECT_DOUBLE_EQ(w[2], 12.0);
   EXPECT_DOUBLE_EQ(w[3], 0.125);
-  EXPECT_EQ(sensor_->health().state, LinkState::kNotStarted);
+  EXPECT_EQ(sensor_->health().state, LinkState::NotStarted);
   EXPECT_FALSE(sensor_->latest());
 }
 
@@ -161,13 +161,13 @@ TEST_F(Ft300Test, StaleStreamTripsTheWatchdog) {
   ASSERT_TRUE(sensor_->waitForNewer(0, 500ms));
   ASSERT_TRUE(eventually([&] { return sensor_->health().ok(); }, 200ms));
   emu_->pauseStream(true);
-  ASSERT_TRUE(eventually([&] { return sensor_->health().state == LinkState::kStale; }, 1000ms));
+  ASSERT_TRUE(eventually([&] { return sensor_->health().state == LinkState::Stale; }, 1000ms));
   const auto last = sensor_->latest()->stamp;
   const double latency = std::chrono::duration<double>(HwClock::now() - last).count();
   // Live, this measures the test thread's scheduling as much as the reader: a loose bound.
   EXPECT_LT(latency, 0.03 + 0.25) << "stale noticed " << latency << " s after the last frame";
-  EXPECT_EQ(sensor_->healthAt(last + 29ms).state, LinkState::kOk);
-  EXPECT_EQ(sensor_->healthAt(last + 31ms).state, LinkState::kStale);
+  EXPECT_EQ(sensor_->healthAt(last + 29ms).state, LinkState::Ok);
+  EXPECT_EQ(sensor_->healthAt(last + 31ms).state, LinkState::Stale);
   EXPECT_NE(sensor_->health().message.find("no valid frame for"), std::string::npos);
   EXPECT_TRUE(eventually([&] { return sensor_->counters().stale_events >= 1; }, 200ms));
   emu_->pauseStream(false);
@@ -207,7 +207,7 @@ TEST_F(Ft300Test, UnpluggedConverterIsReportedLost) {
   sensor_->startStream();
   ASSERT_TRUE(sensor_->waitForNewer(0, 500ms));
   emu_->hangUp();
-  ASSERT_TRUE(eventually([&] { return sensor_->health().state == LinkState::kLost; }, 500ms));
+  ASSERT_TRUE(eventually([&] { return sensor_->health().state == LinkState::Lost; }, 500ms));
   EXPECT_NE(sensor_->health().message.find(sensor_->config().port), std::string::npos);
   sensor_->close();  // nothing left to stop: no throw
 }

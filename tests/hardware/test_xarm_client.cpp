@@ -44,14 +44,14 @@ XArmEmulatorConfig emulatorConfig() {
 // Tests that are not about the watchdog use a wide stale threshold (40 periods), so a
 // loaded CI machine that delays the emulator's thread does not trip it; the watchdog
 // tests set the default 3 periods.
-XArmConfig clientConfig(const XArmEmulator& emu, xp::ReportKind kind = xp::ReportKind::kRealtime,
+XArmConfig clientConfig(const XArmEmulator& emu, xp::ReportKind kind = xp::ReportKind::Realtime,
                         double stale_periods = 40.0) {
   XArmConfig c;
   c.stale_periods = stale_periods;
   c.host = "127.0.0.1";
   c.command_port = emu.commandPort();
   c.report_kind = kind;
-  c.report_port = kind == xp::ReportKind::kRealtime ? emu.realtimePort() : emu.developPort();
+  c.report_port = kind == xp::ReportKind::Realtime ? emu.realtimePort() : emu.developPort();
   c.connect_timeout = 1000ms;
   c.reply_timeout = 300ms;
   return c;
@@ -74,7 +74,7 @@ Kind kindOf(const std::function<void()>& f) {
     return e.kind();
   }
   ADD_FAILURE() << "no XArmError thrown";
-  return Kind::kConnect;
+  return Kind::Connect;
 }
 
 std::string messageOf(const std::function<void()>& f) {
@@ -133,7 +133,7 @@ class XArmClientTest : public ::testing::Test {
   }
   void ready() {
     client_->enable(true);
-    client_->setMode(RobotMode::kJointVelocity);
+    client_->setMode(RobotMode::JointVelocity);
   }
   std::unique_ptr<XArmEmulator> emu_;
   std::unique_ptr<XArmClient> client_;
@@ -180,18 +180,18 @@ TEST(XArmClientConnect, RefusedPortGivesAClearError) {
   const std::string msg = messageOf([&] { client.connect(); });
   EXPECT_NE(msg.find("xArm 127.0.0.1: command port"), std::string::npos) << msg;
   EXPECT_NE(msg.find("refused"), std::string::npos) << msg;
-  EXPECT_EQ(kindOf([&] { client.connect(); }), Kind::kConnect);
-  EXPECT_EQ(client.health().state, LinkState::kNotStarted);
+  EXPECT_EQ(kindOf([&] { client.connect(); }), Kind::Connect);
+  EXPECT_EQ(client.health().state, LinkState::NotStarted);
 }
 
 TEST_F(XArmClientTest, EnableModeAndStateAreHonoured) {
   // Not enabled: set state 0 leaves the arm in STOP.
-  EXPECT_EQ(kindOf([&] { client_->setMode(RobotMode::kJointVelocity); }), Kind::kRejected);
+  EXPECT_EQ(kindOf([&] { client_->setMode(RobotMode::JointVelocity); }), Kind::Rejected);
   EXPECT_EQ(emu_->snapshot().state, 4);
   client_->enable(true);
   EXPECT_TRUE(emu_->snapshot().enabled);
   EXPECT_EQ(emu_->snapshot().state, 4);  // enabling is a system reset: STOP
-  client_->setMode(RobotMode::kJointVelocity);
+  client_->setMode(RobotMode::JointVelocity);
   const auto s = emu_->snapshot();
   EXPECT_EQ(s.mode, 4);
   EXPECT_EQ(s.state, xp::arm_state::kSleeping);
@@ -264,17 +264,17 @@ TEST_F(XArmClientTest, VelocityIsRefusedWhenTheArmCannotMove) {
   EXPECT_EQ(emu_->snapshot().refused_velocity, 1u);
   ready();
   client_->stop();  // STOP: refused again
-  EXPECT_EQ(kindOf([&] { client_->setJointVelocity(qd, 0.1); }), Kind::kRejected);
+  EXPECT_EQ(kindOf([&] { client_->setJointVelocity(qd, 0.1); }), Kind::Rejected);
   // A controller error refuses motion until it is cleared and the arm restarted.
   ready();
   const auto accepted_before = emu_->snapshot().velocity_commands;
   emu_->setError(22);
   EXPECT_NE(messageOf([&] { client_->sendJointVelocity(qd, 0.1); }).find("has an error"), std::string::npos);
   EXPECT_EQ(client_->status().error_code, 22);
-  EXPECT_NE(messageOf([&] { client_->setMode(RobotMode::kJointVelocity); }).find("controller error C22"), std::string::npos);
+  EXPECT_NE(messageOf([&] { client_->setMode(RobotMode::JointVelocity); }).find("controller error C22"), std::string::npos);
   client_->cleanError();
   EXPECT_EQ(client_->status().error_code, 0);
-  client_->setMode(RobotMode::kJointVelocity);
+  client_->setMode(RobotMode::JointVelocity);
   client_->sendJointVelocity(qd, 0.05);
   EXPECT_EQ(emu_->snapshot().velocity_commands - accepted_before, 1u);
   emu_->setWarning(7);
@@ -374,29 +374,29 @@ TEST_F(XArmClientTest, EmulatorAnswersMalformedRequestsAsDocumented) {
 }
 
 TEST_F(XArmClientTest, ShortReplyTimesOutAndClosesTheCommandLink) {
-  emu_->injectFault(XArmFault::kTruncateNextReply);
+  emu_->injectFault(XArmFault::TruncateNextReply);
   const auto t0 = HwClock::now();
   const std::string msg = messageOf([&] { client_->status(); });
   EXPECT_NE(msg.find("no complete reply within 300 ms"), std::string::npos) << msg;
   EXPECT_LT(std::chrono::duration<double>(HwClock::now() - t0).count(), 1.0);
-  EXPECT_EQ(client_->commandHealth().state, LinkState::kLost);
-  EXPECT_EQ(client_->health().state, LinkState::kLost);
-  EXPECT_EQ(kindOf([&] { client_->status(); }), Kind::kConnectionLost);
+  EXPECT_EQ(client_->commandHealth().state, LinkState::Lost);
+  EXPECT_EQ(client_->health().state, LinkState::Lost);
+  EXPECT_EQ(kindOf([&] { client_->status(); }), Kind::ConnectionLost);
   client_->reconnectCommand();
   EXPECT_EQ(client_->status().state, 4);
   EXPECT_TRUE(client_->health().ok());
 }
 
 TEST_F(XArmClientTest, WrongProtocolInAReplyIsAProtocolError) {
-  emu_->injectFault(XArmFault::kWrongProtocolInNextReply);
+  emu_->injectFault(XArmFault::WrongProtocolInNextReply);
   const std::string msg = messageOf([&] { client_->version(); });
   EXPECT_NE(msg.find("protocol id 0x0003"), std::string::npos) << msg;
-  EXPECT_EQ(client_->commandHealth().state, LinkState::kLost);
+  EXPECT_EQ(client_->commandHealth().state, LinkState::Lost);
 }
 
 TEST_F(XArmClientTest, LateRepliesAreSkipped) {
   client_->status();
-  emu_->injectFault(XArmFault::kLateReplyBeforeNext);
+  emu_->injectFault(XArmFault::LateReplyBeforeNext);
   EXPECT_EQ(client_->status().state, 4);
   EXPECT_EQ(client_->counters().skipped_replies, 1u);
   EXPECT_TRUE(client_->health().ok());
@@ -409,12 +409,12 @@ TEST_F(XArmClientTest, ConnectionDroppedMidStreamIsReportedAtOnce) {
   client_->sendJointVelocity(qd, 0.1);
   const auto t0 = HwClock::now();
   emu_->dropConnections();
-  ASSERT_TRUE(eventually([&] { return client_->health().state == LinkState::kLost; }, 1000ms));
+  ASSERT_TRUE(eventually([&] { return client_->health().state == LinkState::Lost; }, 1000ms));
   const double latency = std::chrono::duration<double>(HwClock::now() - t0).count();
   EXPECT_LT(latency, 0.25) << "lost link noticed after " << latency << " s";
   const auto h = client_->health();
   EXPECT_NE(h.message.find("closed by the peer"), std::string::npos) << h.message;
-  EXPECT_EQ(kindOf([&] { client_->sendJointVelocity(qd, 0.1); }), Kind::kConnectionLost);
+  EXPECT_EQ(kindOf([&] { client_->sendJointVelocity(qd, 0.1); }), Kind::ConnectionLost);
   EXPECT_FALSE(client_->waitForReport(client_->jointState()->sequence, 50ms));
   // stop() reconnects the command link to deliver the stop.
   client_->stop();
@@ -426,27 +426,27 @@ TEST_F(XArmClientTest, ConnectionDroppedMidStreamIsReportedAtOnce) {
 }
 
 TEST_F(XArmClientTest, TruncatedOrCorruptReportFramesLoseTheStream) {
-  emu_->injectFault(XArmFault::kTruncateReportAndClose);
-  ASSERT_TRUE(eventually([&] { return client_->reportHealth(HwClock::now()).state == LinkState::kLost; }, 1000ms));
+  emu_->injectFault(XArmFault::TruncateReportAndClose);
+  ASSERT_TRUE(eventually([&] { return client_->reportHealth(HwClock::now()).state == LinkState::Lost; }, 1000ms));
   EXPECT_NE(client_->reportHealth(HwClock::now()).message.find("in the middle of a report frame"), std::string::npos)
       << client_->reportHealth(HwClock::now()).message;
   client_->connect();
   ASSERT_TRUE(client_->waitForReport(0, 1000ms));
-  emu_->injectFault(XArmFault::kCorruptReportLength);
-  ASSERT_TRUE(eventually([&] { return client_->reportHealth(HwClock::now()).state == LinkState::kLost; }, 1000ms));
+  emu_->injectFault(XArmFault::CorruptReportLength);
+  ASSERT_TRUE(eventually([&] { return client_->reportHealth(HwClock::now()).state == LinkState::Lost; }, 1000ms));
   EXPECT_NE(client_->reportHealth(HwClock::now()).message.find("report frame length 3 outside"), std::string::npos)
       << client_->reportHealth(HwClock::now()).message;
 }
 
 TEST_F(XArmClientTest, StaleReportStreamTripsTheWatchdog) {
-  client_ = std::make_unique<XArmClient>(clientConfig(*emu_, xp::ReportKind::kRealtime, 3.0));
+  client_ = std::make_unique<XArmClient>(clientConfig(*emu_, xp::ReportKind::Realtime, 3.0));
   client_->connect();
   ASSERT_TRUE(client_->waitForReport(0, 1000ms));
   ready();
   const double threshold = client_->staleThreshold_s();
   EXPECT_NEAR(threshold, 3 * 0.005, 1e-12);
   emu_->pauseReports(true);
-  ASSERT_TRUE(eventually([&] { return client_->health().state == LinkState::kStale; }, 1000ms));
+  ASSERT_TRUE(eventually([&] { return client_->health().state == LinkState::Stale; }, 1000ms));
   const auto observed = HwClock::now();
   const auto last = client_->jointState()->stamp;
   const double latency = std::chrono::duration<double>(observed - last).count();
@@ -455,14 +455,14 @@ TEST_F(XArmClientTest, StaleReportStreamTripsTheWatchdog) {
   EXPECT_LT(latency, threshold + 0.25) << "stale noticed " << latency << " s after the last report";
   // The rule itself, evaluated exactly at the threshold.
   const auto thr = std::chrono::duration_cast<HwClock::duration>(std::chrono::duration<double>(threshold));
-  EXPECT_EQ(client_->reportHealth(last + thr - 1ms).state, LinkState::kOk);
-  EXPECT_EQ(client_->reportHealth(last + thr + 1ms).state, LinkState::kStale);
+  EXPECT_EQ(client_->reportHealth(last + thr - 1ms).state, LinkState::Ok);
+  EXPECT_EQ(client_->reportHealth(last + thr + 1ms).state, LinkState::Stale);
   EXPECT_NE(client_->health().message.find("no report for"), std::string::npos);
   EXPECT_TRUE(eventually([&] { return client_->counters().stale_events >= 1; }, 200ms));
   // Motion is refused on stale data; a zero command (hold still) is not.
   VecN qd = VecN::Zero();
   qd[0] = 0.1;
-  EXPECT_EQ(kindOf([&] { client_->sendJointVelocity(qd, 0.1); }), Kind::kStale);
+  EXPECT_EQ(kindOf([&] { client_->sendJointVelocity(qd, 0.1); }), Kind::Stale);
   client_->sendJointVelocity(VecN::Zero(), 0.1);
   emu_->pauseReports(false);
   EXPECT_TRUE(eventually([&] {
@@ -480,7 +480,7 @@ TEST(XArmClientDevelop, Port30003EstimatesVelocityFromPositions) {
   ec.develop_with_ft = true;
   XArmEmulator emu(ec);
   emu.start();
-  XArmClient client(clientConfig(emu, xp::ReportKind::kDevelop));
+  XArmClient client(clientConfig(emu, xp::ReportKind::Develop));
   client.connect();
   ASSERT_TRUE(client.waitForReport(0, 1000ms));
   EXPECT_NEAR(client.staleThreshold_s(), 40 * 0.01, 1e-12);
@@ -491,7 +491,7 @@ TEST(XArmClientDevelop, Port30003EstimatesVelocityFromPositions) {
   EXPECT_NEAR(rep->q_rad[4], ec.q0_rad[4], 1e-6);
   EXPECT_NEAR(rep->tcp_position_m.x(), 0.3, 1e-7);
   client.enable(true);
-  client.setMode(RobotMode::kJointVelocity);
+  client.setMode(RobotMode::JointVelocity);
   VecN qd = VecN::Zero();
   qd[4] = 0.3;
   std::vector<double> fd;

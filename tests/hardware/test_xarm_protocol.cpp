@@ -100,7 +100,7 @@ TEST(XArmProtocol, RealtimeReportOffsetsAndUnits) {
   for (int k = 0; k < 6; ++k) f32(f, 712 + 4 * k, 1.0f + k);
   x::Report r;
   std::string why;
-  ASSERT_TRUE(x::decodeReport(x::ReportKind::kRealtime, f, r, why)) << why;
+  ASSERT_TRUE(x::decodeReport(x::ReportKind::Realtime, f, r, why)) << why;
   EXPECT_EQ(r.controller_time_us, (1ull << 32) + 2);
   EXPECT_EQ(r.state, 1);
   EXPECT_EQ(r.mode, 4);
@@ -125,9 +125,9 @@ TEST(XArmProtocol, RealtimeReportOffsetsAndUnits) {
   // Shorter than the fields used, or a length field that disagrees.
   Bytes shorter(400, 0);
   u32be(shorter, 0, 400);
-  EXPECT_FALSE(x::decodeReport(x::ReportKind::kRealtime, shorter, r, why));
+  EXPECT_FALSE(x::decodeReport(x::ReportKind::Realtime, shorter, r, why));
   u32be(f, 0, 700);
-  EXPECT_FALSE(x::decodeReport(x::ReportKind::kRealtime, f, r, why));
+  EXPECT_FALSE(x::decodeReport(x::ReportKind::Realtime, f, r, why));
 }
 
 TEST(XArmProtocol, DevelopReportWithAndWithoutFtFields) {
@@ -145,7 +145,7 @@ TEST(XArmProtocol, DevelopReportWithAndWithoutFtFields) {
       for (int k = 0; k < 6; ++k) f32(f, 87 + 4 * k, 5.0f);
     x::Report r;
     std::string why;
-    ASSERT_TRUE(x::decodeReport(x::ReportKind::kDevelop, f, r, why)) << why;
+    ASSERT_TRUE(x::decodeReport(x::ReportKind::Develop, f, r, why)) << why;
     EXPECT_EQ(r.state, 2);
     EXPECT_EQ(r.mode, 4);
     EXPECT_FALSE(r.has_velocity);
@@ -168,31 +168,31 @@ TEST(XArmProtocol, ImplausibleReportsAndTheOtherLayoutAreRefused) {
   f[4] = 0x42;
   x::Report r;
   std::string why;
-  ASSERT_TRUE(x::decodeReport(x::ReportKind::kDevelop, f, r, why)) << why;
+  ASSERT_TRUE(x::decodeReport(x::ReportKind::Develop, f, r, why)) << why;
   f32(f, 7 + 4 * 2, 1e30f);
-  EXPECT_FALSE(x::decodeReport(x::ReportKind::kDevelop, f, r, why));
+  EXPECT_FALSE(x::decodeReport(x::ReportKind::Develop, f, r, why));
   EXPECT_NE(why.find("joint angle 3 is 1e+30 rad, not within +-12.5664"), std::string::npos) << why;
   f32(f, 7 + 4 * 2, std::nanf(""));
-  EXPECT_FALSE(x::decodeReport(x::ReportKind::kDevelop, f, r, why));
+  EXPECT_FALSE(x::decodeReport(x::ReportKind::Develop, f, r, why));
   EXPECT_NE(why.find("joint angle 3 is nan"), std::string::npos) << why;
   // Two turns is still a joint angle (joints turn +-360 deg); a TCP 25 m away is not a position.
   f32(f, 7 + 4 * 2, 12.5f);
-  EXPECT_TRUE(x::decodeReport(x::ReportKind::kDevelop, f, r, why)) << why;
+  EXPECT_TRUE(x::decodeReport(x::ReportKind::Develop, f, r, why)) << why;
   f32(f, 35, 25000.0f);  // mm
-  EXPECT_FALSE(x::decodeReport(x::ReportKind::kDevelop, f, r, why));
+  EXPECT_FALSE(x::decodeReport(x::ReportKind::Develop, f, r, why));
   EXPECT_NE(why.find("TCP pose 1 is 25 m or rad"), std::string::npos) << why;
 
   // A 30000 frame (784 bytes) read with the 30003 layout: too long for it.
   Bytes rt(784, 0);
   u32be(rt, 0, 784);
-  EXPECT_FALSE(x::decodeReport(x::ReportKind::kDevelop, rt, r, why));
+  EXPECT_FALSE(x::decodeReport(x::ReportKind::Develop, rt, r, why));
   EXPECT_NE(why.find("longer than 495 (a stream of the 30000 layout?)"), std::string::npos) << why;
   // And a 30003 frame read with the 30000 layout: too short.
-  EXPECT_FALSE(x::decodeReport(x::ReportKind::kRealtime, f, r, why));
+  EXPECT_FALSE(x::decodeReport(x::ReportKind::Realtime, f, r, why));
   EXPECT_NE(why.find("shorter than 496 (a stream of the 30003 layout?)"), std::string::npos) << why;
   // A 30000 torque of 1e6 N m.
   f32(rt, 228 + 4 * 5, 1e6f);
-  EXPECT_FALSE(x::decodeReport(x::ReportKind::kRealtime, rt, r, why));
+  EXPECT_FALSE(x::decodeReport(x::ReportKind::Realtime, rt, r, why));
   EXPECT_NE(why.find("joint torque 6 is 1e+06 N m"), std::string::npos) << why;
 }
 

@@ -156,7 +156,7 @@ TEST(Schedule, VelocityCertaintyIsInformativeOnlyWhenItVaries) {
 TEST(Schedule, FromGmmIsSofterWhereTheModelSpreadsAndRoundTripsThroughJson) {
   const Gmm g = threeStageModel();
   ScheduleOptions opt;
-  opt.damping = DampingMode::critical;
+  opt.damping = DampingMode::Critical;
   const ImpedanceSchedule s = ImpedanceSchedule::fromGmm(g, opt, {{1, -10.0}, {3, -20.0}}, 42.0);
   EXPECT_FALSE(s.isConstant());
   EXPECT_EQ(s.k(), 3);

@@ -348,20 +348,20 @@ bool XArmEmulator::handleCommandBytes(Client& c) {
       reply = handlePrivate(static_cast<std::uint16_t>(tid), c.rx.data() + 6, length);
     }
     const XArmFault fault = fault_;
-    if (fault == XArmFault::kTruncateNextReply || fault == XArmFault::kWrongProtocolInNextReply ||
-        fault == XArmFault::kLateReplyBeforeNext)
-      fault_ = XArmFault::kNone;
+    if (fault == XArmFault::TruncateNextReply || fault == XArmFault::WrongProtocolInNextReply ||
+        fault == XArmFault::LateReplyBeforeNext)
+      fault_ = XArmFault::None;
     lk.unlock();
     c.rx.erase(c.rx.begin(), c.rx.begin() + static_cast<std::ptrdiff_t>(6 + length));
     c.partial_since = Clock::now();
     switch (fault) {
-      case XArmFault::kTruncateNextReply:
+      case XArmFault::TruncateNextReply:
         if (!sendAll(c.fd, reply.data(), reply.size() / 2)) return false;
         continue;
-      case XArmFault::kWrongProtocolInNextReply:
+      case XArmFault::WrongProtocolInNextReply:
         reply[3] = 0x03;
         break;
-      case XArmFault::kLateReplyBeforeNext: {
+      case XArmFault::LateReplyBeforeNext: {
         std::vector<std::uint8_t> late = reply;
         const unsigned old = (tid + 65533) % 65535 + 1;  // the previous id in the 1..65535 cycle
         late[0] = static_cast<std::uint8_t>(old >> 8);
@@ -498,21 +498,21 @@ void XArmEmulator::loop() {
         advance(now);
         frame = reportFrame(kind, now);
         fault = fault_;
-        if (fault == XArmFault::kCorruptReportLength || fault == XArmFault::kTruncateReportAndClose) {
+        if (fault == XArmFault::CorruptReportLength || fault == XArmFault::TruncateReportAndClose) {
           bool any = false;
           for (const auto& c : clients_) any = any || c.kind == kind;
-          if (any) fault_ = XArmFault::kNone;
-          else fault = XArmFault::kNone;
+          if (any) fault_ = XArmFault::None;
+          else fault = XArmFault::None;
         } else {
-          fault = XArmFault::kNone;
+          fault = XArmFault::None;
         }
       }
-      if (fault == XArmFault::kCorruptReportLength) be32At(frame, 0, 3);
-      const std::size_t n = fault == XArmFault::kTruncateReportAndClose ? frame.size() / 2 : frame.size();
+      if (fault == XArmFault::CorruptReportLength) be32At(frame, 0, 3);
+      const std::size_t n = fault == XArmFault::TruncateReportAndClose ? frame.size() / 2 : frame.size();
       for (std::size_t i = clients_.size(); i-- > 0;) {
         if (clients_[i].kind != kind) continue;
         const ssize_t w = ::send(clients_[i].fd, frame.data(), n, MSG_NOSIGNAL | MSG_DONTWAIT);
-        if (w != static_cast<ssize_t>(n) || fault == XArmFault::kTruncateReportAndClose) closeClient(i);
+        if (w != static_cast<ssize_t>(n) || fault == XArmFault::TruncateReportAndClose) closeClient(i);
       }
     }
     std::lock_guard lk(mutex_);

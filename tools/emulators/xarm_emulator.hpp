@@ -46,12 +46,12 @@ struct XArmEmulatorConfig {
 
 /// One-shot faults, consumed by the next reply or report frame.
 enum class XArmFault {
-  kNone,
-  kTruncateNextReply,         ///< send only the first half of the next reply, then nothing
-  kWrongProtocolInNextReply,  ///< next reply carries protocol id 0x0003
-  kLateReplyBeforeNext,       ///< send a reply with the previous transaction id before the next reply
-  kCorruptReportLength,       ///< next report frame has the length field 3
-  kTruncateReportAndClose,    ///< send half a report frame, then close every report connection
+  None,
+  TruncateNextReply,         ///< send only the first half of the next reply, then nothing
+  WrongProtocolInNextReply,  ///< next reply carries protocol id 0x0003
+  LateReplyBeforeNext,       ///< send a reply with the previous transaction id before the next reply
+  CorruptReportLength,       ///< next report frame has the length field 3
+  TruncateReportAndClose,    ///< send half a report frame, then close every report connection
 };
 
 class XArmEmulator {
@@ -130,7 +130,7 @@ class XArmEmulator {
   bool has_deadline_ = false;
   bool paused_ = false;
   bool drop_requested_ = false;
-  XArmFault fault_ = XArmFault::kNone;
+  XArmFault fault_ = XArmFault::None;
   std::chrono::steady_clock::time_point t0_{};
   Snapshot counters_;
 };

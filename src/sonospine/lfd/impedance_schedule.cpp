@@ -16,17 +16,17 @@ using nlohmann::json;
 
 const char* toString(DampingMode m) {
   switch (m) {
-    case DampingMode::critical: return "critical";
-    case DampingMode::velocity: return "velocity";
-    case DampingMode::automatic: return "automatic";
+    case DampingMode::Critical: return "critical";
+    case DampingMode::Velocity: return "velocity";
+    case DampingMode::Automatic: return "automatic";
   }
   return "?";
 }
 
 DampingMode dampingModeFromString(const std::string& s) {
-  if (s == "critical") return DampingMode::critical;
-  if (s == "velocity") return DampingMode::velocity;
-  if (s == "automatic" || s == "auto") return DampingMode::automatic;
+  if (s == "critical") return DampingMode::Critical;
+  if (s == "velocity") return DampingMode::Velocity;
+  if (s == "automatic" || s == "auto") return DampingMode::Automatic;
   throw std::invalid_argument("damping must be critical, velocity or automatic, not '" + s + "'");
 }
 
@@ -199,8 +199,8 @@ ImpedanceSchedule ImpedanceSchedule::fromGmm(const Gmm& joint, const ScheduleOpt
                    auto& kp_out, auto& kd_out) {
     const auto kp = stiffnessFromCovariance(s.progress_, pos.cov, map);
     const VelocityCertainty vc = velocityCertainty(s.progress_, vel.cov, map.smoothing, opt.velocity_informative_ratio);
-    const bool use_velocity = opt.damping == DampingMode::velocity || (opt.damping == DampingMode::automatic && vc.informative);
-    used = use_velocity ? DampingMode::velocity : DampingMode::critical;
+    const bool use_velocity = opt.damping == DampingMode::Velocity || (opt.damping == DampingMode::Automatic && vc.informative);
+    used = use_velocity ? DampingMode::Velocity : DampingMode::Critical;
     using M = typename std::decay_t<decltype(kp_out)>::value_type;
     for (int i = 0; i < P; ++i) {
       const double zeta = use_velocity ? opt.zeta_min + (opt.zeta_max - opt.zeta_min) * vc.certainty[i] : 1.0;

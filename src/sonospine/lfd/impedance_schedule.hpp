@@ -48,7 +48,7 @@ class ImpedanceFileError : public std::runtime_error {
   using std::runtime_error::runtime_error;
 };
 
-enum class DampingMode { critical, velocity, automatic };
+enum class DampingMode { Critical, Velocity, Automatic };
 const char* toString(DampingMode m);
 /// "critical", "velocity" or "automatic"; throws std::invalid_argument.
 DampingMode dampingModeFromString(const std::string& s);
@@ -66,7 +66,7 @@ struct ScheduleOptions {
   int grid_points = 201;  ///< progress values 0, 1/(n-1), .., 1
   StiffnessMapping position{100.0, 1500.0};
   StiffnessMapping orientation{50.0, 600.0};
-  DampingMode damping = DampingMode::automatic;
+  DampingMode damping = DampingMode::Automatic;
   double zeta_min = 0.7, zeta_max = 1.5;      ///< damping-ratio range when the velocity covariance is used
   double velocity_informative_ratio = 2.0;    ///< see step 5
 };
@@ -155,8 +155,8 @@ class ImpedanceSchedule {
   std::optional<Gmm> gmm_;
   std::map<int, double> bic_;
   double bic_samples_ = 0.0;
-  DampingMode damping_pos_ = DampingMode::critical;
-  DampingMode damping_ori_ = DampingMode::critical;
+  DampingMode damping_pos_ = DampingMode::Critical;
+  DampingMode damping_ori_ = DampingMode::Critical;
 };
 
 }  // namespace sonospine::lfd

@@ -270,14 +270,14 @@ std::optional<WrenchSample> Ft300::latest() const {
 
 LinkHealth Ft300::healthAt(HwClock::time_point now) const {
   std::lock_guard lk(mutex_);
-  if (!lost_.empty()) return {LinkState::kLost, who() + ": " + lost_};
-  if (!streaming_) return {LinkState::kNotStarted, who() + ": stream not started"};
+  if (!lost_.empty()) return {LinkState::Lost, who() + ": " + lost_};
+  if (!streaming_) return {LinkState::NotStarted, who() + ": stream not started"};
   const auto ref = latest_ ? latest_->stamp : stream_started_;
   const double age = std::chrono::duration<double>(now - ref).count();
   if (age > staleThreshold_s())
-    return {LinkState::kStale, who() + ": no valid frame for " + ms(age) + " (threshold " + ms(staleThreshold_s()) + ")"};
-  if (!latest_) return {LinkState::kNotStarted, who() + ": waiting for the first frame"};
-  return {LinkState::kOk, {}};
+    return {LinkState::Stale, who() + ": no valid frame for " + ms(age) + " (threshold " + ms(staleThreshold_s()) + ")"};
+  if (!latest_) return {LinkState::NotStarted, who() + ": waiting for the first frame"};
+  return {LinkState::Ok, {}};
 }
 
 std::optional<WrenchSample> Ft300::waitForNewer(std::uint64_t after, std::chrono::milliseconds timeout) const {

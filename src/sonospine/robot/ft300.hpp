@@ -12,8 +12,8 @@
 //   stopStream()   sends bursts of 0xFF until no byte has arrived for
 //                  stop_silence; the sensor then answers Modbus again.
 //
-// Watchdog: no valid frame for stale_periods x 10 ms -> kStale; a read error or
-// hang-up (converter unplugged) -> kLost.
+// Watchdog: no valid frame for stale_periods x 10 ms -> Stale; a read error or
+// hang-up (converter unplugged) -> Lost.
 #include <atomic>
 #include <chrono>
 #include <condition_variable>

@@ -7,9 +7,9 @@
 //   ForceSensor     the latest wrench sample with its arrival time.
 //
 // Both report the health of their data link (LinkHealth): a stream that has
-// delivered nothing for longer than its stale threshold is kStale, a link that
-// is gone (peer closed, read error, device unplugged) is kLost. A controller
-// must treat anything but kOk as a fault and stop.
+// delivered nothing for longer than its stale threshold is Stale, a link that
+// is gone (peer closed, read error, device unplugged) is Lost. A controller
+// must treat anything but Ok as a fault and stop.
 //
 // Units are SI: rad, rad/s, N m for joints; N and N m for wrenches. Time stamps
 // are host steady_clock times at which the sample arrived.
@@ -34,26 +34,26 @@ class HardwareError : public std::runtime_error {
 };
 
 enum class LinkState {
-  kNotStarted,  ///< not connected yet, or connected and no sample has arrived yet
-  kOk,          ///< samples arrive within the stale threshold
-  kStale,       ///< connected, but no valid sample for longer than the stale threshold
-  kLost,        ///< the link is gone (closed by the peer, read error, protocol error)
+  NotStarted,  ///< not connected yet, or connected and no sample has arrived yet
+  Ok,          ///< samples arrive within the stale threshold
+  Stale,       ///< connected, but no valid sample for longer than the stale threshold
+  Lost,        ///< the link is gone (closed by the peer, read error, protocol error)
 };
 
 inline const char* toString(LinkState s) {
   switch (s) {
-    case LinkState::kNotStarted: return "not-started";
-    case LinkState::kOk: return "ok";
-    case LinkState::kStale: return "stale";
-    case LinkState::kLost: return "lost";
+    case LinkState::NotStarted: return "not-started";
+    case LinkState::Ok: return "ok";
+    case LinkState::Stale: return "stale";
+    case LinkState::Lost: return "lost";
   }
   return "?";
 }
 
 struct LinkHealth {
-  LinkState state = LinkState::kNotStarted;
+  LinkState state = LinkState::NotStarted;
   std::string message;  ///< why it is not ok (empty when ok)
-  bool ok() const { return state == LinkState::kOk; }
+  bool ok() const { return state == LinkState::Ok; }
 };
 
 /// One joint-state sample of the arm.
@@ -68,8 +68,8 @@ struct JointStateSample {
 
 /// Control modes a scan uses. The values are the xArm's mode numbers.
 enum class RobotMode : int {
-  kPosition = 0,       ///< the controller's own planner (the mode every error falls back to)
-  kJointVelocity = 4,  ///< streamed joint velocities with a deadman duration
+  Position = 0,       ///< the controller's own planner (the mode every error falls back to)
+  JointVelocity = 4,  ///< streamed joint velocities with a deadman duration
 };
 
 /// The arm. Implementations are thread-safe: a control thread may command while
@@ -89,7 +89,7 @@ class RobotInterface {
   /// that mode (on the xArm: set mode, then set state 0). Throws HardwareError
   /// if the arm is not ready afterwards (disabled, in error).
   virtual void setMode(RobotMode mode) = 0;
-  /// Joint-velocity command (mode kJointVelocity). The arm holds it for at most
+  /// Joint-velocity command (mode JointVelocity). The arm holds it for at most
   /// duration_s and then stops by itself unless a newer command arrives: a
   /// deadman, so a control loop that dies leaves the arm still. duration_s must
   /// be > 0. Throws std::invalid_argument for a non-finite or too-fast command
@@ -114,7 +114,7 @@ class ForceSensor {
   virtual ~ForceSensor() = default;
   /// Latest valid sample; nullopt until the first one has arrived.
   virtual std::optional<WrenchSample> latest() const = 0;
-  /// kStale once no valid sample has arrived for longer than the stale threshold.
+  /// Stale once no valid sample has arrived for longer than the stale threshold.
   virtual LinkHealth health() const = 0;
   /// Nominal time between samples (s), the unit of the stale threshold.
   virtual double samplePeriod_s() const = 0;

@@ -47,13 +47,13 @@ void XArmClient::connect() {
   {
     std::lock_guard lk(cmd_mutex_);
     if (!cmd_socket_.connect(config_.host, config_.command_port, config_.connect_timeout, true, why))
-      throw XArmError(Kind::kConnect, who + ": command port: " + why);
+      throw XArmError(Kind::Connect, who + ": command port: " + why);
     cmd_lost_.clear();
   }
   if (!report_socket_.connect(config_.host, config_.report_port, config_.connect_timeout, false, why)) {
     std::lock_guard lk(cmd_mutex_);
     cmd_socket_.close();
-    throw XArmError(Kind::kConnect, who + ": report port: " + why);
+    throw XArmError(Kind::Connect, who + ": report port: " + why);
   }
   {
     std::lock_guard lk(state_mutex_);
@@ -88,7 +88,7 @@ void XArmClient::reconnectCommand() {
   std::lock_guard lk(cmd_mutex_);
   std::string why;
   if (!cmd_socket_.connect(config_.host, config_.command_port, config_.connect_timeout, true, why))
-    throw XArmError(Kind::kConnect, "xArm " + config_.host + ": command port: " + why);
+    throw XArmError(Kind::Connect, "xArm " + config_.host + ": command port: " + why);
   cmd_lost_.clear();
 }
 
@@ -101,7 +101,7 @@ xarm::Reply XArmClient::transact(std::uint8_t reg, std::span<const std::uint8_t>
   std::lock_guard lk(cmd_mutex_);
   const std::string who = "xArm " + config_.host + ": register " + std::to_string(reg) + ": ";
   if (!cmd_socket_.isOpen())
-    throw XArmError(Kind::kConnectionLost,
+    throw XArmError(Kind::ConnectionLost,
                     who + "command link is down" + (cmd_lost_.empty() ? std::string(" (not connected)") : ": " + cmd_lost_));
   const std::uint16_t tid = tid_;
   tid_ = static_cast<std::uint16_t>(tid_ % 65535 + 1);
@@ -110,14 +110,14 @@ xarm::Reply XArmClient::transact(std::uint8_t reg, std::span<const std::uint8_t>
   std::string why;
   if (!cmd_socket_.writeAll(frame.data(), frame.size(), why)) {
     markCommandLost(why);
-    throw XArmError(Kind::kConnectionLost, who + "command link lost: " + why);
+    throw XArmError(Kind::ConnectionLost, who + "command link lost: " + why);
   }
   const auto deadline = HwClock::now() + config_.reply_timeout;
   auto fail = [&](IoResult r, std::size_t got, std::size_t want, const char* part) {
     std::string msg;
-    Kind kind = Kind::kConnectionLost;
-    if (r == IoResult::kTimeout) {
-      kind = Kind::kTimeout;
+    Kind kind = Kind::ConnectionLost;
+    if (r == IoResult::Timeout) {
+      kind = Kind::Timeout;
       msg = "no complete reply within " + std::to_string(config_.reply_timeout.count()) + " ms (" + std::to_string(got) +
             " of " + std::to_string(want) + " " + part + " bytes); command link closed";
     } else {
@@ -130,28 +130,28 @@ xarm::Reply XArmClient::transact(std::uint8_t reg, std::span<const std::uint8_t>
     std::vector<std::uint8_t> buf(xarm::kHeaderSize);
     std::size_t got = 0;
     IoResult r = cmd_socket_.readExact(buf.data(), xarm::kHeaderSize, deadline, &got, why);
-    if (r != IoResult::kOk) fail(r, got, xarm::kHeaderSize, "header");
+    if (r != IoResult::Ok) fail(r, got, xarm::kHeaderSize, "header");
     const std::uint16_t protocol = xarm::getU16BE(buf.data() + 2);
     const std::size_t length = xarm::getU16BE(buf.data() + 4);
     if (protocol != xarm::kProtocolPrivate) {
       const std::string msg = "reply with protocol id " + hex4(protocol) + ", expected " + hex4(xarm::kProtocolPrivate) +
                               "; command link closed";
       markCommandLost(msg);
-      throw XArmError(Kind::kProtocol, who + msg);
+      throw XArmError(Kind::Protocol, who + msg);
     }
     if (length < 2 || length > xarm::kMaxFrameLength) {
       const std::string msg = "reply length field " + std::to_string(length) + " outside 2.." +
                               std::to_string(xarm::kMaxFrameLength) + "; command link closed";
       markCommandLost(msg);
-      throw XArmError(Kind::kProtocol, who + msg);
+      throw XArmError(Kind::Protocol, who + msg);
     }
     buf.resize(xarm::kHeaderSize + length);
     r = cmd_socket_.readExact(buf.data() + xarm::kHeaderSize, length, deadline, &got, why);
-    if (r != IoResult::kOk) fail(r, got, length, "body");
+    if (r != IoResult::Ok) fail(r, got, length, "body");
     xarm::Reply reply;
     if (!xarm::decodeReply(buf, reply, why)) {
       markCommandLost(why);
-      throw XArmError(Kind::kProtocol, who + why);
+      throw XArmError(Kind::Protocol, who + why);
     }
     if (reply.tid != tid) {
       // A late reply to an earlier request: skip it, as UFACTORY's SDKs do.
@@ -162,7 +162,7 @@ xarm::Reply XArmClient::transact(std::uint8_t reg, std::span<const std::uint8_t>
     if (reply.reg != reg) {
       const std::string msg = "reply carries register " + std::to_string(reply.reg) + "; command link closed";
       markCommandLost(msg);
-      throw XArmError(Kind::kProtocol, who + msg);
+      throw XArmError(Kind::Protocol, who + msg);
     }
     last_status_ = reply.status;
     {
@@ -170,7 +170,7 @@ xarm::Reply XArmClient::transact(std::uint8_t reg, std::span<const std::uint8_t>
       ++counters_.replies;
     }
     if (reply.status & xarm::status::kInvalid)
-      throw XArmError(Kind::kRejected, who + "the controller reports the command invalid (status " + hex2(reply.status) + ")");
+      throw XArmError(Kind::Rejected, who + "the controller reports the command invalid (status " + hex2(reply.status) + ")");
     return reply;
   }
 }
@@ -186,11 +186,11 @@ XArmStatus XArmClient::status() {
   XArmStatus st;
   auto r = transact(xarm::reg::kGetState, {});
   if (r.params.empty())
-    throw XArmError(Kind::kProtocol, "xArm " + config_.host + ": register 13: reply without the state byte");
+    throw XArmError(Kind::Protocol, "xArm " + config_.host + ": register 13: reply without the state byte");
   st.state = r.params[0];
   r = transact(xarm::reg::kGetError, {});
   if (r.params.size() < 2)
-    throw XArmError(Kind::kProtocol, "xArm " + config_.host + ": register 15: reply without error and warning codes");
+    throw XArmError(Kind::Protocol, "xArm " + config_.host + ": register 15: reply without error and warning codes");
   st.error_code = r.params[0];
   st.warn_code = r.params[1];
   st.last_status_byte = r.status;
@@ -240,9 +240,9 @@ void XArmClient::setJointVelocity(const VecN& qd, double duration_s, bool sync) 
   const auto r = transact(xarm::reg::kJointVelocity, params);
   const std::string who = "xArm " + config_.host + ": joint velocity refused: ";
   if (r.status & xarm::status::kError)
-    throw XArmError(Kind::kRejected, who + "the controller has an error (status " + hex2(r.status) + "); read status()");
+    throw XArmError(Kind::Rejected, who + "the controller has an error (status " + hex2(r.status) + "); read status()");
   if (r.status & xarm::status::kNotReady)
-    throw XArmError(Kind::kRejected, who + "the arm cannot perform motion (status " + hex2(r.status) +
+    throw XArmError(Kind::Rejected, who + "the arm cannot perform motion (status " + hex2(r.status) +
                                          "): enable it, set mode 4 and state 0");
 }
 
@@ -263,27 +263,27 @@ std::optional<JointStateSample> XArmClient::jointState() const {
 
 LinkHealth XArmClient::commandHealth() const {
   std::lock_guard lk(cmd_mutex_);
-  if (cmd_socket_.isOpen()) return {LinkState::kOk, {}};
-  if (!cmd_lost_.empty()) return {LinkState::kLost, "command link: " + cmd_lost_};
-  return {LinkState::kNotStarted, "not connected"};
+  if (cmd_socket_.isOpen()) return {LinkState::Ok, {}};
+  if (!cmd_lost_.empty()) return {LinkState::Lost, "command link: " + cmd_lost_};
+  return {LinkState::NotStarted, "not connected"};
 }
 
 LinkHealth XArmClient::reportHealth(HwClock::time_point now) const {
   std::lock_guard lk(state_mutex_);
   const std::string port = "report stream (port " + std::to_string(config_.report_port) + ")";
-  if (!report_lost_.empty()) return {LinkState::kLost, port + ": " + report_lost_};
-  if (!report_started_) return {LinkState::kNotStarted, "not connected"};
+  if (!report_lost_.empty()) return {LinkState::Lost, port + ": " + report_lost_};
+  if (!report_started_) return {LinkState::NotStarted, "not connected"};
   const auto ref = report_seq_ > 0 ? report_stamp_ : connected_at_;
   const double age = std::chrono::duration<double>(now - ref).count();
   if (age > staleThreshold_s())
-    return {LinkState::kStale, port + ": no report for " + ms(age) + " (threshold " + ms(staleThreshold_s()) + ")"};
-  if (report_seq_ == 0) return {LinkState::kNotStarted, port + ": waiting for the first report"};
-  return {LinkState::kOk, {}};
+    return {LinkState::Stale, port + ": no report for " + ms(age) + " (threshold " + ms(staleThreshold_s()) + ")"};
+  if (report_seq_ == 0) return {LinkState::NotStarted, port + ": waiting for the first report"};
+  return {LinkState::Ok, {}};
 }
 
 LinkHealth XArmClient::health() const {
   LinkHealth cmd = commandHealth();
-  if (cmd.state == LinkState::kLost) return cmd;
+  if (cmd.state == LinkState::Lost) return cmd;
   LinkHealth rep = reportHealth(HwClock::now());
   if (!rep.ok()) return rep;
   return cmd;
@@ -299,12 +299,12 @@ void XArmClient::setMode(RobotMode mode) {
   for (;;) {
     const XArmStatus st = status();
     if (st.error_code != 0)
-      throw XArmError(Kind::kRejected, "xArm " + config_.host + ": controller error C" + std::to_string(st.error_code) +
+      throw XArmError(Kind::Rejected, "xArm " + config_.host + ": controller error C" + std::to_string(st.error_code) +
                                            " after switching to mode " + std::to_string(static_cast<int>(mode)) +
                                            "; clear it and enable the arm again");
     if (st.state == xarm::arm_state::kMoving || st.state == xarm::arm_state::kSleeping) return;
     if (HwClock::now() > deadline)
-      throw XArmError(Kind::kRejected, "xArm " + config_.host + ": arm still in state " + std::to_string(st.state) +
+      throw XArmError(Kind::Rejected, "xArm " + config_.host + ": arm still in state " + std::to_string(st.state) +
                                            " 1 s after set state 0 (is motion enabled?)");
     std::this_thread::sleep_for(std::chrono::milliseconds(10));
   }
@@ -315,7 +315,7 @@ void XArmClient::sendJointVelocity(const VecN& qd, double duration_s) {
   if (!qd.isZero()) {
     const LinkHealth h = health();
     if (!h.ok())
-      throw XArmError(h.state == LinkState::kStale ? Kind::kStale : Kind::kConnectionLost,
+      throw XArmError(h.state == LinkState::Stale ? Kind::Stale : Kind::ConnectionLost,
                       "xArm " + config_.host + ": velocity command refused: " + h.message);
   }
   setJointVelocity(qd, duration_s, true);
@@ -341,7 +341,7 @@ void XArmClient::stop() {
   } catch (const XArmError& e) {
     failure += std::string("; after reconnecting: ") + e.what();
   }
-  throw XArmError(Kind::kConnectionLost,
+  throw XArmError(Kind::ConnectionLost,
                   "stop not delivered: " + failure + " (the arm still stops when the last command's duration ends)");
 }
 
@@ -391,11 +391,11 @@ void XArmClient::reportLoop() {
     std::size_t got = 0;
     const IoResult r = report_socket_.readSome(chunk, sizeof chunk, HwClock::now() + step, &got, why);
     if (stop_reader_) break;
-    if (r == IoResult::kTimeout) {
+    if (r == IoResult::Timeout) {
       watchdog();
       continue;
     }
-    if (r != IoResult::kOk) {
+    if (r != IoResult::Ok) {
       std::string msg = why;
       if (!buf.empty()) msg += " in the middle of a report frame (" + std::to_string(buf.size()) + " bytes received)";
       lose(msg);
@@ -409,7 +409,7 @@ void XArmClient::reportLoop() {
       if (len < spec.min_length || len > spec.max_length) {
         lose("report frame length " + std::to_string(len) + " outside " + std::to_string(spec.min_length) + ".." +
              std::to_string(spec.max_length) + " bytes: stream corrupt, or of the other report layout (" +
-             (config_.report_kind == xarm::ReportKind::kRealtime ? "30003" : "30000") + ")");
+             (config_.report_kind == xarm::ReportKind::Realtime ? "30003" : "30000") + ")");
         return;
       }
       if (buf.size() - off < len) break;

@@ -8,7 +8,7 @@
 //   report link   port 30000 (real-time, 200-250 Hz) or 30003 (100 Hz), read by
 //                 one background thread into the latest Report. Stale watchdog:
 //                 no complete report for stale_periods x the nominal period ->
-//                 kStale; peer closed / read error / corrupt frame -> kLost at once.
+//                 Stale; peer closed / read error / corrupt frame -> Lost at once.
 //
 // SI units at this API (rad, rad/s, m, N m); the protocol's mm are converted inside.
 // See docs/hardware.md for the protocol facts and their sources.
@@ -31,7 +31,7 @@ struct XArmConfig {
   std::string host;
   std::uint16_t command_port = 502;
   std::uint16_t report_port = 30000;
-  xarm::ReportKind report_kind = xarm::ReportKind::kRealtime;  ///< must match report_port
+  xarm::ReportKind report_kind = xarm::ReportKind::Realtime;  ///< must match report_port
   std::chrono::milliseconds connect_timeout{3000};
   std::chrono::milliseconds reply_timeout{500};
   /// Stale threshold = stale_periods x the report's nominal period (5 ms on 30000, 10 ms on 30003).
@@ -44,7 +44,7 @@ struct XArmConfig {
 
 class XArmError : public HardwareError {
  public:
-  enum class Kind { kConnect, kTimeout, kProtocol, kConnectionLost, kRejected, kStale };
+  enum class Kind { Connect, Timeout, Protocol, ConnectionLost, Rejected, Stale };
   XArmError(Kind kind, const std::string& what) : HardwareError(what), kind_(kind) {}
   Kind kind() const { return kind_; }
 
@@ -74,7 +74,7 @@ class XArmClient final : public RobotInterface {
   XArmClient(const XArmClient&) = delete;
   XArmClient& operator=(const XArmClient&) = delete;
 
-  /// Opens the command and report links and starts the report thread. Throws XArmError(kConnect).
+  /// Opens the command and report links and starts the report thread. Throws XArmError(Connect).
   void connect();
   /// Closes both links (does not stop the arm: the deadman of the last command does).
   void disconnect();
@@ -91,7 +91,7 @@ class XArmClient final : public RobotInterface {
   void setState(int state);       ///< register 12: 0 start, 3 pause, 4 stop
   void cleanError();              ///< register 16
   void cleanWarning();            ///< register 17
-  /// Register 81 as is: velocities (rad/s), sync flag, duration (s). Throws kRejected
+  /// Register 81 as is: velocities (rad/s), sync flag, duration (s). Throws Rejected
   /// when the controller cannot perform motion (not enabled, wrong mode or state, error).
   void setJointVelocity(const VecN& qd_rad_per_s, double duration_s, bool sync = true);
 

@@ -123,7 +123,7 @@ IoResult TcpSocket::readSome(std::uint8_t* data, std::size_t n, std::chrono::ste
   *got = 0;
   if (fd_ < 0) {
     why = "socket is closed";
-    return IoResult::kError;
+    return IoResult::Error;
   }
   for (;;) {
     pollfd p{fd_, POLLIN, 0};
@@ -131,21 +131,21 @@ IoResult TcpSocket::readSome(std::uint8_t* data, std::size_t n, std::chrono::ste
     if (rc < 0) {
       if (errno == EINTR) continue;
       why = std::string("poll: ") + std::strerror(errno);
-      return IoResult::kError;
+      return IoResult::Error;
     }
-    if (rc == 0) return IoResult::kTimeout;
+    if (rc == 0) return IoResult::Timeout;
     const ssize_t r = ::recv(fd_, data, n, 0);
     if (r > 0) {
       *got = static_cast<std::size_t>(r);
-      return IoResult::kOk;
+      return IoResult::Ok;
     }
     if (r == 0) {
       why = "closed by the peer";
-      return IoResult::kClosed;
+      return IoResult::Closed;
     }
     if (errno == EINTR || errno == EAGAIN) continue;
     why = std::string("recv: ") + std::strerror(errno);
-    return errno == ECONNRESET ? IoResult::kClosed : IoResult::kError;
+    return errno == ECONNRESET ? IoResult::Closed : IoResult::Error;
   }
 }
 
@@ -155,10 +155,10 @@ IoResult TcpSocket::readExact(std::uint8_t* data, std::size_t n, std::chrono::st
   while (*got < n) {
     std::size_t part = 0;
     const IoResult r = readSome(data + *got, n - *got, deadline, &part, why);
-    if (r != IoResult::kOk) return r;
+    if (r != IoResult::Ok) return r;
     *got += part;
   }
-  return IoResult::kOk;
+  return IoResult::Ok;
 }
 
 void TcpSocket::discardPending() {

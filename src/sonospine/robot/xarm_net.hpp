@@ -8,7 +8,7 @@
 namespace sonospine::robot::xarm {
 
 /// Result of a read with a deadline.
-enum class IoResult { kOk, kTimeout, kClosed, kError };
+enum class IoResult { Ok, Timeout, Closed, Error };
 
 class TcpSocket {
  public:

@@ -76,7 +76,7 @@ bool decodeReply(std::span<const std::uint8_t> frame, Reply& out, std::string& w
 
 ReportSpec reportSpec(ReportKind kind) {
   // 30000 runs at 250 Hz, or 200 Hz with an FT sensor: the slower rate is the nominal period.
-  if (kind == ReportKind::kRealtime) return {496, 784, kMaxReportLength, 30000, 1.0 / 200.0};
+  if (kind == ReportKind::Realtime) return {496, 784, kMaxReportLength, 30000, 1.0 / 200.0};
   return {87, 87, 495, 30003, 1.0 / 100.0};
 }
 
@@ -147,7 +147,7 @@ bool plausible(const Report& r, std::string& why) {
     if (i < 0) continue;
     why = std::string("report of ") + std::to_string(r.length) + " bytes: " + c.what + " " + std::to_string(i + 1) + " is " +
           number((*c.v)[i]) + " " + c.unit + ", not within +-" + number(c.limit) + " (a stream of the other report layout? " +
-          (r.kind == ReportKind::kRealtime ? "this client reads the 30000 layout" : "this client reads the 30003 layout") + ")";
+          (r.kind == ReportKind::Realtime ? "this client reads the 30000 layout" : "this client reads the 30003 layout") + ")";
     return false;
   }
   return true;
@@ -168,19 +168,19 @@ bool decodeReport(ReportKind kind, std::span<const std::uint8_t> frame, Report& 
   }
   if (length > spec.max_length) {
     why = "report of " + std::to_string(length) + " bytes is longer than " + std::to_string(spec.max_length) +
-          (kind == ReportKind::kDevelop ? " (a stream of the 30000 layout?)" : "");
+          (kind == ReportKind::Develop ? " (a stream of the 30000 layout?)" : "");
     return false;
   }
   if (length < spec.min_length) {
     why = "report of " + std::to_string(length) + " bytes is shorter than " + std::to_string(spec.min_length) +
-          (kind == ReportKind::kRealtime ? " (a stream of the 30003 layout?)" : "");
+          (kind == ReportKind::Realtime ? " (a stream of the 30003 layout?)" : "");
     return false;
   }
   const std::uint8_t* d = frame.data();
   r = Report{};
   r.kind = kind;
   r.length = length;
-  if (kind == ReportKind::kRealtime) {
+  if (kind == ReportKind::Realtime) {
     r.controller_time_us = getU64BE(d + rt::kTimestamp);
     r.state = d[rt::kStateMode] & 0x0F;
     r.mode = d[rt::kStateMode] >> 4;

@@ -87,8 +87,8 @@ bool decodeReply(std::span<const std::uint8_t> frame, Reply& out, std::string& w
 
 /// Which report stream.
 enum class ReportKind {
-  kRealtime,  ///< port 30000, firmware >= 2.1.0, 250 Hz (200 Hz with an FT sensor); carries velocities
-  kDevelop,   ///< port 30003, firmware >= 1.8.0, 100 Hz; no velocities
+  Realtime,  ///< port 30000, firmware >= 2.1.0, 250 Hz (200 Hz with an FT sensor); carries velocities
+  Develop,   ///< port 30003, firmware >= 1.8.0, 100 Hz; no velocities
 };
 
 /// Fixed facts of each report stream.
@@ -106,7 +106,7 @@ inline constexpr std::size_t kMaxReportLength = 8192;
 
 /// One report, in SI units. Fields a stream does not carry stay zero and their flag false.
 struct Report {
-  ReportKind kind = ReportKind::kRealtime;
+  ReportKind kind = ReportKind::Realtime;
   std::uint32_t length = 0;
   std::uint64_t controller_time_us = 0;  ///< 30000 only
   int state = 0;                         ///< arm_state value

@@ -35,7 +35,7 @@ void HardwareScanIo::start() {
   arm_.cleanError();
   arm_.cleanWarning();
   arm_.enable(true);
-  arm_.setMode(robot::RobotMode::kJointVelocity);  // mode 4, then state 0; throws if the arm is not ready
+  arm_.setMode(robot::RobotMode::JointVelocity);  // mode 4, then state 0; throws if the arm is not ready
   const robot::XArmStatus st = arm_.status();
   if (st.error_code != 0) {
     throw robot::HardwareError("xArm: controller error C" + std::to_string(st.error_code) + " after clearing errors");
@@ -94,7 +94,7 @@ void HardwareScanIo::step() {
   } else {
     t_ = std::max(t_, since0(robot::HwClock::now()));
     ++counters_.missed_reports;
-    if (health.state == robot::LinkState::kLost) fail("xArm link lost: " + health.message);
+    if (health.state == robot::LinkState::Lost) fail("xArm link lost: " + health.message);
   }
 }
 
@@ -102,7 +102,7 @@ std::optional<ForceSample> HardwareScanIo::takeForceSample() {
   const std::optional<robot::WrenchSample> w = ft_.latest();
   if (!w || w->sequence <= ft_seq_) {
     const robot::LinkHealth h = ft_.health();
-    if (h.state == robot::LinkState::kLost && ft_seq_ > 0) {
+    if (h.state == robot::LinkState::Lost && ft_seq_ > 0) {
       // Report the loss once as an invalid sample: the supervisor's force watchdog acts.
       ft_seq_ = std::numeric_limits<std::uint64_t>::max();
       ForceSample f;
@@ -150,7 +150,7 @@ void HardwareScanIo::commandVelocity(const robot::VecN& qd) {
     arm_.sendJointVelocity(qd, cfg_.command_duration_s);
     ++counters_.commands_sent;
   } catch (const robot::XArmError& e) {
-    if (e.kind() == robot::XArmError::Kind::kStale) {
+    if (e.kind() == robot::XArmError::Kind::Stale) {
       ++counters_.skipped_commands;  // a late report: the deadman stops the arm; the supervisor sees the gap
       return;
     }
