@@ -148,7 +148,7 @@ TEST(VolumeFile, BadInputGivesClearErrors) {
   writeText(dir / "huge.mha", m);
   expectField(dir / "huge.mha", "DimSize");
   std::string mh(mha.begin(), mha.end());
-  mh.replace(mh.find("DimSize = 13 7 5"), 16, "DimSize = 2000 2000 1000");  // 4e9 bytes, file has 455
+  mh.replace(mh.find("DimSize = 13 7 5"), 16, "DimSize = 1000 1000 1000");  // 1e9 bytes (under the cap), file has 455
   writeText(dir / "big.mha", mh);
   expectField(dir / "big.mha", "data");
   EXPECT_THROW(readVolume(dir / "v.png"), FileError);

@@ -1,5 +1,7 @@
 #include "sonospine/io/metaio.hpp"
 
+#include "sonospine/io/input_file.hpp"
+
 #include <algorithm>
 #include <charconv>
 #include <cmath>
@@ -25,15 +27,39 @@ bool iequals(std::string_view a, std::string_view b) {
   return true;
 }
 
+bool getBoundedLine(std::istream& in, std::string& line, std::size_t max_chars, bool& too_long) {
+  line.clear();
+  too_long = false;
+  std::streambuf* sb = in.rdbuf();
+  if (!in.good() || !sb) return false;
+  for (;;) {
+    const int c = sb->sbumpc();
+    if (c == std::char_traits<char>::eof()) {
+      in.setstate(std::ios::eofbit);
+      return !line.empty();
+    }
+    if (c == '\n') return true;
+    if (line.size() >= max_chars) {
+      too_long = true;
+      return false;
+    }
+    line.push_back(static_cast<char>(c));
+  }
+}
+
 MetaHeader readMetaHeader(const std::filesystem::path& file, std::istream& in) {
   MetaHeader h;
   std::string line;
   std::uint64_t offset = 0;
   int line_no = 0;
-  while (std::getline(in, line)) {
+  bool too_long = false;
+  while (getBoundedLine(in, line, kMaxMetaLineChars, too_long)) {
     ++line_no;
     const bool had_newline = !in.eof();
     offset += line.size() + (had_newline ? 1 : 0);
+    if (offset > kMaxMetaHeaderBytes)
+      throw FileError(file, "header", "longer than " + std::to_string(kMaxMetaHeaderBytes) +
+                                          " bytes without 'ElementDataFile' (not a MetaImage file?)");
     const std::string_view t = trim(line);
     if (t.empty()) continue;
     const auto eq = t.find('=');
@@ -58,6 +84,9 @@ MetaHeader readMetaHeader(const std::filesystem::path& file, std::istream& in) {
     h.fields.emplace_back(key, value);
     h.values[key] = std::move(value);
   }
+  if (too_long)
+    throw FileError(file, "line " + std::to_string(line_no + 1),
+                    "longer than " + std::to_string(kMaxMetaLineChars) + " characters (not a MetaImage header?)");
   return h;
 }
 
@@ -173,12 +202,11 @@ struct PayloadReader::Z {
 PayloadReader::PayloadReader(const std::filesystem::path& file, std::uint64_t offset, bool compressed,
                              std::uint64_t compressed_size)
     : file_(file), compressed_(compressed), compressed_left_(compressed_size) {
+  const std::uint64_t size = checkInputFile(file);
   in_.open(file, std::ios::binary);
   if (!in_) throw FileError(file, "", "cannot open for reading");
-  std::error_code ec;
-  const std::uint64_t size = std::filesystem::file_size(file, ec);
-  if (ec) throw FileError(file, "", "cannot get the file size: " + ec.message());
   available_ = size > offset ? size - offset : 0;
+  if (compressed_ && compressed_left_ > 0) available_ = std::min(available_, compressed_left_);
   if (offset > size) problem_ = "pixel data should start at byte " + std::to_string(offset) + " but the file has only " +
                                 std::to_string(size) + " bytes";
   in_.seekg(static_cast<std::streamoff>(std::min(offset, size)));
@@ -245,6 +273,44 @@ std::size_t PayloadReader::read(std::uint8_t* dst, std::size_t n) {
     }
   }
   return n - zs.avail_out;
+}
+
+std::string PayloadReader::verifyEnd() {
+  if (!compressed_) return problem_;
+  if (ended_) return problem_;
+  // Inflate on to the end of the stream: zlib checks the Adler-32 (gzip: CRC-32
+  // and length) only there. Any further output is data the header does not declare.
+  std::uint8_t extra = 0;
+  z_stream& zs = z_->zs;
+  for (;;) {
+    if (zs.avail_in == 0) {
+      std::size_t want = inbuf_.size();
+      if (compressed_left_ > 0) want = static_cast<std::size_t>(std::min<std::uint64_t>(want, compressed_left_));
+      in_.read(reinterpret_cast<char*>(inbuf_.data()), static_cast<std::streamsize>(want));
+      const auto got = static_cast<std::size_t>(in_.gcount());
+      if (compressed_left_ > 0) compressed_left_ -= got;
+      if (got == 0) {
+        problem_ = "the compressed pixel data ends before its checksum (file truncated?)";
+        break;
+      }
+      zs.next_in = inbuf_.data();
+      zs.avail_in = static_cast<uInt>(got);
+    }
+    zs.next_out = &extra;
+    zs.avail_out = 1;
+    const int rc = inflate(&zs, Z_NO_FLUSH);
+    if (rc == Z_STREAM_END && zs.avail_out == 1) break;
+    if (zs.avail_out == 0) {
+      problem_ = "the compressed pixel data holds more bytes than the header declares";
+      break;
+    }
+    if (rc != Z_OK && rc != Z_BUF_ERROR) {
+      problem_ = std::string("corrupt compressed pixel data (zlib: ") + (zs.msg ? zs.msg : "error") + ")";
+      break;
+    }
+  }
+  ended_ = true;
+  return problem_;
 }
 
 std::size_t PayloadReader::skip(std::size_t n) {

@@ -30,6 +30,15 @@ struct MetaHeader {
   }
 };
 
+/// Longest header line and header accepted (a hostile file without line
+/// breaks or without ElementDataFile must not fill the memory).
+inline constexpr std::size_t kMaxMetaLineChars = std::size_t{1} << 20;        // 1 MiB
+inline constexpr std::uint64_t kMaxMetaHeaderBytes = std::uint64_t{1} << 30;  // 1 GiB
+
+/// std::getline that gives up (returns false with `too_long` set) on a line
+/// longer than `max_chars`, so a header without line breaks cannot fill the memory.
+bool getBoundedLine(std::istream& in, std::string& line, std::size_t max_chars, bool& too_long);
+
 /// Reads the header from the start of `in`. Throws FileError on a line that is
 /// not "Key = Value"; a header without ElementDataFile (truncated file) comes
 /// back with complete == false.
@@ -91,7 +100,12 @@ class PayloadReader {
   /// Skips n bytes; returns the number skipped.
   std::size_t skip(std::size_t n);
   const std::string& problem() const { return problem_; }
-  /// Bytes of the file from the payload offset to its end (raw payloads).
+  /// After the declared bytes were read: for compressed data, inflates to the
+  /// end of the stream, so that zlib checks its checksum. Returns problem():
+  /// empty when the data ended exactly there with a correct checksum.
+  std::string verifyEnd();
+  /// Bytes of the file from the payload offset to its end (or, for compressed
+  /// data, to the end of CompressedDataSize when that is smaller).
   std::uint64_t availableRaw() const { return available_; }
 
  private:

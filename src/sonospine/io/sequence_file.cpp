@@ -11,6 +11,7 @@
 #include <fstream>
 #include <optional>
 
+#include "sonospine/io/input_file.hpp"
 #include "sonospine/io/metaio.hpp"
 
 namespace sonospine::io {
@@ -291,75 +292,104 @@ void SequenceFileWriter::close() {
 
 namespace {
 
-struct FrameFields {
-  std::map<std::string, std::string> values;
+/// The global fields of a sequence: frame size and count, pixel encoding and
+/// where the pixel data is.
+struct SequenceLayout {
+  int width = 0;
+  int height = 0;
+  std::size_t frames_declared = 0;
+  bool compressed = false;
+  std::uint64_t compressed_size = 0;
+  bool flip_x = false, flip_y = false;  // image orientation to MF
+  std::filesystem::path data_file;
+  std::uint64_t data_offset = 0;
+  std::uint64_t frameBytes() const { return static_cast<std::uint64_t>(width) * static_cast<std::uint64_t>(height); }
 };
 
-}  // namespace
+using FieldMap = std::map<std::string, std::string>;
 
-SequenceReadResult readSequenceFile(const std::filesystem::path& path, const SequenceReadOptions& options) {
-  std::ifstream in(path, std::ios::binary);
-  if (!in) throw FileError(path, "", "cannot open for reading");
-  const MetaHeader h = readMetaHeader(path, in);
-  in.close();
-  std::error_code ec;
-  const std::uint64_t file_size = std::filesystem::file_size(path, ec);
-  if (!h.complete)
-    throw FileError(path, "ElementDataFile",
-                    "the header ends at byte " + std::to_string(file_size) +
-                        " without 'ElementDataFile' (file truncated, or not a MetaImage file)");
-  const auto require = [&](const std::string& key) -> const std::string& {
-    const std::string* v = h.find(key);
-    if (!v) throw FileError(path, key, "missing");
-    return *v;
-  };
-  SequenceReadResult res;
-  if (!iequals(require("ObjectType"), "Image"))
-    throw FileError(path, "ObjectType", "expected Image, got '" + require("ObjectType") + "'");
-  const std::uint64_t ndims = parseCounts(path, "NDims", require("NDims"), 1)[0];
+const std::string& requireField(const std::filesystem::path& path, const MetaHeader& h, const std::string& key) {
+  const std::string* v = h.find(key);
+  if (!v) throw FileError(path, key, "missing");
+  return *v;
+}
+
+/// Step 1a: ObjectType, NDims, DimSize (frame size and count), checked against the caps.
+void parseDimensions(const std::filesystem::path& path, const MetaHeader& h, const SequenceReadOptions& options,
+                     SequenceLayout& lay) {
+  if (!iequals(requireField(path, h, "ObjectType"), "Image"))
+    throw FileError(path, "ObjectType", "expected Image, got '" + requireField(path, h, "ObjectType") + "'");
+  const std::uint64_t ndims = parseCounts(path, "NDims", requireField(path, h, "NDims"), 1)[0];
   if (ndims != 3 && ndims != 4)
     throw FileError(path, "NDims", "expected 3 (2D frames + time) or 4, got " + std::to_string(ndims));
-  const std::vector<std::uint64_t> dims = parseCounts(path, "DimSize", require("DimSize"), static_cast<int>(ndims));
+  const std::string& dim_text = requireField(path, h, "DimSize");
+  const std::vector<std::uint64_t> dims = parseCounts(path, "DimSize", dim_text, static_cast<int>(ndims));
   if (ndims == 4 && dims[2] != 1)
-    throw FileError(path, "DimSize", "expected 2D frames (third size 1 with NDims = 4), got " + require("DimSize"));
+    throw FileError(path, "DimSize", "expected 2D frames (third size 1 with NDims = 4), got " + dim_text);
   if (dims[0] == 0 || dims[1] == 0 || dims[0] > 65536 || dims[1] > 65536)
-    throw FileError(path, "DimSize", "expected a frame size from 1 x 1 to 65536 x 65536, got " + require("DimSize"));
-  res.width = static_cast<int>(dims[0]);
-  res.height = static_cast<int>(dims[1]);
-  res.frames_declared = static_cast<std::size_t>(dims.back());
+    throw FileError(path, "DimSize", "expected a frame size from 1 x 1 to 65536 x 65536, got " + dim_text);
+  lay.width = static_cast<int>(dims[0]);
+  lay.height = static_cast<int>(dims[1]);
+  lay.frames_declared = static_cast<std::size_t>(dims.back());
+  // One frame must fit the cap before anything is allocated (a 1 KB header may
+  // declare a 4 GB frame, a small zlib stream inflate to it). The frame count is
+  // not checked here: a corrupt count is recovered from as a truncation.
+  if (lay.frameBytes() > options.max_pixel_bytes)
+    throw FileError(path, "DimSize",
+                    "declares frames of " + std::to_string(lay.width) + " x " + std::to_string(lay.height) + " pixels = " +
+                        std::to_string(lay.frameBytes()) + " bytes, more than the cap of " +
+                        std::to_string(options.max_pixel_bytes) + " bytes of pixel data (SequenceReadOptions::max_pixel_bytes)");
+}
+
+/// Step 1b: element type, channels, binary and compressed data, image orientation and type.
+void parseEncoding(const std::filesystem::path& path, const MetaHeader& h, SequenceLayout& lay) {
   if (const std::string* et = h.find("ElementType"); !et || *et != "MET_UCHAR")
     throw FileError(path, "ElementType", "expected MET_UCHAR (8-bit B-mode frames), got '" + (et ? *et : "") + "'");
   if (const std::string* ch = h.find("ElementNumberOfChannels"); ch && parseCounts(path, "ElementNumberOfChannels", *ch, 1)[0] != 1)
     throw FileError(path, "ElementNumberOfChannels", "expected 1, got " + *ch);
   if (const std::string* b = h.find("BinaryData"); b && !parseBool(path, "BinaryData", *b))
     throw FileError(path, "BinaryData", "ASCII pixel data is not supported (expected True)");
-  bool compressed = false;
-  std::uint64_t compressed_size = 0;
-  if (const std::string* c = h.find("CompressedData")) compressed = parseBool(path, "CompressedData", *c);
-  if (const std::string* c = h.find("CompressedDataSize"); c && compressed)
-    compressed_size = parseCounts(path, "CompressedDataSize", *c, 1)[0];
+  if (const std::string* c = h.find("CompressedData")) lay.compressed = parseBool(path, "CompressedData", *c);
+  if (const std::string* c = h.find("CompressedDataSize"); c && lay.compressed)
+    lay.compressed_size = parseCounts(path, "CompressedDataSize", *c, 1)[0];
   std::string orientation = "MF";
   if (const std::string* o = h.find("UltrasoundImageOrientation")) orientation = *o;
   if (orientation.size() != 2 || (orientation[0] != 'M' && orientation[0] != 'U') ||
       (orientation[1] != 'F' && orientation[1] != 'N'))
     throw FileError(path, "UltrasoundImageOrientation", "expected MF, MN, UF or UN, got '" + orientation + "'");
+  lay.flip_x = orientation[0] == 'U';
+  lay.flip_y = orientation[1] == 'N';
   if (const std::string* t = h.find("UltrasoundImageType"); t && *t != "BRIGHTNESS")
     throw FileError(path, "UltrasoundImageType", "expected BRIGHTNESS (B-mode), got '" + *t + "'");
+}
 
-  std::filesystem::path data_file = path;
-  std::uint64_t data_offset = h.data_offset;
-  const std::string& edf = require("ElementDataFile");
-  if (edf != "LOCAL") {
-    if (edf.rfind("LIST", 0) == 0 || edf.find('%') != std::string::npos)
-      throw FileError(path, "ElementDataFile", "expected LOCAL or one data file name, got '" + edf + "'");
-    data_file = path.parent_path() / edf;
-    data_offset = 0;
-    if (!std::filesystem::exists(data_file))
-      throw FileError(path, "ElementDataFile", "data file '" + data_file.string() + "' does not exist");
-  }
+/// Step 1c: ElementDataFile: LOCAL (after the header) or one detached file beside it.
+void parseDataLocation(const std::filesystem::path& path, const MetaHeader& h, SequenceLayout& lay) {
+  lay.data_file = path;
+  lay.data_offset = h.data_offset;
+  const std::string& edf = requireField(path, h, "ElementDataFile");
+  if (edf == "LOCAL") return;
+  if (edf.rfind("LIST", 0) == 0 || edf.find('%') != std::string::npos)
+    throw FileError(path, "ElementDataFile", "expected LOCAL or one data file name, got '" + edf + "'");
+  lay.data_file = path.parent_path() / edf;
+  lay.data_offset = 0;
+  if (!std::filesystem::exists(lay.data_file))
+    throw FileError(path, "ElementDataFile", "data file '" + lay.data_file.string() + "' does not exist");
+}
 
-  // Split fields into global and per-frame ones.
-  std::map<std::size_t, FrameFields> frames;
+/// Step 1: the header fields of the sequence.
+SequenceLayout parseSequenceHeader(const std::filesystem::path& path, const MetaHeader& h, const SequenceReadOptions& options) {
+  SequenceLayout lay;
+  parseDimensions(path, h, options, lay);
+  parseEncoding(path, h, lay);
+  parseDataLocation(path, h, lay);
+  return lay;
+}
+
+/// Step 2: per-frame fields by frame index (frames past DimSize counted in a
+/// warning), the rest into res.global_fields, and the calibration.
+std::map<std::size_t, FieldMap> splitFields(const std::filesystem::path& path, const MetaHeader& h, SequenceReadResult& res) {
+  std::map<std::size_t, FieldMap> frames;
   std::size_t beyond = 0;
   for (const auto& [key, value] : h.fields) {
     if (key.rfind("Seq_Frame", 0) == 0) {
@@ -367,7 +397,7 @@ SequenceReadResult readSequenceFile(const std::filesystem::path& path, const Seq
       while (i < key.size() && key[i] >= '0' && key[i] <= '9' && i < 19) idx = idx * 10 + static_cast<std::size_t>(key[i++] - '0');
       if (i > 9 && i < key.size() && key[i] == '_' && i + 1 < key.size()) {
         if (idx < res.frames_declared)
-          frames[idx].values[key.substr(i + 1)] = value;
+          frames[idx][key.substr(i + 1)] = value;
         else
           ++beyond;
         continue;
@@ -384,92 +414,153 @@ SequenceReadResult readSequenceFile(const std::filesystem::path& path, const Seq
     Eigen::Matrix4d m;
     for (int r = 0; r < 4; ++r)
       for (int k = 0; k < 4; ++k) m(r, k) = v[static_cast<std::size_t>(4 * r + k)];
+    if (!m.allFinite()) throw FileError(path, "ImageToProbeTransform", "expected 16 finite numbers, got '" + *c + "'");
     res.image_to_probe = m;
   }
+  return frames;
+}
+
+/// Step 3: one frame's fields (transform, status, timestamp, extra fields).
+/// A bad field is returned, not thrown: it only counts when the frame's pixels are there.
+struct FrameParse {
+  imaging::TrackedFrame frame;
+  std::optional<FileError> error;
+  bool no_timestamp = false;
+};
+
+FrameParse parseFrameFields(const std::filesystem::path& path, const std::string& label, const FieldMap& fv,
+                            const std::string& tname) {
+  FrameParse out;
+  imaging::TrackedFrame& f = out.frame;
+  const auto get = [&](const std::string& name) -> const std::string* {
+    auto j = fv.find(name);
+    return j == fv.end() ? nullptr : &j->second;
+  };
+  try {
+    if (const std::string* st = get(tname + "Status")) f.transform_ok = *st == "OK";
+    if (const std::string* tv = get(tname)) {
+      const std::vector<double> v = parseNumbers(path, label + "_" + tname, *tv, 16);
+      for (int r = 0; r < 4; ++r)
+        for (int c = 0; c < 4; ++c) f.probe_to_tracker(r, c) = v[static_cast<std::size_t>(4 * r + c)];
+    } else if (f.transform_ok) {
+      throw FileError(path, label + "_" + tname,
+                      "missing (expected 16 numbers, row-major, mm; is the transform named differently?)");
+    }
+    if (const std::string* ts = get("Timestamp"))
+      f.timestamp_s = parseNumbers(path, label + "_Timestamp", *ts, 1)[0];
+    else
+      out.no_timestamp = true;
+    if (const std::string* is = get("ImageStatus")) f.image_ok = *is == "OK";
+    for (const auto& [name, value] : fv)
+      if (name != tname && name != tname + "Status" && name != "Timestamp" && name != "ImageStatus")
+        f.fields[name] = value;
+  } catch (const FileError& e) {
+    out.error = e;
+  }
+  return out;
+}
+
+/// Whether the rest of the payload can still hold `need` more bytes: raw data
+/// byte for byte, zlib data at most 1032:1 (deflate's limit). Checked before a
+/// frame is allocated.
+bool payloadCanHold(const PayloadReader& payload, const SequenceLayout& lay, std::uint64_t used, std::uint64_t need) {
+  const double can = static_cast<double>(payload.availableRaw()) * (lay.compressed ? 1032.0 : 1.0);
+  return static_cast<double>(used) + static_cast<double>(need) <= can;
+}
+
+/// Step 4: one frame's pixels, read (kept frames) or skipped. False: the data ends first.
+bool readFramePixels(PayloadReader& payload, const SequenceLayout& lay, std::size_t index, bool keep,
+                     imaging::TrackedFrame& f) {
+  const std::uint64_t frame_bytes = lay.frameBytes();
+  if (!payloadCanHold(payload, lay, index * frame_bytes, frame_bytes)) return false;
+  if (!keep) return payload.skip(static_cast<std::size_t>(frame_bytes)) == frame_bytes;
+  f.image = imaging::Image8(lay.width, lay.height);
+  return payload.read(f.image.pixels.data(), static_cast<std::size_t>(frame_bytes)) == frame_bytes;
+}
+
+/// Step 5: the image flipped to MF orientation.
+void flipToMF(imaging::Image8& im, bool flip_x, bool flip_y) {
+  if (flip_x)
+    for (int r = 0; r < im.height; ++r) {
+      auto row = im.pixels.begin() + static_cast<std::ptrdiff_t>(r) * im.width;
+      std::reverse(row, row + im.width);
+    }
+  if (flip_y)
+    for (int r = 0; r < im.height / 2; ++r)
+      std::swap_ranges(im.pixels.begin() + static_cast<std::ptrdiff_t>(r) * im.width,
+                       im.pixels.begin() + static_cast<std::ptrdiff_t>(r + 1) * im.width,
+                       im.pixels.begin() + static_cast<std::ptrdiff_t>(im.height - 1 - r) * im.width);
+}
+
+void countUnusable(const imaging::TrackedFrame& f, SequenceReadResult& res) {
+  if (f.usable()) return;
+  if (!f.transform_ok)
+    ++res.skipped_transform;
+  else
+    ++res.skipped_image;
+}
+
+}  // namespace
+
+SequenceReadResult readSequenceFile(const std::filesystem::path& path, const SequenceReadOptions& options) {
+  const std::uint64_t file_size = checkInputFile(path);
+  std::ifstream in(path, std::ios::binary);
+  if (!in) throw FileError(path, "", "cannot open for reading");
+  const MetaHeader h = readMetaHeader(path, in);
+  in.close();
+  if (!h.complete)
+    throw FileError(path, "ElementDataFile",
+                    "the header ends at byte " + std::to_string(file_size) +
+                        " without 'ElementDataFile' (file truncated, or not a MetaImage file)");
+  const SequenceLayout lay = parseSequenceHeader(path, h, options);
+  SequenceReadResult res;
+  res.width = lay.width;
+  res.height = lay.height;
+  res.frames_declared = lay.frames_declared;
+  const std::map<std::size_t, FieldMap> frames = splitFields(path, h, res);
 
   // Frame by frame: fields, then pixels; a short read ends the valid prefix.
   // (Nothing is allocated per declared frame up front: DimSize may be corrupt.)
   const std::string tname = options.transform_name + "Transform";
   bool missing_timestamp = false;
-  const std::size_t frame_bytes = static_cast<std::size_t>(res.width) * static_cast<std::size_t>(res.height);
-  PayloadReader payload(data_file, data_offset, compressed, compressed_size);
-  const bool flip_x = orientation[0] == 'U', flip_y = orientation[1] == 'N';
-  static const std::map<std::string, std::string> kNone;
+  PayloadReader payload(lay.data_file, lay.data_offset, lay.compressed, lay.compressed_size);
+  static const FieldMap kNone;
   for (std::size_t k = 0; k < res.frames_declared; ++k) {
-    imaging::TrackedFrame f;
-    const std::string label = frameLabel(k);
     auto it = frames.find(k);
-    const std::map<std::string, std::string>& fv = it == frames.end() ? kNone : it->second.values;
-    const auto get = [&](const std::string& name) -> const std::string* {
-      auto j = fv.find(name);
-      return j == fv.end() ? nullptr : &j->second;
-    };
-    // A bad field only counts when the frame's pixels are there: past the end
-    // of a truncated file the frame is simply not part of the valid prefix.
-    std::optional<FileError> field_error;
-    bool no_timestamp = false;
-    try {
-      if (const std::string* st = get(tname + "Status")) f.transform_ok = *st == "OK";
-      if (const std::string* tv = get(tname)) {
-        const std::vector<double> v = parseNumbers(path, label + "_" + tname, *tv, 16);
-        for (int r = 0; r < 4; ++r)
-          for (int c = 0; c < 4; ++c) f.probe_to_tracker(r, c) = v[static_cast<std::size_t>(4 * r + c)];
-      } else if (f.transform_ok) {
-        throw FileError(path, label + "_" + tname,
-                        "missing (expected 16 numbers, row-major, mm; is the transform named differently?)");
-      }
-      if (const std::string* ts = get("Timestamp"))
-        f.timestamp_s = parseNumbers(path, label + "_Timestamp", *ts, 1)[0];
-      else
-        no_timestamp = true;
-      if (const std::string* is = get("ImageStatus")) f.image_ok = *is == "OK";
-      for (const auto& [name, value] : fv)
-        if (name != tname && name != tname + "Status" && name != "Timestamp" && name != "ImageStatus")
-          f.fields[name] = value;
-    } catch (const FileError& e) {
-      field_error = e;
+    FrameParse fp = parseFrameFields(path, frameLabel(k), it == frames.end() ? kNone : it->second, tname);
+    imaging::TrackedFrame& f = fp.frame;
+    const bool keep = !fp.error && (options.keep_unusable_frames || f.usable());
+    if (keep && static_cast<double>(res.frames.size() + 1) * static_cast<double>(lay.frameBytes()) >
+                    static_cast<double>(options.max_pixel_bytes))
+      throw FileError(path, "DimSize",
+                      "frame " + std::to_string(k) + " takes the pixel data read past the cap of " +
+                          std::to_string(options.max_pixel_bytes) +
+                          " bytes (more than the cap; SequenceReadOptions::max_pixel_bytes)");
+    if (!readFramePixels(payload, lay, k, keep, f)) {
+      res.truncated = true;
+      break;
     }
-    const bool keep = !field_error && (options.keep_unusable_frames || f.usable());
-    if (!keep) {
-      if (payload.skip(frame_bytes) < frame_bytes) {
-        res.truncated = true;
-        break;
-      }
-    } else {
-      f.image = imaging::Image8(res.width, res.height);
-      if (payload.read(f.image.pixels.data(), frame_bytes) < frame_bytes) {
-        res.truncated = true;
-        break;
-      }
-    }
-    if (field_error) throw *field_error;
+    if (fp.error) throw *fp.error;
     ++res.frames_complete;
-    missing_timestamp = missing_timestamp || no_timestamp;
-    if (!f.usable()) {
-      if (!f.transform_ok)
-        ++res.skipped_transform;
-      else
-        ++res.skipped_image;
-    }
+    missing_timestamp = missing_timestamp || fp.no_timestamp;
+    countUnusable(f, res);
     if (!keep) continue;
-    if (flip_x)
-      for (int r = 0; r < res.height; ++r) {
-        auto row = f.image.pixels.begin() + static_cast<std::ptrdiff_t>(r) * res.width;
-        std::reverse(row, row + res.width);
-      }
-    if (flip_y)
-      for (int r = 0; r < res.height / 2; ++r)
-        std::swap_ranges(f.image.pixels.begin() + static_cast<std::ptrdiff_t>(r) * res.width,
-                         f.image.pixels.begin() + static_cast<std::ptrdiff_t>(r + 1) * res.width,
-                         f.image.pixels.begin() + static_cast<std::ptrdiff_t>(res.height - 1 - r) * res.width);
+    flipToMF(f.image, lay.flip_x, lay.flip_y);
     res.frames.push_back(std::move(f));
+  }
+  if (!res.truncated && lay.compressed) {
+    // Every declared byte is there: the stream must end here, with a good checksum.
+    if (const std::string problem = payload.verifyEnd(); !problem.empty())
+      throw FileError(path, "ElementDataFile", problem);
   }
   if (missing_timestamp) res.warnings.push_back("some frames have no Timestamp field; their timestamp is 0");
   if (res.truncated) {
+    std::string problem = payload.problem();
+    if (problem.empty())
+      problem = lay.compressed ? "the compressed data cannot hold the next frame" : "the file ends inside the pixel data";
     const std::string msg = "pixel data truncated: DimSize declares " + std::to_string(res.frames_declared) +
                             " frames of " + std::to_string(res.width) + " x " + std::to_string(res.height) +
-                            " bytes, only " + std::to_string(res.frames_complete) + " are complete (" +
-                            payload.problem() + ")";
+                            " bytes, only " + std::to_string(res.frames_complete) + " are complete (" + problem + ")";
     if (!options.allow_truncated) throw FileError(path, "ElementDataFile", msg);
     res.warnings.push_back(msg);
   }
@@ -486,8 +577,7 @@ constexpr std::size_t kSizeWidth = 20;  // digits reserved for CompressedDataSiz
 
 SequenceCompression compressSequenceFile(const std::filesystem::path& path, int level) {
   if (level < 1 || level > 9) throw FileError(path, "", "zlib level must be 1 to 9, got " + std::to_string(level));
-  std::ifstream in(path, std::ios::binary);
-  if (!in) throw FileError(path, "", "cannot open for reading");
+  std::ifstream in = openInputFile(path);
   // The reader's own header parser, so both agree on what the file holds.
   const MetaHeader h = readMetaHeader(path, in);
   if (!h.complete) throw FileError(path, "ElementDataFile", "missing: the header never ends");

@@ -88,6 +88,11 @@ struct SequenceReadOptions {
   bool keep_unusable_frames = false;
   /// Recover the complete frames of a truncated file (with a warning) instead of failing.
   bool allow_truncated = true;
+  /// Cap on the pixel data of the frames returned (frames x width x height
+  /// bytes): a frame larger than it is refused before anything is allocated,
+  /// and reading stops with an error when the next frame would pass it. 2 GiB,
+  /// about 7000 frames of 640 x 480 (docs/safety.md, "Hostile inputs").
+  std::uint64_t max_pixel_bytes = std::uint64_t{2} << 30;
 };
 
 struct SequenceReadResult {
@@ -107,7 +112,9 @@ struct SequenceReadResult {
 
 /// Reads a `.seq.mha` / `.seq.mhd` (+ raw, zlib-compressed or not) written by
 /// this writer or by PLUS: fields in any order, images flipped to MF. Throws
-/// FileError (file, field, what was expected) on malformed input.
+/// FileError (file, field, what was expected) on malformed input: not a
+/// regular file, pixel data over `max_pixel_bytes`, a zlib stream that does
+/// not end with a correct checksum after the declared frames.
 SequenceReadResult readSequenceFile(const std::filesystem::path& path, const SequenceReadOptions& options = {});
 
 struct SequenceCompression {

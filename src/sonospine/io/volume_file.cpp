@@ -8,6 +8,9 @@
 #include <string>
 #include <vector>
 
+#include <Eigen/LU>
+
+#include "sonospine/io/input_file.hpp"
 #include "sonospine/io/metaio.hpp"
 
 namespace sonospine::io {
@@ -22,6 +25,32 @@ void checkVolume(const std::filesystem::path& path, const imaging::Volume& v) {
     throw FileError(path, "spacing", "spacing must be positive and finite");
   if (!v.origin_mm.allFinite() || !v.directions.allFinite())
     throw FileError(path, "origin", "origin and directions must be finite");
+}
+
+/// Geometry read from a file: finite positive spacing, finite origin, finite
+/// axis directions that span space (S9: NaN or inf must not reach the measurement).
+void checkReadGeometry(const std::filesystem::path& path, const imaging::Volume& v) {
+  if (!v.spacing_mm.allFinite() || (v.spacing_mm.array() <= 0.0).any())
+    throw FileError(path, "spacing", "expected finite positive spacings (mm)");
+  if (!v.origin_mm.allFinite()) throw FileError(path, "origin", "expected a finite origin (mm)");
+  if (!v.directions.allFinite() || !(std::abs(v.directions.determinant()) > 1e-6))
+    throw FileError(path, "directions", "expected finite axis directions that span space");
+}
+
+/// Sizes from the header, each from 1 to kMaxVolumeAxis, kMaxVolumeVoxels in all.
+void setSizes(const std::filesystem::path& path, const std::string& field, const std::string& text,
+              const std::vector<std::uint64_t>& sizes, imaging::Volume& v) {
+  double voxels = 1.0;
+  for (int k = 0; k < 3; ++k) {
+    const std::uint64_t n = sizes[static_cast<std::size_t>(k)];
+    if (n == 0 || n > static_cast<std::uint64_t>(kMaxVolumeAxis))
+      throw FileError(path, field, "expected sizes from 1 to " + std::to_string(kMaxVolumeAxis) + ", got " + text);
+    v.size[k] = static_cast<int>(n);
+    voxels *= static_cast<double>(n);
+  }
+  if (voxels > static_cast<double>(kMaxVolumeVoxels))
+    throw FileError(path, field, "the volume " + text + " has " + std::to_string(static_cast<std::uint64_t>(voxels)) +
+                                     " voxels, more than the cap of " + std::to_string(kMaxVolumeVoxels));
 }
 
 std::string lowerExt(const std::filesystem::path& p) {
@@ -43,6 +72,8 @@ void readAll(const std::filesystem::path& path, PayloadReader& payload, imaging:
   if (got < v.voxels.size())
     throw FileError(path, "data", "truncated: expected " + std::to_string(v.voxels.size()) + " voxel bytes, got " +
                                       std::to_string(got) + " (" + payload.problem() + ")");
+  if (compressed)
+    if (const std::string problem = payload.verifyEnd(); !problem.empty()) throw FileError(path, "data", problem);
 }
 
 /// "(a,b,c)" -> 3 numbers.
@@ -104,16 +135,17 @@ void writeNrrd(const std::filesystem::path& path, const imaging::Volume& volume,
 }
 
 imaging::Volume readNrrd(const std::filesystem::path& path) {
-  std::ifstream in(path, std::ios::binary);
-  if (!in) throw FileError(path, "", "cannot open for reading");
+  std::ifstream in = openInputFile(path);
   std::string line;
-  if (!std::getline(in, line) || line.rfind("NRRD000", 0) != 0)
+  bool too_long = false;
+  if (!getBoundedLine(in, line, 64, too_long) || line.rfind("NRRD000", 0) != 0)
     throw FileError(path, "magic", "not a NRRD file (expected the first line 'NRRD000x')");
   std::uint64_t offset = line.size() + 1;
   std::map<std::string, std::string> f;
   bool ended = false;
-  while (std::getline(in, line)) {
+  while (getBoundedLine(in, line, kMaxMetaLineChars, too_long)) {
     offset += line.size() + (in.eof() ? 0 : 1);
+    if (offset > kMaxMetaHeaderBytes) throw FileError(path, "header", "longer than " + std::to_string(kMaxMetaHeaderBytes) + " bytes");
     if (!line.empty() && line.back() == '\r') line.pop_back();
     if (line.empty()) {
       ended = true;
@@ -126,6 +158,7 @@ imaging::Volume readNrrd(const std::filesystem::path& path) {
     if (colon == std::string::npos) throw FileError(path, "header", "expected 'field: value', got '" + line + "'");
     f[std::string(trim(line.substr(0, colon)))] = std::string(trim(line.substr(colon + 2)));
   }
+  if (too_long) throw FileError(path, "header", "a line longer than " + std::to_string(kMaxMetaLineChars) + " characters");
   std::string data_file_field;
   if (auto it = f.find("data file"); it != f.end()) data_file_field = it->second;
   else if (auto it2 = f.find("datafile"); it2 != f.end()) data_file_field = it2->second;
@@ -143,11 +176,7 @@ imaging::Volume readNrrd(const std::filesystem::path& path) {
     throw FileError(path, "dimension", "expected 3, got " + require("dimension"));
   const std::vector<std::uint64_t> sizes = parseCounts(path, "sizes", require("sizes"), 3);
   imaging::Volume v;
-  for (int k = 0; k < 3; ++k) {
-    if (sizes[k] == 0 || sizes[k] > (1u << 20)) throw FileError(path, "sizes", "expected sizes from 1 to 2^20, got " + require("sizes"));
-    v.size[k] = static_cast<int>(sizes[k]);
-  }
-  if (static_cast<double>(v.voxelCount()) > 8e9) throw FileError(path, "sizes", "volume too large");
+  setSizes(path, "sizes", require("sizes"), sizes, v);
   const std::string enc = require("encoding");
   bool gz = false;
   if (enc == "gzip" || enc == "gz")
@@ -205,6 +234,7 @@ imaging::Volume readNrrd(const std::filesystem::path& path) {
       throw FileError(path, "data file", "'" + data_path.string() + "' does not exist");
   }
   in.close();
+  checkReadGeometry(path, v);
   PayloadReader payload(data_path, offset, gz);
   readAll(path, payload, v, gz);
   return v;
@@ -251,9 +281,31 @@ void writeMetaImage(const std::filesystem::path& path, const imaging::Volume& vo
   writeFileAtomically(path, [&](std::ofstream& out) { out.write(h.data(), static_cast<std::streamsize>(h.size())); });
 }
 
+namespace {
+
+/// MetaImage `HeaderSize` of a detached data file: bytes to skip, from 0 to the
+/// file's size, or -1 (the data is the last voxelCount() bytes, raw data only).
+std::uint64_t headerSize(const std::filesystem::path& path, const std::string& text, const std::filesystem::path& data_path,
+                         const imaging::Volume& v, bool compressed) {
+  const double s = parseNumbers(path, "HeaderSize", text, 1)[0];
+  const std::uint64_t fsz = checkInputFile(data_path);
+  if (s == -1.0) {
+    if (compressed) throw FileError(path, "HeaderSize", "-1 (data at the end) is only defined for raw data");
+    if (fsz < v.voxelCount())
+      throw FileError(path, "HeaderSize", "-1, but the data file holds " + std::to_string(fsz) + " bytes, fewer than " +
+                                              std::to_string(v.voxelCount()) + " voxels");
+    return fsz - v.voxelCount();
+  }
+  if (!(s >= 0.0) || s != std::floor(s) || s > static_cast<double>(fsz))
+    throw FileError(path, "HeaderSize", "expected -1 or a whole number of bytes from 0 to the data file's " +
+                                            std::to_string(fsz) + ", got '" + text + "'");
+  return static_cast<std::uint64_t>(s);
+}
+
+}  // namespace
+
 imaging::Volume readMetaImage(const std::filesystem::path& path) {
-  std::ifstream in(path, std::ios::binary);
-  if (!in) throw FileError(path, "", "cannot open for reading");
+  std::ifstream in = openInputFile(path);
   const MetaHeader h = readMetaHeader(path, in);
   in.close();
   if (!h.complete) throw FileError(path, "ElementDataFile", "missing (header truncated, or not a MetaImage file)");
@@ -268,11 +320,7 @@ imaging::Volume readMetaImage(const std::filesystem::path& path) {
     throw FileError(path, "NDims", "expected 3, got " + require("NDims"));
   const std::vector<std::uint64_t> dims = parseCounts(path, "DimSize", require("DimSize"), 3);
   imaging::Volume v;
-  for (int k = 0; k < 3; ++k) {
-    if (dims[k] == 0 || dims[k] > (1u << 20)) throw FileError(path, "DimSize", "expected sizes from 1 to 2^20, got " + require("DimSize"));
-    v.size[k] = static_cast<int>(dims[k]);
-  }
-  if (static_cast<double>(v.voxelCount()) > 8e9) throw FileError(path, "DimSize", "volume too large");
+  setSizes(path, "DimSize", require("DimSize"), dims, v);
   if (require("ElementType") != "MET_UCHAR")
     throw FileError(path, "ElementType", "expected MET_UCHAR, got '" + require("ElementType") + "'");
   if (const std::string* ch = h.find("ElementNumberOfChannels"); ch && parseCounts(path, "ElementNumberOfChannels", *ch, 1)[0] != 1)
@@ -316,14 +364,9 @@ imaging::Volume readMetaImage(const std::filesystem::path& path) {
     offset = 0;
     if (!std::filesystem::exists(data_path))
       throw FileError(path, "ElementDataFile", "data file '" + data_path.string() + "' does not exist");
-    if (const std::string* hs = h.find("HeaderSize")) {
-      const double s = parseNumbers(path, "HeaderSize", *hs, 1)[0];
-      std::error_code ec;
-      const auto fsz = std::filesystem::file_size(data_path, ec);
-      if (s == -1.0 && !compressed && !ec && fsz >= v.voxelCount()) offset = fsz - v.voxelCount();
-      else if (s >= 0.0) offset = static_cast<std::uint64_t>(s);
-    }
+    if (const std::string* hs = h.find("HeaderSize")) offset = headerSize(path, *hs, data_path, v, compressed);
   }
+  checkReadGeometry(path, v);
   PayloadReader payload(data_path, offset, compressed, csize);
   readAll(path, payload, v, compressed);
   return v;

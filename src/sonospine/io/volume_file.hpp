@@ -4,12 +4,19 @@
 // spacing, origin and axis directions. Files are written via a temporary file
 // and a rename. Coordinates are the tracker frame's, declared as LPS (as ITK,
 // Slicer and PLUS treat MetaImage); a RAS NRRD is converted on reading.
+#include <cstdint>
 #include <filesystem>
 
 #include "sonospine/imaging/volume.hpp"
 #include "sonospine/io/file_error.hpp"
 
 namespace sonospine::io {
+
+/// Caps on a volume read from a file (docs/safety.md, "Hostile inputs"): at
+/// most 16384 voxels along an axis and 2 GiB of voxels in all, checked on the
+/// header before anything is allocated.
+inline constexpr int kMaxVolumeAxis = 16384;
+inline constexpr std::uint64_t kMaxVolumeVoxels = std::uint64_t{2} << 30;
 
 struct VolumeWriteOptions {
   bool compress = false;  ///< NRRD `encoding: gzip`; MetaImage `CompressedData = True` (zlib)
