@@ -1,6 +1,6 @@
 # tests of the lfd stage
 sonospine_add_test(test_lfd
-  SOURCES test_demonstration.cpp test_orientation.cpp test_gmm.cpp test_gmr.cpp test_schedule.cpp test_learn.cpp
+  SOURCES test_demonstration.cpp test_orientation.cpp test_gmm.cpp test_gmr.cpp test_schedule.cpp test_learn.cpp test_lfd_hostile.cpp
   LIBS sonospine::lfd nlohmann_json::nlohmann_json)
 # `sonospine learn` end to end, when the command-line tool is part of the build.
 if(TARGET sonospine)

@@ -294,5 +294,5 @@ TEST(Schedule, MalformedJsonNamesTheKey) {
   e = fileError([&] { ImpedanceSchedule::load(file); });
   EXPECT_NE(e.find("not valid JSON"), std::string::npos) << e;
   std::filesystem::remove(file);
-  EXPECT_NE(fileError([&] { ImpedanceSchedule::load(tempFile("none.json")); }).find("cannot open"), std::string::npos);
+  EXPECT_NE(fileError([&] { ImpedanceSchedule::load(tempFile("none.json")); }).find("no such file"), std::string::npos);
 }

@@ -2,9 +2,14 @@
 
 #include <algorithm>
 #include <charconv>
+#include <complex>
 #include <cmath>
 #include <fstream>
 #include <sstream>
+
+#include <unsupported/Eigen/FFT>
+
+#include "sonospine/io/input_file.hpp"
 
 namespace sonospine::lfd {
 
@@ -17,10 +22,8 @@ std::string describe(const std::filesystem::path& file, long line, long row, con
     if (row > 0) s += " (data row " + std::to_string(row) + ")";
   }
   s += ": " + reason;
-  // what() is one line.
-  std::replace(s.begin(), s.end(), '\n', ' ');
-  std::replace(s.begin(), s.end(), '\r', ' ');
-  return s;
+  // what() is one line of printable ASCII, whatever the file holds.
+  return io::printable(s, 600);
 }
 
 std::string_view trim(std::string_view s) {
@@ -74,8 +77,12 @@ Eigen::VectorXd Demonstration::progress() const {
 }
 
 Demonstration readDemonstration(const std::filesystem::path& file) {
-  std::ifstream in(file, std::ios::binary);
-  if (!in) throw DemoError(file, 0, 0, "cannot open file");
+  std::ifstream in;
+  try {
+    in = io::openInputFile(file, kMaxDemoFileBytes);
+  } catch (const io::FileError& e) {
+    throw DemoError(file, 0, 0, e.message());
+  }
   std::string line;
   long line_no = 0;
   // Header: first non-empty line.
@@ -235,6 +242,37 @@ Eigen::MatrixXd jointSamples(const std::vector<Demonstration>& demos) {
   return X;
 }
 
+namespace {
+
+/// sum over the demonstrations x of sum_i x(i, j) x(i + l, j), for lags l = 0..max_lag,
+/// by FFT (Wiener-Khinchin, zero-padded to a power of two >= 2n, so the circular
+/// correlation equals the linear one): O(n log n) instead of the O(n^2) direct sum.
+/// Two demonstrations share one complex transform Z = F(a + i b): the sum of their
+/// power spectra is (|Z[k]|^2 + |Z[-k]|^2) / 2.
+Eigen::VectorXd pooledAutocovariance(Eigen::FFT<double>& fft, const std::vector<Eigen::MatrixXd>& e, int j, int max_lag) {
+  const Eigen::Index n = e.front().rows();
+  std::size_t size = 1;
+  while (size < 2 * static_cast<std::size_t>(n)) size *= 2;
+  std::vector<std::complex<double>> packed(size), spectrum;
+  std::vector<std::complex<double>> power(size, 0.0);
+  for (std::size_t d = 0; d < e.size(); d += 2) {
+    const bool pair = d + 1 < e.size();
+    std::fill(packed.begin(), packed.end(), std::complex<double>(0.0, 0.0));
+    for (Eigen::Index i = 0; i < n; ++i)
+      packed[static_cast<std::size_t>(i)] = {e[d](i, j), pair ? e[d + 1](i, j) : 0.0};
+    fft.fwd(spectrum, packed);
+    for (std::size_t k = 0; k < size; ++k)
+      power[k] += 0.5 * (std::norm(spectrum[k]) + std::norm(spectrum[(size - k) % size]));
+  }
+  std::vector<std::complex<double>> acov;
+  fft.inv(acov, power);
+  Eigen::VectorXd out(max_lag + 1);
+  for (int l = 0; l <= max_lag; ++l) out[l] = acov[static_cast<std::size_t>(l)].real();
+  return out;
+}
+
+}  // namespace
+
 EffectiveSamples effectiveSampleCount(const std::vector<Demonstration>& demos) {
   EffectiveSamples out;
   const int m = static_cast<int>(demos.size());
@@ -248,7 +286,11 @@ EffectiveSamples effectiveSampleCount(const std::vector<Demonstration>& demos) {
 
   // Deviations from the mean over demonstrations at each sample index, per output.
   std::vector<Eigen::MatrixXd> e;  // one n x (kJointDim - 1) per demo
-  for (const auto& d : demos) e.push_back(jointSamples({d}).rightCols(kJointDim - 1));
+  Eigen::VectorXd ref = Eigen::VectorXd::Zero(kJointDim - 1);  // largest |value| of each output
+  for (const auto& d : demos) {
+    e.push_back(jointSamples({d}).rightCols(kJointDim - 1));
+    ref = ref.cwiseMax(e.back().cwiseAbs().colwise().maxCoeff().transpose());
+  }
   Eigen::MatrixXd mean = Eigen::MatrixXd::Zero(n, kJointDim - 1);
   for (const auto& x : e) mean += x;
   mean /= m;
@@ -258,6 +300,7 @@ EffectiveSamples effectiveSampleCount(const std::vector<Demonstration>& demos) {
   // the outputs that deviate at all.
   const int max_lag = n - 2;
   Eigen::VectorXd rho = Eigen::VectorXd::Zero(max_lag + 1);
+  Eigen::FFT<double> fft;  // keeps its plan for the size across the outputs
   int used = 0;
   for (int j = 0; j < kJointDim - 1; ++j) {
     double c0 = 0.0, scale = 0.0;
@@ -266,14 +309,8 @@ EffectiveSamples effectiveSampleCount(const std::vector<Demonstration>& demos) {
       scale = std::max(scale, x.col(j).cwiseAbs().maxCoeff());
     }
     if (!(c0 > 0.0) || scale < 1e-300) continue;
-    double ref = 0.0;
-    for (const auto& d : demos) ref = std::max(ref, jointSamples({d}).col(j + 1).cwiseAbs().maxCoeff());
-    if (scale <= 1e-12 * ref) continue;  // rounding noise only
-    for (int l = 0; l <= max_lag; ++l) {
-      double c = 0.0;
-      for (const auto& x : e) c += x.col(j).head(n - l).dot(x.col(j).tail(n - l));
-      rho[l] += c / c0;
-    }
+    if (scale <= 1e-12 * ref[j]) continue;  // rounding noise only
+    rho += pooledAutocovariance(fft, e, j, max_lag) / c0;
     ++used;
   }
   if (used == 0) return out;

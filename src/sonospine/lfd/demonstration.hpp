@@ -11,6 +11,7 @@
 // (N). The file format is described in docs/impedance.md.
 #include <Eigen/Core>
 #include <array>
+#include <cstdint>
 #include <filesystem>
 #include <stdexcept>
 #include <string>
@@ -61,8 +62,12 @@ struct Demonstration {
 /// kDemoColumns (in any order; further columns are ignored); every row must have
 /// as many fields as the header, every value must be a finite number, and t must
 /// be strictly increasing, with at least two rows. Tolerates a UTF-8 byte-order
-/// mark, CRLF line ends, spaces around fields and empty lines. Throws DemoError.
+/// mark, CRLF line ends, spaces around fields and empty lines. Throws DemoError,
+/// also for a file that is not a regular file (a device, a FIFO, a folder) or
+/// is larger than kMaxDemoFileBytes.
 Demonstration readDemonstration(const std::filesystem::path& file);
+/// Largest demonstration file read: 256 MiB, about 2.5 million rows.
+inline constexpr std::uint64_t kMaxDemoFileBytes = std::uint64_t{256} << 20;
 
 /// Reads DIR/demo_*.csv in name order; all must have the same number of rows.
 /// Throws DemoError (also when the folder is missing or holds no demo file).

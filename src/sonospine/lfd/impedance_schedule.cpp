@@ -1,9 +1,12 @@
 #include "sonospine/lfd/impedance_schedule.hpp"
 
+#include "sonospine/io/input_file.hpp"
+
 #include <Eigen/Cholesky>
 #include <Eigen/Eigenvalues>
 #include <algorithm>
 #include <cmath>
+#include <cstdio>
 #include <fstream>
 #include <nlohmann/json.hpp>
 
@@ -280,7 +283,8 @@ struct Reader {
   std::string source;
 
   [[noreturn]] void fail(const std::string& key, const std::string& expected) const {
-    throw ImpedanceFileError(source + ": key '" + key + "': expected " + expected);
+    throw ImpedanceFileError(io::printable(source, 300) + ": key '" + io::printable(key, 120) + "': expected " +
+                             io::printable(expected, 300));
   }
   [[noreturn]] void fail(const std::string& key, const std::string& expected, const json& got) const {
     fail(key, expected + ", got " + (got.is_array() ? "an array of " + std::to_string(got.size()) : std::string(typeName(got))));
@@ -389,7 +393,31 @@ json ImpedanceSchedule::toJson() const {
   return j;
 }
 
-ImpedanceSchedule ImpedanceSchedule::fromJson(const json& j, const std::string& source) {
+namespace {
+
+std::string numberText(double v) {
+  char buf[32];
+  std::snprintf(buf, sizeof buf, "%g", v);
+  return buf;
+}
+
+/// Every matrix's eigenvalues within [lo, hi]; fails naming the first one outside.
+template <typename M>
+void checkGainRange(const Reader& rd, const std::vector<M>& mats, const std::string& key, double lo, double hi,
+                    const char* unit) {
+  for (std::size_t i = 0; i < mats.size(); ++i) {
+    const auto e = Eigen::SelfAdjointEigenSolver<M>(mats[i], Eigen::EigenvaluesOnly).eigenvalues();
+    if (e.minCoeff() >= lo && e.maxCoeff() <= hi) continue;
+    const double bad = e.minCoeff() < lo ? e.minCoeff() : e.maxCoeff();
+    rd.fail(key + "[" + std::to_string(i) + "]",
+            "gains (eigenvalues) within the safe range " + numberText(lo) + ".." + numberText(hi) + " " + unit + ", got " +
+                numberText(bad) + " (docs/impedance.md, \"Safe gain range\")");
+  }
+}
+
+}  // namespace
+
+ImpedanceSchedule ImpedanceSchedule::fromJson(const json& j, const std::string& source, const SafeGainRanges& safe) {
   const Reader rd{source};
   if (!j.is_object()) rd.fail("(top level)", "an object", j);
   std::string type = "gmr";
@@ -421,6 +449,12 @@ ImpedanceSchedule ImpedanceSchedule::fromJson(const json& j, const std::string& 
   gains("kd_position", 2, s.kd_pos_);
   gains("kp_orientation", 3, s.kp_ori_);
   gains("kd_orientation", 3, s.kd_ori_);
+  checkGainRange(rd, s.kp_pos_, "schedule.kp_position", safe.position.kp_min_per_s2, safe.position.kp_max_per_s2, "1/s^2");
+  checkGainRange(rd, s.kd_pos_, "schedule.kd_position", safe.position.kd_min_per_s, safe.position.kd_max_per_s, "1/s");
+  checkGainRange(rd, s.kp_ori_, "schedule.kp_orientation", safe.orientation.kp_min_per_s2, safe.orientation.kp_max_per_s2,
+                 "1/s^2");
+  checkGainRange(rd, s.kd_ori_, "schedule.kd_orientation", safe.orientation.kd_min_per_s, safe.orientation.kd_max_per_s,
+                 "1/s");
   if (sch.contains("damping")) {
     const json& d = sch["damping"];
     for (const char* g : {"position", "orientation"}) {
@@ -491,18 +525,20 @@ void ImpedanceSchedule::save(const std::filesystem::path& file) const {
   if (!out) throw std::runtime_error(file.string() + ": write failed");
 }
 
-ImpedanceSchedule ImpedanceSchedule::load(const std::filesystem::path& file) {
-  std::ifstream in(file);
-  if (!in) throw ImpedanceFileError(file.string() + ": cannot open file");
+ImpedanceSchedule ImpedanceSchedule::load(const std::filesystem::path& file, const SafeGainRanges& safe) {
+  std::string text;
+  try {
+    text = io::readInputText(file, kMaxImpedanceFileBytes);
+  } catch (const io::FileError& e) {
+    throw ImpedanceFileError(e.what());
+  }
   json j;
   try {
-    j = json::parse(in);
+    j = json::parse(text);
   } catch (const json::exception& e) {  // parse_error, and out_of_range for a number overflow (1e999)
-    std::string msg = e.what();
-    std::replace(msg.begin(), msg.end(), '\n', ' ');
-    throw ImpedanceFileError(file.string() + ": not valid JSON (" + msg + ")");
+    throw ImpedanceFileError(io::printable(file.string(), 300) + ": not valid JSON (" + io::printable(e.what(), 300) + ")");
   }
-  return fromJson(j, file.string());
+  return fromJson(j, file.string(), safe);
 }
 
 }  // namespace sonospine::lfd

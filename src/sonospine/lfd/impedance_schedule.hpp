@@ -30,6 +30,7 @@
 // Queries between grid points interpolate the stored gains linearly (again
 // keeping the eigenvalue bounds).
 #include <Eigen/Core>
+#include <cstdint>
 #include <filesystem>
 #include <map>
 #include <nlohmann/json_fwd.hpp>
@@ -47,6 +48,9 @@ class ImpedanceFileError : public std::runtime_error {
  public:
   using std::runtime_error::runtime_error;
 };
+
+/// Largest impedance file read: 64 MiB (learn writes well under 1 MiB).
+inline constexpr std::uintmax_t kMaxImpedanceFileBytes = std::uintmax_t{64} << 20;
 
 enum class DampingMode { critical, velocity, automatic };
 const char* toString(DampingMode m);
@@ -69,6 +73,22 @@ struct ScheduleOptions {
   DampingMode damping = DampingMode::automatic;
   double zeta_min = 0.7, zeta_max = 1.5;      ///< damping-ratio range when the velocity covariance is used
   double velocity_informative_ratio = 2.0;    ///< see step 5
+};
+
+/// Eigenvalue bounds of the gain matrices of one group.
+struct GainBounds {
+  double kp_min_per_s2, kp_max_per_s2;  ///< stiffness K_P, 1/s^2
+  double kd_min_per_s, kd_max_per_s;    ///< damping K_D, 1/s
+};
+
+/// Gains a schedule loaded from a file may hold (docs/impedance.md, "Safe gain
+/// range"): what `learn` produces with the default ScheduleOptions (K_P 100..1500
+/// position, 50..600 orientation; K_D = 2 zeta K_P^1/2, zeta 0.7..1.5) with a margin
+/// of 2x below and 4/3 above. A file outside them (a hand-edited kp = 1e4 presses
+/// the probe to 268 N) is refused at load, before a scan starts.
+struct SafeGainRanges {
+  GainBounds position{50.0, 2000.0, 5.0, 140.0};
+  GainBounds orientation{25.0, 800.0, 2.5, 90.0};
 };
 
 /// Gains at one progress value. Position gains act along (x_E, y_E); orientation
@@ -141,10 +161,13 @@ class ImpedanceSchedule {
   /// kd_position, kp_orientation, kd_orientation, damping {position, orientation}, mean {group: P x n},
   /// cov {group: P of n x n}}. A constant schedule has no k, bic or gmm.
   nlohmann::json toJson() const;
-  /// Throws ImpedanceFileError naming `source` and the offending key.
-  static ImpedanceSchedule fromJson(const nlohmann::json& j, const std::string& source = "impedance");
+  /// Throws ImpedanceFileError naming `source` and the offending key, also for
+  /// a gain matrix with an eigenvalue outside `safe` (the range in the message).
+  static ImpedanceSchedule fromJson(const nlohmann::json& j, const std::string& source = "impedance",
+                                    const SafeGainRanges& safe = {});
   void save(const std::filesystem::path& file) const;
-  static ImpedanceSchedule load(const std::filesystem::path& file);
+  /// fromJson() of a regular file of at most kMaxImpedanceFileBytes.
+  static ImpedanceSchedule load(const std::filesystem::path& file, const SafeGainRanges& safe = {});
 
  private:
   ImpedanceSchedule() = default;
