@@ -69,3 +69,34 @@ put("fuzz_impedance_json", "constant.json",
     '{"type": "constant", "schedule": {"progress": [0, 1], "kp_position": [%s, %s], "kd_position": [%s, %s],'
     ' "kp_orientation": [%s, %s], "kd_orientation": [%s, %s],'
     ' "damping": {"position": "critical", "orientation": "critical"}}}' % (kp2, kp2, kd2, kd2, kp3, kp3, kd3, kd3))
+
+# Hostile inputs (docs/safety.md, "Hostile inputs: files and command line").
+def seq_frames(dims, extra, n, data):
+    hdr = ["ObjectType = Image", "NDims = 3", "BinaryData = True", "DimSize = " + dims, "ElementType = MET_UCHAR"] + extra
+    for i in range(n):
+        hdr += ["Seq_Frame%04d_ProbeToTrackerTransform = 1 0 0 %d 0 1 0 0 0 0 1 0 0 0 0 1" % (i, i),
+                "Seq_Frame%04d_ProbeToTrackerTransformStatus = OK" % i,
+                "Seq_Frame%04d_Timestamp = %g" % (i, 0.1 * i), "Seq_Frame%04d_ImageStatus = OK" % i]
+    hdr.append("ElementDataFile = LOCAL")
+    return ("\n".join(hdr) + "\n").encode() + data
+# A 1 KB header declaring a 65536 x 65536 frame, no pixel data.
+put("fuzz_sequence_file", "huge_frame.seq.mha", seq_frames("65536 65536 1", [], 1, b""))
+# zlib data whose Adler-32 is wrong.
+z = bytearray(zlib.compress(bytes(range(24))))
+z[-1] ^= 0x5a
+put("fuzz_sequence_file", "bad_adler.seq.mha", seq_frames("4 3 2", ["CompressedData = True"], 2, bytes(z)))
+# A frame count far beyond the data (recovered as a truncation).
+put("fuzz_sequence_file", "corrupt_count.seq.mha", seq_frames("4 3 99999999999", [], 2, bytes(range(24))))
+# Volumes: an axis of 2^20 voxels, NaN spacing, gzip data with a bad CRC-32.
+put("fuzz_volume_file", "line.nrrd", b"\x00" + b"NRRD0004\ntype: uint8\ndimension: 3\nsizes: 1 1048576 1\nencoding: raw\n\n" + bytes(64))
+put("fuzz_volume_file", "nan_spacing.nrrd", b"\x00" + b"NRRD0004\ntype: uint8\ndimension: 3\nsizes: 2 3 4\nspacings: 1 nan inf\nencoding: raw\n\n" + vox)
+g = bytearray(gzip.compress(vox, mtime=0))
+g[-8] ^= 0x5a
+put("fuzz_volume_file", "bad_crc.nrrd", b"\x00" + b"NRRD0004\ntype: uint8\ndimension: 3\nsizes: 2 3 4\nencoding: gzip\n\n" + bytes(g))
+# Impedance gains far above the safe range (positive definite, finite).
+kp_stiff = "[[10000, 0], [0, 10000]]"
+put("fuzz_impedance_json", "stiff.json",
+    '{"type": "constant", "schedule": {"progress": [0, 1], "kp_position": [%s, %s], "kd_position": [%s, %s],'
+    ' "kp_orientation": [%s, %s], "kd_orientation": [%s, %s]}}' % (kp_stiff, kp_stiff, kd2, kd2, kp3, kp3, kd3, kd3))
+# Raw bytes and control characters in a demonstration.
+put("fuzz_demo_csv", "raw_bytes.csv", b"t,px,py,vx,vy,wx,wy,wz,rx,ry,rz,fz\n0,\x1b[2J\r\xff,0,0,0,0,0,0,0,0,0,0\n1,0,0,0,0,0,0,0,0,0,0,0\n")
