@@ -7,6 +7,7 @@
 #include <chrono>
 #include <cmath>
 #include <cstdio>
+#include <cstring>
 #include <filesystem>
 #include <fstream>
 #include <iostream>
@@ -17,7 +18,9 @@
 #include <string>
 #include <vector>
 
+#include "cli_checks.hpp"
 #include "commands.hpp"
+#include "sonospine/io/input_file.hpp"
 #include "sonospine/perception/spinous_detector.hpp"
 
 namespace sonospine::app {
@@ -34,11 +37,18 @@ struct Label {
   double u = 0.0, v = 0.0;
 };
 
+/// Largest frame side detect decodes (pixels); the frames are 640 x 480.
+constexpr std::uint32_t kMaxFrameSide_px = 4096;
+
 /// Reads DIR/labels.csv (columns found by header name); throws with FILE:LINE: reason.
 std::vector<Label> readLabels(const std::filesystem::path& dir) {
   const std::filesystem::path file = dir / "labels.csv";
-  std::ifstream in(file);
-  if (!in) throw std::runtime_error(file.string() + ": cannot be read (not a synth-us folder?)");
+  std::ifstream in;
+  try {
+    in = io::openInputFile(file, io::kMaxTextInputBytes);
+  } catch (const io::FileError& e) {
+    throw std::runtime_error(std::string(e.what()) + " (not a synth-us folder?)");
+  }
   std::string line;
   if (!std::getline(in, line)) throw std::runtime_error(file.string() + ": empty");
   std::map<std::string, size_t> col;
@@ -80,9 +90,26 @@ std::vector<Label> readLabels(const std::filesystem::path& dir) {
   return out;
 }
 
+/// Width and height from a PNG's IHDR chunk (the first 24 bytes), before
+/// anything is decoded: a 30000 x 30000 PNG of a few kB must not be decoded to 900 MB.
+void checkPngSize(const std::filesystem::path& file) {
+  std::ifstream in = io::openInputFile(file);
+  unsigned char h[24] = {};
+  in.read(reinterpret_cast<char*>(h), sizeof h);
+  static const unsigned char kSignature[8] = {0x89, 'P', 'N', 'G', '\r', '\n', 0x1a, '\n'};
+  if (in.gcount() != sizeof h || std::memcmp(h, kSignature, 8) != 0 || std::memcmp(h + 12, "IHDR", 4) != 0)
+    throw std::runtime_error(file.string() + ": not a PNG file (expected a grey PNG frame)");
+  const auto be32 = [](const unsigned char* p) {
+    return (std::uint32_t{p[0]} << 24) | (std::uint32_t{p[1]} << 16) | (std::uint32_t{p[2]} << 8) | std::uint32_t{p[3]};
+  };
+  const std::uint32_t w = be32(h + 16), hgt = be32(h + 20);
+  if (w == 0 || hgt == 0 || w > kMaxFrameSide_px || hgt > kMaxFrameSide_px)
+    throw std::runtime_error(file.string() + ": the PNG is " + std::to_string(w) + " x " + std::to_string(hgt) +
+                             " pixels, expected 1 to " + std::to_string(kMaxFrameSide_px) + " pixels a side (frames are 640 x 480)");
+}
+
 cv::Mat readGrey(const std::filesystem::path& file) {
-  std::error_code ec;
-  if (!std::filesystem::is_regular_file(file, ec)) throw std::runtime_error(file.string() + ": no such image file");
+  checkPngSize(file);
   cv::Mat img = cv::imread(file.string(), cv::IMREAD_GRAYSCALE);
   if (img.empty()) throw std::runtime_error(file.string() + ": cannot be read as an image");
   return img;
@@ -173,7 +200,9 @@ void addDetectCommand(CLI::App& app, CommandContext& ctx) {
       "detect",
       "Spinous process in a B-mode frame (JSON), or in every frame of a synth-us folder: "
       "DIR/detections.csv and DIR/detect_metrics.json");
-  cmd->add_option("path", opts->path, "Grey PNG frame (640x480), or a synth-us folder (labels.csv)")->required();
+  cmd->add_option("path", opts->path, "Grey PNG frame (640x480, at most 4096 pixels a side), or a synth-us folder (labels.csv)")
+      ->required()
+      ->check(inputFile() | inputFolder());
   cmd->add_option("--model", opts->model, "ONNX heatmap model (settings: the .json beside it)")->capture_default_str();
   cmd->add_option("--detector", opts->detector, "network (the heatmap model) or classical (bone echo and shadow)")
       ->capture_default_str()
@@ -229,8 +258,8 @@ void addDetectCommand(CLI::App& app, CommandContext& ctx) {
       std::printf("  ms_per_frame        %s\n", fmtNum(s.mean_ms).c_str());
       std::printf("wrote %s, %s\n", csv_file.string().c_str(), json_file.string().c_str());
     } catch (const std::exception& e) {
-      std::cerr << "error: " << e.what() << "\n";
-      ctx.exit_code = 1;
+      printError(e.what());
+      ctx.exit_code = kExitFailure;
     }
   });
 }

@@ -2,12 +2,15 @@
 // impedance JSON (GMM, BIC, gain schedule) and a plot-ready CSV of the learned
 // bands next to it. docs/impedance.md describes the method and the files.
 #include <Eigen/Eigenvalues>
+#include <cmath>
 #include <cstdio>
 #include <filesystem>
 #include <iostream>
 #include <string>
 
+#include "cli_checks.hpp"
 #include "commands.hpp"
+#include "sonospine/io/input_file.hpp"
 #include "sonospine/lfd/learn.hpp"
 
 namespace sonospine::app {
@@ -37,7 +40,7 @@ std::string checkK(const std::string& s) {
     if (used == s.size() && k >= 1 && k <= 64) return {};
   } catch (const std::exception&) {
   }
-  return "--k must be auto or a number of components from 1 to 64, not '" + s + "'";
+  return "--k must be auto or a number of components from 1 to 64, not '" + io::printable(s, 60) + "'";
 }
 
 // --bic-samples: "auto" (autocorrelation estimate), "all" (every sample), or a number > 1.
@@ -46,10 +49,10 @@ std::string checkBicSamples(const std::string& s) {
   try {
     size_t used = 0;
     const double n = std::stod(s, &used);
-    if (used == s.size() && n > 1.0) return {};
+    if (used == s.size() && std::isfinite(n) && n > 1.0 && n <= 1e12) return {};
   } catch (const std::exception&) {
   }
-  return "--bic-samples must be auto, all or a number above 1, not '" + s + "'";
+  return "--bic-samples must be auto, all or a finite number above 1 (at most 1e12), not '" + io::printable(s, 60) + "'";
 }
 
 }  // namespace
@@ -67,13 +70,13 @@ void addLearnCommand(CLI::App& app, CommandContext& ctx) {
   };
   auto opts = std::make_shared<Opts>();
   CLI::App* cmd = app.add_subcommand("learn", "Learn the variable impedance (GMM/GMR) from demonstrations DIR/demo_*.csv");
-  cmd->add_option("dir", opts->dir, "Folder with the demonstrations demo_*.csv")->required();
+  cmd->add_option("dir", opts->dir, "Folder with the demonstrations demo_*.csv")->required()->check(inputFolder());
   cmd->add_option("--out", opts->out, "Impedance JSON to write; impedance_bands.csv goes next to it")->required();
   cmd->add_option("--k", opts->k, "Number of GMM components, or auto (BIC over 1..kmax)")
       ->capture_default_str()
       ->check(CLI::Validator(checkK, "auto|N"));
   cmd->add_option("--kmax", opts->k_max, "Largest K tried by BIC")->capture_default_str()->check(CLI::Range(1, 64));
-  cmd->add_option("--seed", opts->seed, "Seed of the k-means++ starts")->capture_default_str();
+  cmd->add_option("--seed", opts->seed, "Seed of the k-means++ starts")->capture_default_str()->check(wholeNumber());
   cmd->add_option("--restarts", opts->restarts, "EM runs per K")->capture_default_str()->check(CLI::Range(1, 1000));
   cmd->add_option("--damping", opts->damping, "automatic, critical or velocity")
       ->capture_default_str()
@@ -84,6 +87,17 @@ void addLearnCommand(CLI::App& app, CommandContext& ctx) {
   cmd->callback([opts, &ctx] {
     try {
       const auto demos = lfd::readDemonstrations(opts->dir);
+      const std::filesystem::path out = opts->out;
+      const std::filesystem::path bands = out.parent_path() / "impedance_bands.csv";
+      std::vector<std::filesystem::path> inputs;
+      for (const auto& d : demos) inputs.push_back(d.file);
+      for (const std::filesystem::path& o : {out, bands}) {
+        if (const std::string clash = outputReplacesInput(o, inputs); !clash.empty()) {
+          printError(clash);
+          ctx.exit_code = kExitUsage;
+          return;
+        }
+      }
       lfd::LearnOptions lo;
       lo.k = opts->k == "auto" ? 0 : std::stoi(opts->k);
       lo.k_max = opts->k_max;
@@ -95,8 +109,6 @@ void addLearnCommand(CLI::App& app, CommandContext& ctx) {
       std::mt19937_64 rng(opts->seed);
       const lfd::LearnResult r = lfd::learnImpedance(demos, lo, rng);
 
-      const std::filesystem::path out = opts->out;
-      const std::filesystem::path bands = out.parent_path() / "impedance_bands.csv";
       r.schedule.save(out);
       lfd::writeBandsCsv(bands, r.schedule);
 
@@ -114,12 +126,9 @@ void addLearnCommand(CLI::App& app, CommandContext& ctx) {
                   gainRange(s.kpOrientation(), s.progress()).c_str(), lo.schedule.orientation.kp_min,
                   lo.schedule.orientation.kp_max, lfd::toString(s.dampingOrientation()));
       std::printf("wrote %s and %s\n", out.string().c_str(), bands.string().c_str());
-    } catch (const lfd::DemoError& e) {
-      std::cerr << "error: " << e.what() << "\n";
-      ctx.exit_code = 2;
-    } catch (const std::exception& e) {
-      std::cerr << "error: " << e.what() << "\n";
-      ctx.exit_code = 1;
+    } catch (const std::exception& e) {  // DemoError (malformed demonstration) included
+      printError(e.what());
+      ctx.exit_code = kExitFailure;
     }
   });
 }

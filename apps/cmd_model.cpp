@@ -3,6 +3,7 @@
 #include <iostream>
 #include <nlohmann/json.hpp>
 
+#include "cli_checks.hpp"
 #include "commands.hpp"
 #include "sonospine/robot/robot_model.hpp"
 
@@ -29,9 +30,15 @@ void addModelCommand(CLI::App& app, CommandContext& ctx) {
   };
   auto opts = std::make_shared<Opts>();
   CLI::App* cmd = app.add_subcommand("model", "Robot description: pose of the probe frame E, Jacobian, M and h at q");
-  cmd->add_option("--model", opts->file, "MJCF (or URDF) file of the robot")->capture_default_str();
-  cmd->add_option("--q", opts->q, "Joint angles (rad), 6 values")->expected(robot::kDof)->delimiter(',');
-  cmd->add_option("--qd", opts->qd, "Joint velocities (rad/s), 6 values")->expected(robot::kDof)->delimiter(',');
+  cmd->add_option("--model", opts->file, "MJCF (or URDF) file of the robot")->capture_default_str()->check(inputFile());
+  cmd->add_option("--q", opts->q, "Joint angles (rad), 6 values")
+      ->expected(robot::kDof)
+      ->delimiter(',')
+      ->check(finiteRange(-100.0, 100.0));
+  cmd->add_option("--qd", opts->qd, "Joint velocities (rad/s), 6 values")
+      ->expected(robot::kDof)
+      ->delimiter(',')
+      ->check(finiteRange(-1000.0, 1000.0));
   cmd->callback([opts, &ctx] {
     try {
       const robot::RobotModel model = robot::RobotModel::load(opts->file);
@@ -51,8 +58,8 @@ void addModelCommand(CLI::App& app, CommandContext& ctx) {
       j["h"] = rows(t.h.transpose());
       std::cout << j.dump(2) << "\n";
     } catch (const robot::ModelError& e) {
-      std::cerr << "error: " << e.what() << "\n";
-      ctx.exit_code = 1;
+      printError(e.what());
+      ctx.exit_code = kExitFailure;
     }
   });
 }

@@ -5,7 +5,9 @@
 #include <memory>
 #include <nlohmann/json.hpp>
 
+#include "cli_checks.hpp"
 #include "commands.hpp"
+#include "sonospine/io/input_file.hpp"
 #include "sonospine/imaging/volume_reconstructor.hpp"
 #include "sonospine/io/sequence_file.hpp"
 #include "sonospine/io/volume_file.hpp"
@@ -22,14 +24,22 @@ void addReconstructCommand(CLI::App& app, CommandContext& ctx) {
   struct Opts {
     std::string input, output, compounding = "mean", axes = "scan", transform = "ProbeToTracker";
     double spacing_mm = 0.5;
+    double max_volume_mb = static_cast<double>(imaging::ReconstructionConfig{}.max_memory_bytes >> 20);
+    double max_input_mb = static_cast<double>(io::SequenceReadOptions{}.max_pixel_bytes >> 20);
     int hole_radius = imaging::HoleFillingConfig{}.max_radius_vox;
     bool gzip = false, strict = false;
   };
   auto o = std::make_shared<Opts>();
   CLI::App* cmd = app.add_subcommand("reconstruct", "Reconstruct a volume from a tracked sequence (.seq.mha)");
-  cmd->add_option("sequence", o->input, "PLUS sequence metafile (.seq.mha, or .mhd + raw)")->required();
-  cmd->add_option("--out", o->output, "Output volume: .nrrd, .mha or .mhd")->required();
-  cmd->add_option("--spacing", o->spacing_mm, "Voxel size, mm")->capture_default_str()->check(CLI::PositiveNumber);
+  cmd->add_option("sequence", o->input, "PLUS sequence metafile (.seq.mha, or .mhd + raw)")->required()->check(inputFile());
+  cmd->add_option("--out", o->output, "Output volume: .nrrd, .mha or .mhd (never the input)")->required();
+  cmd->add_option("--spacing", o->spacing_mm, "Voxel size, mm")->capture_default_str()->check(finiteRange(0.01, 100.0));
+  cmd->add_option("--max-volume-mb", o->max_volume_mb, "Cap on the reconstruction's memory, MiB (the volume is refused above it)")
+      ->capture_default_str()
+      ->check(finiteRange(1.0, 1048576.0));
+  cmd->add_option("--max-input-mb", o->max_input_mb, "Cap on the pixel data the sequence declares, MiB")
+      ->capture_default_str()
+      ->check(finiteRange(1.0, 1048576.0));
   cmd->add_option("--compounding", o->compounding, "mean or max")->capture_default_str()->check(CLI::IsMember({"mean", "max"}));
   cmd->add_option("--axes", o->axes, "Volume axes: scan (aligned with the sweep) or tracker")
       ->capture_default_str()
@@ -41,13 +51,20 @@ void addReconstructCommand(CLI::App& app, CommandContext& ctx) {
   cmd->add_flag("--gzip", o->gzip, "Compress the volume (NRRD gzip / MetaImage zlib)");
   cmd->add_flag("--strict", o->strict, "Fail on a truncated sequence instead of using its complete frames");
   cmd->callback([o, &ctx] {
+    if (const std::string clash = outputReplacesInput(o->output, {o->input}); !clash.empty()) {
+      printError(clash);
+      ctx.exit_code = kExitUsage;
+      return;
+    }
     try {
       const auto t0 = std::chrono::steady_clock::now();
       io::SequenceReadOptions ro;
       ro.transform_name = o->transform;
       ro.allow_truncated = !o->strict;
+      ro.max_pixel_bytes = static_cast<std::uint64_t>(o->max_input_mb * 1048576.0);
       const io::SequenceReadResult seq = io::readSequenceFile(o->input, ro);
-      for (const std::string& w : seq.warnings) std::cerr << "warning: " << o->input << ": " << w << "\n";
+      for (const std::string& w : seq.warnings)
+        std::cerr << "warning: " << io::printable(o->input, 300) << ": " << io::printable(w, 600) << "\n";
       const double t_read = secondsSince(t0);
 
       imaging::ReconstructionConfig cfg;
@@ -56,6 +73,7 @@ void addReconstructCommand(CLI::App& app, CommandContext& ctx) {
       cfg.axes = o->axes == "tracker" ? imaging::VolumeAxes::Tracker : imaging::VolumeAxes::ScanAligned;
       cfg.hole_filling.enabled = o->hole_radius > 0;
       cfg.hole_filling.max_radius_vox = o->hole_radius;
+      cfg.max_memory_bytes = static_cast<std::uint64_t>(o->max_volume_mb * 1048576.0);
       if (seq.image_to_probe) cfg.image_to_probe = *seq.image_to_probe;
       const auto t1 = std::chrono::steady_clock::now();
       const imaging::ReconstructionResult rec = imaging::reconstructVolume(seq.frames, cfg);
@@ -89,11 +107,11 @@ void addReconstructCommand(CLI::App& app, CommandContext& ctx) {
       j["frames_per_s"] = t_rec > 0 ? static_cast<double>(rec.frames_used) / t_rec : 0.0;
       std::cout << j.dump(2) << "\n";
     } catch (const io::FileError& e) {
-      std::cerr << "error: " << e.what() << "\n";
-      ctx.exit_code = 1;
+      printError(e.what());
+      ctx.exit_code = kExitFailure;
     } catch (const imaging::ReconstructionError& e) {
-      std::cerr << "error: " << o->input << ": " << e.what() << "\n";
-      ctx.exit_code = 1;
+      printError(o->input + ": " + e.what() + " (--spacing, --max-volume-mb)");
+      ctx.exit_code = kExitFailure;
     }
   });
 }

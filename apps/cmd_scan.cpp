@@ -15,6 +15,7 @@
 #include <memory>
 #include <sstream>
 
+#include "cli_checks.hpp"
 #include "commands.hpp"
 #include "sonospine/lfd/impedance_schedule.hpp"
 #include "sonospine/robot/ft300.hpp"
@@ -535,14 +536,24 @@ void addScanCommand(CLI::App& app, CommandContext& ctx) {
   auto o = std::make_shared<ScanOptions>();
   CLI::App* cmd = app.add_subcommand("scan", "Run a complete scan of a subject (on the twin, or on the arm with --robot) and write its report");
   auto* subj = cmd->add_option("--subject", o->subject, "Built-in subject (sonospine subjects lists them)")->capture_default_str();
-  cmd->add_option("--subject-file", o->subject_file, "Subject YAML file")->excludes(subj)->check(CLI::ExistingFile);
-  cmd->add_option("--force", o->force_N, "Contact force reference (N); default from the subject")->check(CLI::Range(1.0, 20.0));
-  cmd->add_option("--weights", o->weights, "Task weights posture,position,orientation,force")->expected(4)->delimiter(',');
+  cmd->add_option("--subject-file", o->subject_file, "Subject YAML file")->excludes(subj)->check(inputFile());
+  cmd->add_option("--force", o->force_N, "Contact force reference (N); default from the subject")->check(finiteRange(1.0, 20.0));
+  cmd->add_option("--weights", o->weights, "Task weights posture,position,orientation,force (each 0 to 1e6, not all 0)")
+      ->expected(4)
+      ->delimiter(',')
+      ->check(finiteRange(0.0, 1e6));
+  cmd->parse_complete_callback([o] {
+    if (!o->weights.empty() && std::all_of(o->weights.begin(), o->weights.end(), [](double w) { return w == 0.0; }))
+      throw CLI::ValidationError("--weights", "expected at least one weight above 0, got 0,0,0,0");
+  });
   cmd->add_option("--mode", o->mode, "Actuation mode")->check(CLI::IsMember({"torque", "velocity"}))->capture_default_str();
-  cmd->add_option("--impedance", o->impedance, "Impedance schedule JSON (sonospine learn) or 'constant'")->capture_default_str();
-  cmd->add_option("--seed", o->seed, "Random seed of the twin's sensors")->capture_default_str();
-  cmd->add_option("--sweep-seconds", o->sweep_s, "Stop the sweep after this long (0: the whole spine)");
-  cmd->add_option("--speed", o->speed_mm_s, "Sweep speed (mm/s)")->check(CLI::Range(0.5, 20.0))->capture_default_str();
+  cmd->add_option("--impedance", o->impedance, "Impedance schedule JSON (sonospine learn) or 'constant'")
+      ->capture_default_str()
+      ->check(CLI::IsMember({"constant"}) | inputFile());
+  cmd->add_option("--seed", o->seed, "Random seed of the twin's sensors")->capture_default_str()->check(wholeNumber());
+  cmd->add_option("--sweep-seconds", o->sweep_s, "Stop the sweep after this long (0: the whole spine)")
+      ->check(finiteRange(0.0, 3600.0));
+  cmd->add_option("--speed", o->speed_mm_s, "Sweep speed (mm/s)")->check(finiteRange(0.5, 20.0))->capture_default_str();
   cmd->add_option("--detector", o->detector, "Spinous-process detector steering the probe")
       ->check(CLI::IsMember({"auto", "heatmap", "classical", "none"}))
       ->capture_default_str();
@@ -565,7 +576,7 @@ void addScanCommand(CLI::App& app, CommandContext& ctx) {
   // Hardware and recorded clouds (docs/hardware.md).
   auto* cloud = cmd->add_option("--cloud", o->cloud, "Plan on a recorded point cloud (.pcd or .ply, camera frame, metres) "
                                                    "instead of the twin's depth camera")
-                    ->check(CLI::ExistingFile);
+                    ->check(inputFile());
   auto* pose = cmd->add_option("--camera-pose", o->camera_pose,
                                "Camera in the robot base frame: x,y,z,qw,qx,qy,qz (m), or a file with a 4x4 matrix or "
                                "JSON {position, quaternion_wxyz} (docs/hardware.md)");

@@ -7,6 +7,7 @@
 #include <iostream>
 #include <nlohmann/json.hpp>
 
+#include "cli_checks.hpp"
 #include "commands.hpp"
 #include "sonospine/sim/anatomy.hpp"
 #include "sonospine/sim/ground_truth.hpp"
@@ -55,13 +56,23 @@ void addSubjectsCommand(CLI::App& app, CommandContext& ctx) {
   CLI::App* cmd = app.add_subcommand("subjects", "Virtual subjects of the digital twin: list, details, ground truth");
   cmd->add_flag("--json", opts->json, "Print JSON instead of a table");
   CLI::Option* show = cmd->add_option("--show", opts->show, "A built-in subject to show");
-  CLI::Option* file = cmd->add_option("--subject-file", opts->file, "A subject YAML file to show (docs/subjects.md)");
+  CLI::Option* file =
+      cmd->add_option("--subject-file", opts->file, "A subject YAML file to show (docs/subjects.md)")->check(inputFile());
   show->excludes(file);
   cmd->add_option("--ground-truth", opts->ground_truth, "Write the shown subject's ground truth (JSON) to this file");
   cmd->callback([opts, &ctx] {
+    if (!opts->ground_truth.empty()) {
+      std::vector<std::filesystem::path> inputs;
+      if (!opts->file.empty()) inputs.push_back(opts->file);
+      if (const std::string clash = outputReplacesInput(opts->ground_truth, inputs); !clash.empty()) {
+        printError(clash);
+        ctx.exit_code = kExitUsage;
+        return;
+      }
+    }
     if (!opts->ground_truth.empty() && opts->show.empty() && opts->file.empty()) {
-      std::cerr << "error: --ground-truth needs --show NAME or --subject-file F.yaml\n";
-      ctx.exit_code = 2;
+      printError("--ground-truth needs --show NAME or --subject-file F.yaml");
+      ctx.exit_code = kExitUsage;
       return;
     }
     try {
@@ -100,15 +111,15 @@ void addSubjectsCommand(CLI::App& app, CommandContext& ctx) {
       if (!opts->ground_truth.empty()) {
         std::ofstream out(opts->ground_truth);
         if (!(out << truth.dump(2) << "\n")) {
-          std::cerr << "error: " << opts->ground_truth << ": cannot write\n";
-          ctx.exit_code = 1;
+          printError(opts->ground_truth + ": cannot write");
+          ctx.exit_code = kExitFailure;
           return;
         }
         if (!opts->json) std::printf("ground truth written to %s\n", opts->ground_truth.c_str());
       }
     } catch (const sim::SubjectError& e) {
-      std::cerr << "error: " << e.what() << "\n";
-      ctx.exit_code = 1;
+      printError(e.what());
+      ctx.exit_code = kExitFailure;
     }
   });
 }

@@ -14,6 +14,7 @@
 #include <random>
 #include <string>
 
+#include "cli_checks.hpp"
 #include "commands.hpp"
 #include "sonospine/sim/ultrasound_simulator.hpp"
 
@@ -49,10 +50,12 @@ void addSynthUsCommand(CLI::App& app, CommandContext& ctx) {
   CLI::App* cmd = app.add_subcommand(
       "synth-us", "Labelled B-mode frames over a subject's spine (PNG + labels.csv with the true spinous-process pixel)");
   auto* by_name = cmd->add_option("--subject", opts->subject, "Built-in subject (see models/subjects)");
-  auto* by_file = cmd->add_option("--subject-file", opts->subject_file, "Subject YAML file");
+  auto* by_file = cmd->add_option("--subject-file", opts->subject_file, "Subject YAML file")->check(inputFile());
   by_name->excludes(by_file);
   cmd->add_option("--n", opts->n, "Number of frames")->capture_default_str()->check(CLI::Range(1, 1000000));
-  cmd->add_option("--seed", opts->seed, "Seed of the pose sampling and the speckle")->capture_default_str();
+  cmd->add_option("--seed", opts->seed, "Seed of the pose sampling and the speckle")
+      ->capture_default_str()
+      ->check(wholeNumber(UINT64_MAX / 2 - 1));  // the speckle seed is 2 seed + 1
   cmd->add_option("--out", opts->out, "Output folder (created)")->required();
   cmd->add_option("--resize", opts->resize,
                   "Store the images resized to WxH (area interpolation, as the detectors do); labels stay in "
@@ -60,8 +63,8 @@ void addSynthUsCommand(CLI::App& app, CommandContext& ctx) {
       ->check(CLI::Validator(checkSize, "WxH"));
   cmd->callback([opts, &ctx] {
     if (opts->subject.empty() == opts->subject_file.empty()) {
-      std::cerr << "error: synth-us needs one of --subject NAME or --subject-file FILE\n";
-      ctx.exit_code = 2;
+      printError("synth-us needs one of --subject NAME or --subject-file FILE");
+      ctx.exit_code = kExitUsage;
       return;
     }
     try {
@@ -131,12 +134,9 @@ void addSynthUsCommand(CLI::App& app, CommandContext& ctx) {
       std::ofstream(dir / "synth.json") << meta.dump(2) << "\n";
       std::printf("synth-us: %d frames of %s (%d with a visible spinous process) in %s, %.1f s\n", opts->n,
                   subject.name.c_str(), visible, dir.string().c_str(), secs);
-    } catch (const sim::SubjectError& e) {
-      std::cerr << "error: " << e.what() << "\n";
-      ctx.exit_code = 1;
-    } catch (const std::exception& e) {
-      std::cerr << "error: " << e.what() << "\n";
-      ctx.exit_code = 1;
+    } catch (const std::exception& e) {  // sim::SubjectError included
+      printError(e.what());
+      ctx.exit_code = kExitFailure;
     }
   });
 }

@@ -5,7 +5,10 @@
 
 namespace sonospine::app {
 
-/// Exit codes: 0 success, 1 runtime failure (bad file, solver error), 2 bad usage or input format.
+/// Exit codes (cli_checks.hpp, README "Exit codes"): 0 success; 1 a bad or
+/// malformed input file, or a runtime failure (unwritable output, solver error);
+/// 2 a bad command line (unknown option, a value out of range, an output that
+/// would replace an input).
 struct CommandContext {
   int exit_code = 0;
 };

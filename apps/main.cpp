@@ -1,6 +1,7 @@
 #include <exception>
 #include <iostream>
 
+#include "cli_checks.hpp"
 #include "commands.hpp"
 
 int main(int argc, char** argv) {
@@ -23,10 +24,10 @@ int main(int argc, char** argv) {
   try {
     app.parse(argc, argv);
   } catch (const CLI::ParseError& e) {
-    return app.exit(e) == 0 ? 0 : 2;
+    return app.exit(e) == 0 ? sonospine::app::kExitOk : sonospine::app::kExitUsage;
   } catch (const std::exception& e) {
-    std::cerr << "error: " << e.what() << "\n";
-    return 1;
+    sonospine::app::printError(e.what());
+    return sonospine::app::kExitFailure;
   }
   return ctx.exit_code;
 }

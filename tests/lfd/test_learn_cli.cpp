@@ -80,7 +80,7 @@ TEST(LearnCommand, WritesImpedanceAndBands) {
   fs::remove_all(dir);
 }
 
-TEST(LearnCommand, BadInputFilesExitWithTwoAndNameFileAndRow) {
+TEST(LearnCommand, BadInputFileExitsWithOneBadCommandLineWithTwo) {
   const fs::path dir = tempDir("bad");
   fs::create_directories(dir / "demos");
   writeDemos(dir / "demos");
@@ -104,7 +104,7 @@ TEST(LearnCommand, BadInputFilesExitWithTwoAndNameFileAndRow) {
   }
   const std::string out = (dir / "impedance.json").string();
   CommandResult r = learn({(dir / "demos").string(), "--out", out}, dir);
-  EXPECT_EQ(r.code, 2);
+  EXPECT_EQ(r.code, 1);  // a malformed input file: 1, as for every parser (README, "Exit codes")
   EXPECT_NE(r.err.find("demo_3.csv: line 11 (data row 10)"), std::string::npos) << r.err;
   EXPECT_NE(r.err.find("'px'"), std::string::npos) << r.err;
   EXPECT_FALSE(fs::exists(dir / "impedance.json"));

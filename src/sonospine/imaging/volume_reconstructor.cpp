@@ -2,6 +2,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <cstdio>
 #include <limits>
 #include <string>
 
@@ -28,6 +29,19 @@ void clipRect(const ClipRect& clip, int width, int height, int& x0, int& y0, int
   y0 = std::clamp(clip.y, 0, height);
   x1 = clip.width > 0 ? std::clamp(clip.x + clip.width, x0, width) : width;
   y1 = clip.height > 0 ? std::clamp(clip.y + clip.height, y0, height) : height;
+}
+
+std::string mmText(double v) {
+  char buf[32];
+  std::snprintf(buf, sizeof buf, "%.4g", v);
+  return buf;
+}
+
+/// Bytes as whole megabytes (MiB) for a message.
+std::string mbText(double bytes) {
+  char buf[32];
+  std::snprintf(buf, sizeof buf, "%.0f", std::ceil(bytes / 1048576.0));
+  return buf;
 }
 
 Eigen::Matrix3d scanAlignedAxes(std::span<const TrackedFrame> frames) {
@@ -84,13 +98,21 @@ VolumeGeometry volumeGeometryFromFrames(std::span<const TrackedFrame> frames, co
     if (!(n <= static_cast<double>(std::numeric_limits<int>::max()))) voxels = std::numeric_limits<double>::infinity();
     g.size[k] = std::isfinite(voxels) ? static_cast<int>(n) : 0;
   }
-  if (!(voxels <= static_cast<double>(config.max_voxels)))
-    throw ReconstructionError("the frames span " + std::to_string((hi - lo).x()) + " x " + std::to_string((hi - lo).y()) +
-                              " x " + std::to_string((hi - lo).z()) + " mm, which at " + std::to_string(g.spacing_mm) +
-                              " mm is more than the limit of " + std::to_string(config.max_voxels) +
-                              " voxels (check the transforms or raise the spacing)");
+  const double bytes = voxels * static_cast<double>(reconstructionBytesPerVoxel(config));
+  if (!(bytes <= static_cast<double>(config.max_memory_bytes)))
+    throw ReconstructionError("the frames span " + mmText((hi - lo).x()) + " x " + mmText((hi - lo).y()) + " x " +
+                              mmText((hi - lo).z()) + " mm, which at " + mmText(g.spacing_mm) + " mm spacing needs " +
+                              mbText(bytes) + " MB, more than the cap of " +
+                              mbText(static_cast<double>(config.max_memory_bytes)) +
+                              " MB (check the transforms, raise the spacing or the memory cap)");
   g.origin_mm = g.directions * lo;
   return g;
+}
+
+std::uint64_t reconstructionBytesPerVoxel(const ReconstructionConfig& config) {
+  const std::uint64_t accumulators = config.compounding == Compounding::Mean ? 6 : 3;
+  const std::uint64_t holes = config.hole_filling.enabled && config.hole_filling.max_radius_vox > 0 ? 2 : 0;
+  return accumulators + 2 + holes;
 }
 
 VolumeReconstructor::VolumeReconstructor(const ReconstructionConfig& config, const VolumeGeometry& geometry)
@@ -102,9 +124,12 @@ VolumeReconstructor::VolumeReconstructor(const ReconstructionConfig& config, con
     if (geometry_.size[k] <= 0) throw ReconstructionError("volume size must be positive along every axis");
     n *= geometry_.size[k];
   }
-  if (n > static_cast<double>(config_.max_voxels))
-    throw ReconstructionError("volume of " + std::to_string(n) + " voxels exceeds the limit of " +
-                              std::to_string(config_.max_voxels));
+  const double bytes = n * static_cast<double>(reconstructionBytesPerVoxel(config_));
+  if (bytes > static_cast<double>(config_.max_memory_bytes))
+    throw ReconstructionError("a volume of " + std::to_string(geometry_.size[0]) + " x " + std::to_string(geometry_.size[1]) +
+                              " x " + std::to_string(geometry_.size[2]) + " voxels needs " + mbText(bytes) +
+                              " MB, more than the cap of " + mbText(static_cast<double>(config_.max_memory_bytes)) +
+                              " MB (raise the spacing or the memory cap)");
   const auto count = static_cast<std::size_t>(n);
   count_.assign(count, 0);
   if (config_.compounding == Compounding::Mean)

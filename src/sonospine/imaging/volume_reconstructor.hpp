@@ -50,9 +50,18 @@ struct ReconstructionConfig {
   /// Covered voxels are stored as at least 1, so that 0 means exactly "no data"
   /// in the written volume (the coronal projector finds the skin from it).
   bool mark_covered = true;
-  /// Refuse volumes larger than this (a wild transform must not eat the memory).
-  std::size_t max_voxels = std::size_t{1} << 30;
+  /// Cap on the memory of the reconstruction (accumulators, output, hole
+  /// filling: reconstructionBytesPerVoxel() per voxel). A larger box is refused
+  /// before anything is allocated: two frames 500 mm apart must not take 10 GB.
+  /// 2 GiB: about 250 million voxels with Mean compounding and hole filling,
+  /// e.g. 500 x 250 x 125 mm at 0.25 mm (docs/safety.md, "Hostile inputs").
+  std::uint64_t max_memory_bytes = std::uint64_t{2} << 30;
 };
+
+/// Bytes per voxel a reconstruction with `config` uses at its peak: 6 (Mean:
+/// 32-bit sum, 16-bit count) or 3 (Max), plus the output and its known mask
+/// (2), plus the two masks of hole filling (2) when enabled.
+std::uint64_t reconstructionBytesPerVoxel(const ReconstructionConfig& config);
 
 /// Thrown for invalid configurations and volumes that would be too large.
 class ReconstructionError : public std::runtime_error {
@@ -70,7 +79,8 @@ struct VolumeGeometry {
 
 /// The box that holds every usable frame's (clipped) image plane, with the
 /// axes chosen by `config.axes`. Throws ReconstructionError when no frame is
-/// usable or the box exceeds `config.max_voxels`.
+/// usable or the box needs more than `config.max_memory_bytes`; the message
+/// gives the size asked for, the cap and how to change them.
 VolumeGeometry volumeGeometryFromFrames(std::span<const TrackedFrame> frames, const ReconstructionConfig& config);
 
 /// Incremental reconstructor: construct with the output grid, add frames one
