@@ -201,8 +201,7 @@ void addDetectCommand(CLI::App& app, CommandContext& ctx) {
       "Spinous process in a B-mode frame (JSON), or in every frame of a synth-us folder: "
       "DIR/detections.csv and DIR/detect_metrics.json");
   cmd->add_option("path", opts->path, "Grey PNG frame (640x480, at most 4096 pixels a side), or a synth-us folder (labels.csv)")
-      ->required()
-      ->check(inputFile() | inputFolder());
+      ->required();
   cmd->add_option("--model", opts->model, "ONNX heatmap model (settings: the .json beside it)")->capture_default_str();
   cmd->add_option("--detector", opts->detector, "network (the heatmap model) or classical (bone echo and shadow)")
       ->capture_default_str()
