@@ -4,6 +4,7 @@
 #include <unistd.h>
 
 #include <algorithm>
+#include <cerrno>
 #include <array>
 #include <chrono>
 #include <cmath>
@@ -170,7 +171,12 @@ nlohmann::json imagingJson(const scan::ScanImaging& imaging, const scan::Imaging
 /// volume and curvature from the frames (when there are images) into the summary.
 void writeScanFiles(const scan::ScanOutputDir& out, nlohmann::json& summary, scan::ScanImaging* imaging,
                     const scan::ScanResult& result, scan::LogCsvWriter& log) {
-  log.flush();
+  try {
+    log.flush();
+  } catch (const std::exception& e) {  // the summary still gets written, and says so
+    summary["log_error"] = e.what();
+    std::cerr << "warning: " << e.what() << "\n";
+  }
   out.writeSummary(summary);
   if (imaging) {
     std::cerr << "reconstructing the volume from " << result.figures.frames << " frames ...\n";
@@ -283,9 +289,11 @@ robot::XArmConfig parseRobotUrl(const std::string& url) {
 /// signal of the same kind ends the process at once.
 volatile std::sig_atomic_t g_stop_requested = 0;
 extern "C" void onStopSignal(int) {
+  const int saved_errno = errno;
   g_stop_requested = 1;
-  const char msg[] = "\nstop requested: releasing, retracting and writing the files (again to end at once)\n";
+  const char msg[] = "\nstop requested: the scan stops safely and its files are written (again to end at once)\n";
   [[maybe_unused]] const ssize_t n = write(STDERR_FILENO, msg, sizeof msg - 1);
+  errno = saved_errno;
 }
 
 class StopSignals {
@@ -297,9 +305,16 @@ class StopSignals {
     sigemptyset(&sa.sa_mask);
     sa.sa_flags = SA_RESETHAND;
     for (std::size_t i = 0; i < kSignals.size(); ++i) sigaction(kSignals[i], &sa, &previous_[i]);
+    // A console that goes away (a closed pipe, a hung-up terminal) must not
+    // end the scan on its next progress line: writes then fail with EPIPE.
+    struct sigaction ignore {};
+    ignore.sa_handler = SIG_IGN;
+    sigemptyset(&ignore.sa_mask);
+    sigaction(SIGPIPE, &ignore, &previous_pipe_);
   }
   ~StopSignals() {
     for (std::size_t i = 0; i < kSignals.size(); ++i) sigaction(kSignals[i], &previous_[i], nullptr);
+    sigaction(SIGPIPE, &previous_pipe_, nullptr);
   }
   StopSignals(const StopSignals&) = delete;
   StopSignals& operator=(const StopSignals&) = delete;
@@ -307,7 +322,13 @@ class StopSignals {
  private:
   static constexpr std::array<int, 3> kSignals{SIGINT, SIGTERM, SIGHUP};
   std::array<struct sigaction, 3> previous_{};
+  struct sigaction previous_pipe_ {};
 };
+
+/// A stop requested while the scan was being set up: nothing has moved, and nothing will.
+void refuseToStartIfStopped() {
+  if (g_stop_requested) throw std::runtime_error("stopped before the scan started: nothing moved");
+}
 
 /// log.csv streamed while the scan runs, and the console's reason when a scan stops.
 void streamLog(scan::SessionHooks& hooks, scan::LogCsvWriter& log) {
@@ -428,6 +449,7 @@ int runHardwareScan(const ScanOptions& o) {
   hooks.stop_requested = [](double) { return g_stop_requested != 0; };
   if (received) hooks.on_image = withPublishing(received->callback(), igtl.get(), *imaging);
   streamLog(hooks, log);
+  refuseToStartIfStopped();
   const scan::ScanResult result = session.run(hooks);
   io.finish();
   ft.stopStream();
@@ -526,6 +548,7 @@ int runScan(const ScanOptions& o) {
   hooks.stop_requested = [](double) { return g_stop_requested != 0; };
   if (!faults.empty()) hooks = injector.attach(hooks);
   streamLog(hooks, log);
+  refuseToStartIfStopped();
   const scan::ScanResult result = session.run(hooks);
   if (ultrasound) ultrasound->stop();
   scan::ScanMetadata meta{subject.name, o.mode, sc.force_N, cfg.weights, o.impedance, o.seed};

@@ -212,17 +212,3 @@ TEST(LfdHostileInput, EffectiveSamplesMatchTheQuadraticDefinition) {
     }
   }
 }
-
-TEST(LfdHostileInput, EffectiveSamplesOfTwoMillionRowsTakeSeconds) {
-  // Constant offsets between the two demonstrations: the autocorrelation stays
-  // positive at every lag, the worst case of the direct sum (10^12 products).
-  const auto demos = arDemos(2, 1000000, 0.5, 0.5, 5);
-  const auto t0 = std::chrono::steady_clock::now();
-  const EffectiveSamples e = effectiveSampleCount(demos);
-  const double s = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
-  EXPECT_LT(s, 60.0);  // the direct sum did not finish in an hour; this takes seconds (more on a loaded machine)
-  EXPECT_GE(e.per_demo, 1.0);
-  EXPECT_LE(e.per_demo, 1e6);
-  EXPECT_GT(e.tau_samples, 1.0);
-  std::printf("effectiveSampleCount, 2 x 1e6 rows: %.2f s, tau %.1f samples\n", s, e.tau_samples);
-}

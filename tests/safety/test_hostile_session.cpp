@@ -138,3 +138,22 @@ TEST(HostileSession, FasterPatientMotionIsReportedOutsideTheEnvelope) {
   EXPECT_NE(scan::outsideEnvelope(scan::parseFaultSpec("patient-shift@1.5+0.1")), "");
   EXPECT_EQ(scan::outsideEnvelope(scan::parseFaultSpec("ft-spike@1.5")), "") << "no patient motion";
 }
+
+TEST(HostileSession, APushDuringTheRetractStopsTheQpAndTheArmLeavesWithoutIt) {
+  // The operator stops the sweep; while the probe lifts off, the back pushes
+  // into it (a slow 10 mm push, inside the envelope). The force rising in the
+  // retract is the retract_force fault: the QP is dropped and the arm leaves
+  // (velocity mode) or floats (torque mode) without it.
+  for (const ActuationMode mode : {ActuationMode::Torque, ActuationMode::Velocity}) {
+    FaultScanSetup s;
+    s.mode = mode;
+    s.faults = {"stop@1", "cough@1.45+0.8"};
+    const FaultScanResult r = runFaultScan(s);
+    const std::string name = mode == ActuationMode::Velocity ? "velocity" : "torque";
+    bool retract_force = false;
+    for (const auto& e : r.result.figures.events) retract_force |= e.fault == Fault::RetractForce;
+    EXPECT_TRUE(retract_force) << name;
+    EXPECT_LE(maxTrueForce(r), r.force_limit_N) << name;
+    EXPECT_EQ(r.result.log.back().phase, scan::Phase::Retract) << name;
+  }
+}

@@ -42,10 +42,10 @@ enum class Fault {
   ImageStream,         ///< no usable image for more than 3 periods during the sweep
   QpFailure,           ///< the QP failed on more consecutive steps than allowed
   LostContact,         ///< force below the contact threshold during the sweep
-  OperatorStop,        ///< stop command (SIGINT in sonospine scan, ScanSession::requestStop)
+  OperatorStop,        ///< stop command (SIGINT, SIGTERM or SIGHUP in sonospine scan, ScanSession::requestStop)
   NonFiniteCommand,    ///< the controller produced NaN/inf (replaced by the hold command)
   Recording,           ///< the frames or the log could not be written (disk full, I/O error)
-  RetractForce,        ///< the force rose during the release or the retract: the motion stops
+  RetractForce,        ///< the force rose during the retract: the QP is dropped and the arm leaves without it
 };
 /// "force_limit", "force_rate", ... (the keys used in summary.json and docs/safety.md).
 const char* toString(Fault f);

@@ -25,6 +25,7 @@ ScanOutputDir::ScanOutputDir(const std::filesystem::path& dir) : dir_(dir) {
   std::filesystem::create_directories(dir_, ec);
   if (ec) throw dirError(dir_, "cannot be created (" + ec.message() + ")");
   if (!std::filesystem::is_directory(dir_)) throw dirError(dir_, "is not a directory");
+  if (::access(dir_.c_str(), W_OK | X_OK) != 0) throw dirError(dir_, std::string("cannot be written (") + std::strerror(errno) + ")");
   const std::filesystem::path lock = dir_ / ".scan.lock";
   lock_fd_ = ::open(lock.c_str(), O_RDWR | O_CREAT | O_CLOEXEC, 0644);
   if (lock_fd_ < 0) throw dirError(dir_, std::string("cannot be written (") + std::strerror(errno) + ")");
@@ -35,7 +36,11 @@ ScanOutputDir::ScanOutputDir(const std::filesystem::path& dir) : dir_(dir) {
   }
   for (const char* name : {"summary.json", "log.csv", "path.csv", "scan.seq.mha", "volume.nrrd", "report.html"}) {
     const std::filesystem::path f = dir_ / name;
-    if (std::filesystem::exists(f) && ::access(f.c_str(), W_OK) != 0) throw dirError(dir_, f.filename().string() + " cannot be replaced (not writable)");
+    if (std::filesystem::exists(f) && ::access(f.c_str(), W_OK) != 0) {
+      ::close(lock_fd_);
+      lock_fd_ = -1;
+      throw dirError(dir_, f.filename().string() + " cannot be replaced (not writable)");
+    }
   }
 }
 
@@ -49,7 +54,7 @@ void ScanOutputDir::writeSummary(const nlohmann::json& summary) const {
   {
     std::ofstream f(tmp, std::ios::trunc);
     f << summary.dump(2) << "\n";
-    f.flush();
+    f.close();
     if (!f) {
       std::filesystem::remove(tmp);
       throw std::runtime_error(target.string() + ": write failed (disk full?)");

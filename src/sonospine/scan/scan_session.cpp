@@ -6,6 +6,7 @@
 #include <stdexcept>
 #include <string>
 
+#include "sonospine/math/min_jerk.hpp"
 #include "sonospine/math/so3.hpp"
 #include "sonospine/scan/session_run.hpp"
 
@@ -40,6 +41,12 @@ ScanSession::ScanSession(const robot::RobotModel& model, ScanIo& io, const ScanP
     throw std::invalid_argument(
         "ScanSessionConfig: lateral_filter_s and lateral_integral_s must be positive, lateral_integral_max_m and "
         "max_lateral_correction_m at least 0");
+  }
+  if (!(cfg.tare_min_sample_share >= 0.0 && cfg.tare_min_sample_share <= 1.0) || !(cfg.descent_speed_m_per_s > 0.0) ||
+      !(cfg.descent_max_below_skin_m >= 0.0) || !(cfg.retract_force_rise_N > 0.0)) {
+    throw std::invalid_argument(
+        "ScanSessionConfig: tare_min_sample_share must be within 0..1, descent_speed_m_per_s and retract_force_rise_N "
+        "positive, descent_max_below_skin_m at least 0");
   }
 }
 
@@ -322,8 +329,8 @@ void SessionRun::actuate() {
 
 /// After a retract_force fault: torque mode floats on gravity compensation
 /// with joint damping (the patient pushes the probe off); velocity mode lifts
-/// along the fault-time -z_E at retract_m / retract_time_s by damped least
-/// squares, then stops. Neither depends on the QP or the task gains.
+/// along the fault-time -z_E by retract_m in retract_time_s (min-jerk, so it
+/// ends at rest) by damped least squares. Neither depends on the QP or the gains.
 void SessionRun::actuateWithoutQp() {
   const SafeStop& stop = s_.stop;
   if (torque_mode_) {
@@ -332,11 +339,9 @@ void SessionRun::actuateWithoutQp() {
     return;
   }
   if (!out_->velocity_command_due) return;
-  const double lifted_m = (s_.terms.p_E - stop.qp_free_p0).dot(stop.qp_free_out);
+  const double speed = cfg_.retract_m * math::minJerk((s_.t - stop.qp_free_t0) / cfg_.retract_time_s).ds / cfg_.retract_time_s;
   robot::VecN qd = robot::VecN::Zero();
-  if (s_.joint_ok && lifted_m < cfg_.retract_m) {
-    qd = control::Supervisor::liftVelocity(s_.terms.J, stop.qp_free_out * (cfg_.retract_m / cfg_.retract_time_s));
-  }
+  if (s_.joint_ok) qd = control::Supervisor::liftVelocity(s_.terms.J, stop.qp_free_out * speed);
   s_.qd_hold = sup_.sanitizeVelocity(s_.t, qd, s_.robot.q);
   io_.commandVelocity(s_.qd_hold);
 }
@@ -406,11 +411,11 @@ void SessionRun::logRow(double true_force_N, double lateral_mm, double orientati
   row.confidence = s_.lateral.last_confidence;
   row.lateral_error_mm = lateral_mm;
   row.orientation_error_deg = orientation_deg;
-  if (hooks_.on_log_row && !s_.stop.recording_failed) {
+  if (hooks_.on_log_row && !s_.stop.log_failed) {
     try {
       hooks_.on_log_row(row);
     } catch (const std::exception& e) {  // the rows stay in the result
-      s_.stop.recording_failed = true;
+      s_.stop.log_failed = true;
       sup_.raise(s_.t, control::Fault::Recording, std::string("log row not written: ") + e.what());
     }
   }

@@ -135,7 +135,8 @@ struct SessionHooks {
   /// Fault injection: true makes this period's solve count as failed (its
   /// solution is discarded and the QP-free hold command is used).
   std::function<bool(double t)> qp_fault;
-  /// Called at the end of every control period with the whole session state.
+  /// Called at the end of every control period with the whole session state
+  /// (not in the last, which only enters Done).
   std::function<void(const SessionState& state)> on_step;
   /// Called with every log row as it is recorded (log_period_s), e.g. to stream log.csv.
   std::function<void(const LogRow& row)> on_log_row;

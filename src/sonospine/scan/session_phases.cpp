@@ -3,12 +3,15 @@
 //
 //   approach --(min-jerk move done)---------------------------> tare
 //   tare     --(tare_time_s in free space)---------------------> descend
+//            --(too few F/T samples: a force_stream fault)-----> retract (aborted)
 //   descend  --(contact_samples over the threshold)------------> settle
-//            --(no contact in 10 s)----------------------------> retract (aborted)
+//            --(no contact 15 mm below the planned skin)-------> retract (aborted)
 //   settle   --(force within tolerance settle_time_s, or timeout)> sweep
 //   sweep    --(sweep time reached)----------------------------> release
 //   release  --(release_time_s; after a fault: ramp done, probe off)> retract
 //   retract  --(lift done)-------------------------------------> done
+//            --(the force rises: retract_force)----------------> QP-free exit, then done
+//            --(velocity mode, no joint state for 3 s)---------> done (aborted)
 //   any      --(supervisor fault or operator stop)-------------> release (in contact) or retract
 #include <algorithm>
 #include <cmath>
@@ -77,6 +80,9 @@ void ErrorStats::add(double e) {
 
 namespace {
 
+/// A backstop on the descent's time, whatever its depth bound.
+constexpr double kDescentMax_s = 20.0;
+
 std::string describe(const control::RetractPlan& r) {
   char buf[200];
   if (r.ramp_s > 0.0) {
@@ -105,7 +111,10 @@ void SessionRun::advancePhase() {
 
 void SessionRun::enter(Phase p) {
   if (s_.phase == Phase::Sweep && p != Phase::Sweep) s_.sweep_end_t = s_.t;
-  if (p == Phase::Retract) s_.stop.retract_force_min_N = std::numeric_limits<double>::infinity();
+  if (p == Phase::Retract) {
+    s_.stop.retract_force_min_N = std::numeric_limits<double>::infinity();
+    s_.stop.retract_channel = 0;
+  }
   s_.phase = p;
   s_.phase_t0 = io_.time();
   if (hooks_.on_phase) hooks_.on_phase(p, s_.phase_t0);
@@ -123,12 +132,10 @@ void SessionRun::tare() {
   ForceSensing& f = s_.force;
   const int needed = static_cast<int>(std::ceil(cfg_.tare_min_sample_share * cfg_.tare_time_s / sup_.config().ft_period_s));
   if (f.tare_samples < needed) {  // no descent on a dead or stale sensor
-    if (!sup_.faulted()) {
-      char cause[160];
-      std::snprintf(cause, sizeof cause, "F/T: %d valid samples in the %.1f s tare, %d needed", f.tare_samples,
-                    cfg_.tare_time_s, needed);
-      sup_.raise(s_.t, control::Fault::ForceStream, cause);
-    }
+    char cause[160];
+    std::snprintf(cause, sizeof cause, "F/T: %d valid samples in the %.1f s tare, %d needed", f.tare_samples,
+                  cfg_.tare_time_s, needed);
+    sup_.raise(s_.t, control::Fault::ForceStream, cause);  // logged once; the safe stop starts this period
     return;
   }
   f.tare_offset_N = f.tare_samples ? f.tare_sum_N / f.tare_samples : 0.0;
@@ -147,7 +154,8 @@ void SessionRun::descend() {
     s_.ramp_from_N = std::max(0.0, s_.force.measured_N);
     s_.hold_p = s_.terms.p_E;
     enter(Phase::Settle);
-  } else if (cfg_.descent_speed_m_per_s * (s_.t - s_.phase_t0) > cfg_.hover_m + cfg_.descent_max_below_skin_m) {
+  } else if (cfg_.descent_speed_m_per_s * (s_.t - s_.phase_t0) > cfg_.hover_m + cfg_.descent_max_below_skin_m ||
+             s_.t - s_.phase_t0 > kDescentMax_s) {
     char cause[120];
     std::snprintf(cause, sizeof cause, "no contact within %.0f mm below the planned skin", cfg_.descent_max_below_skin_m * 1e3);
     addEvent(EventKind::NoContact, EventSeverity::Fault, cause, "retract");
@@ -205,7 +213,7 @@ void SessionRun::sweep() {
   s_.gains = gainsAt(schedule_, progress, s_.base_gains);
   s_.gains.kp_posture.setZero();
   s_.f_ref_N = s_.f_d_N;
-  if (hooks_.on_image && !s_.stop.recording_failed && s_.t >= s_.lateral.next_image_t) takeImage(midline, across);
+  if (hooks_.on_image && !s_.stop.frames_failed && s_.t >= s_.lateral.next_image_t) takeImage(midline, across);
   if (ts >= sweep_T_) {
     s_.hold_p = s_.ref.p;
     s_.hold_R = s_.ref.R;
@@ -236,7 +244,7 @@ void SessionRun::takeImage(const Vector3d& midline, const Vector3d& across) {
   try {
     obs = hooks_.on_image(s_.t, s_.terms.R_E, s_.terms.p_E, s_.force.measured_N);
   } catch (const std::exception& e) {  // a full disk, an I/O error: a fault of the scan, not of the process
-    s_.stop.recording_failed = true;
+    s_.stop.frames_failed = true;
     sup_.raise(s_.t, control::Fault::Recording, std::string("frame not recorded: ") + e.what());
     return;
   }
@@ -319,11 +327,15 @@ void SessionRun::retract() {
 /// a rise above its lowest level since the retract began means the motion
 /// pushes (unstable gains, a wrong direction); the arm then leaves without the QP.
 void SessionRun::superviseRetractForce() {
-  const double sensed = sup_.forceTrusted() ? s_.force.measured_N : -std::numeric_limits<double>::infinity();
-  const double estimate = std::isfinite(s_.force.estimate_N) ? s_.force.estimate_N : -std::numeric_limits<double>::infinity();
-  const double f = std::max(sensed, estimate);
-  if (!std::isfinite(f)) return;
+  // One channel: the F/T while trusted, else the joint-torque estimate; the
+  // lowest level restarts when the channel changes or the estimate restarts
+  // (the observer starts from zero after a gap in the joint state).
   SafeStop& stop = s_.stop;
+  const int channel = sup_.forceTrusted() ? 1 : (std::isfinite(s_.force.estimate_N) ? 2 : 0);
+  if (channel != stop.retract_channel) stop.retract_force_min_N = std::numeric_limits<double>::infinity();
+  stop.retract_channel = channel;
+  if (channel == 0) return;
+  const double f = channel == 1 ? s_.force.measured_N : s_.force.estimate_N;
   stop.retract_force_min_N = std::min(stop.retract_force_min_N, f);
   if (f <= stop.retract_force_min_N + cfg_.retract_force_rise_N) return;
   char cause[160];
@@ -335,21 +347,18 @@ void SessionRun::superviseRetractForce() {
   result_.figures.aborted = true;
   stop.qp_free_exit = true;
   stop.qp_free_t0 = s_.t;
-  stop.qp_free_p0 = s_.terms.p_E;
   stop.qp_free_out = -s_.terms.R_E.col(2);
-  s_.in_contact = false;
 }
 
-/// The QP-free exit after a retract_force fault (the commands are
-/// SessionRun::qpFreeCommand): done once lifted by retract_m, or after
-/// retract_time_s of floating.
+/// The QP-free exit after a retract_force fault (its commands are
+/// SessionRun::actuateWithoutQp): a min-jerk lift by retract_m over
+/// retract_time_s (velocity mode) or floating as long (torque mode), then a
+/// still period, then done.
 void SessionRun::exitWithoutQp() {
-  const SafeStop& stop = s_.stop;
   s_.ref = control::TaskReferences{};
   s_.ref.p = s_.terms.p_E;
   s_.ref.R = s_.terms.R_E;
-  const double lifted_m = (s_.terms.p_E - stop.qp_free_p0).dot(stop.qp_free_out);
-  if (lifted_m >= cfg_.retract_m || s_.t - stop.qp_free_t0 > cfg_.retract_time_s + 0.3) enter(Phase::Done);
+  if (s_.t - s_.stop.qp_free_t0 > cfg_.retract_time_s + 0.3) enter(Phase::Done);
 }
 
 /// The safe stop's lift: along the fault-time -z_E, never pulled back towards

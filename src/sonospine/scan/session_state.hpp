@@ -84,12 +84,13 @@ struct SafeStop {
   control::RetractPlan plan;
   /// Retract supervision: the lowest force seen since the retract began.
   double retract_force_min_N = std::numeric_limits<double>::infinity();
-  /// After a retract_force fault: the QP-free exit (lift or float) from this pose.
+  int retract_channel = 0;  ///< 0 none, 1 the F/T, 2 the joint-torque estimate
+  /// After a retract_force fault: the QP-free exit (lift or float) from this time.
   bool qp_free_exit = false;
   double qp_free_t0 = 0.0;
-  Eigen::Vector3d qp_free_p0 = Eigen::Vector3d::Zero();
   Eigen::Vector3d qp_free_out = Eigen::Vector3d::Zero();  ///< away from the patient (-z_E at the fault)
-  bool recording_failed = false;  ///< the image callback threw: no more frames are taken
+  bool frames_failed = false;  ///< the image callback threw: no more frames are taken
+  bool log_failed = false;     ///< the log-row hook threw: no more rows are streamed (they stay in the result)
   std::string action;            ///< this period's description of the stop, for the supervisor's log
 };
 
