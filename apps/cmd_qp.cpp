@@ -14,6 +14,9 @@
 // "linear program:").
 // The iteration cap grows with the problem unless --max-iterations is given:
 // max(200, 10 (n + equalities + rows of A)) (control::scaledIterationLimit).
+#include <sys/stat.h>
+#include <unistd.h>
+
 #include <cmath>
 #include <iostream>
 #include <iterator>
@@ -25,6 +28,7 @@
 
 #include "commands.hpp"
 #include "sonospine/control/qp_solver.hpp"
+#include "sonospine/io/input_file.hpp"
 
 namespace sonospine::app {
 
@@ -142,6 +146,22 @@ nlohmann::ordered_json array(const Eigen::VectorXd& v) {
   return a;
 }
 
+/// stdin as text: a terminal or a character device (/dev/zero) is refused
+/// at once, and at most io::kMaxTextInputBytes are read from a pipe or a file.
+std::string readStdinBounded() {
+  struct stat st {};
+  if (::fstat(STDIN_FILENO, &st) == 0 && S_ISCHR(st.st_mode))
+    throw InputError("stdin: a character device or terminal, expected a JSON problem from a file or a pipe");
+  std::string text;
+  char buf[1 << 16];
+  while (std::cin.read(buf, sizeof buf) || std::cin.gcount() > 0) {
+    text.append(buf, static_cast<std::size_t>(std::cin.gcount()));
+    if (text.size() > io::kMaxTextInputBytes)
+      throw InputError("stdin: more than " + std::to_string(io::kMaxTextInputBytes >> 20) + " MiB, expected a JSON problem");
+  }
+  return text;
+}
+
 }  // namespace
 
 void addQpCommand(CLI::App& app, CommandContext& ctx) {
@@ -161,7 +181,7 @@ void addQpCommand(CLI::App& app, CommandContext& ctx) {
   cmd->callback([settings, &ctx] {
     control::QpProblem p;
     try {
-      const std::string text((std::istreambuf_iterator<char>(std::cin)), std::istreambuf_iterator<char>());
+      const std::string text = readStdinBounded();
       Json j;
       try {
         j = Json::parse(text);

@@ -19,7 +19,7 @@ endfunction()
 sonospine_add_fuzzer(fuzz_subject_yaml SOURCES fuzz_subject_yaml.cpp LIBS sonospine::sim)
 # The `sonospine qp` JSON parser lives in the command's source file (anonymous
 # namespace): the target compiles that file and calls it directly.
-sonospine_add_fuzzer(fuzz_qp_json SOURCES fuzz_qp_json.cpp LIBS sonospine::qp CLI11::CLI11 nlohmann_json::nlohmann_json)
+sonospine_add_fuzzer(fuzz_qp_json SOURCES fuzz_qp_json.cpp LIBS sonospine::qp sonospine::input CLI11::CLI11 nlohmann_json::nlohmann_json)
 target_include_directories(fuzz_qp_json PRIVATE ${PROJECT_SOURCE_DIR}/apps)
 sonospine_add_fuzzer(fuzz_sequence_file SOURCES fuzz_sequence_file.cpp LIBS sonospine::io)
 sonospine_add_fuzzer(fuzz_volume_file SOURCES fuzz_volume_file.cpp LIBS sonospine::io)
