@@ -322,3 +322,15 @@ TEST(HostileCli, AnUnwritableOutputIsBlamedOnTheOutput) {
   EXPECT_NE(r.err.find("c.png: cannot write the output"), std::string::npos) << r.err;
   EXPECT_EQ(r.err.find("v.nrrd"), std::string::npos) << r.err;
 }
+
+TEST(HostileCli, QpRefusesACharacterDeviceOnStdin) {
+  ScratchDir dir;
+  const std::string cmd = "timeout 60 prlimit --as=1000000000 '" + std::string(SONOSPINE_APP) + "' qp < /dev/zero > /dev/null 2> '" +
+                          (dir / "stderr").string() + "'";
+  const int status = std::system(cmd.c_str());
+  ASSERT_TRUE(WIFEXITED(status));
+  EXPECT_EQ(WEXITSTATUS(status), 2);
+  const std::string err = slurp(dir / "stderr");
+  EXPECT_NE(err.find("stdin: a character device"), std::string::npos) << err;
+  EXPECT_TRUE(oneLine(err)) << err;
+}
