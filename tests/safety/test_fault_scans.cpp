@@ -80,7 +80,7 @@ void checkScan(const FaultScanResult& r, const Case& c) {
   EXPECT_EQ(f.aborted, c.aborts);
   const scan::SafetyEvent* e = firstFault(f);
   if (!c.aborts) {
-    EXPECT_EQ(e, nullptr) << e->cause;
+    EXPECT_EQ(e, nullptr) << e->text();
     // The scan completed: the sweep ran its length and the release followed.
     std::vector<scan::Phase> seen;
     for (const auto& row : r.result.log)
@@ -232,7 +232,7 @@ void nonFiniteJointStatesNeverReachTheActuators() {
     ADD_FAILURE() << "no fault";
     return;
   }
-  EXPECT_TRUE(causeMatches(firstFault(r.figures)->cause, "joint_stream")) << firstFault(r.figures)->cause;
+  EXPECT_TRUE(causeMatches(firstFault(r.figures)->text(), "joint_stream")) << firstFault(r.figures)->text();
   EXPECT_EQ(rec.non_finite, 0);
   double max_true = 0.0;
   for (const auto& [t, f] : rec.true_force) max_true = std::max(max_true, f);
@@ -254,7 +254,7 @@ void stopCommandFromAnotherCallerRetracts() {
     ADD_FAILURE() << "no fault";
     return;
   }
-  EXPECT_NE(e->cause.find("operator_stop: operator stop (stop command)"), std::string::npos) << e->cause;
+  EXPECT_NE(e->text().find("operator_stop: operator stop (stop command)"), std::string::npos) << e->text();
   EXPECT_TRUE(r.result.figures.aborted);
   EXPECT_NEAR(r.result.log.back().force_true_N, 0.0, 1e-9);
   double max_true = 0.0;
