@@ -19,7 +19,6 @@ class ScanOutputDir {
   ScanOutputDir& operator=(const ScanOutputDir&) = delete;
 
   const std::filesystem::path& path() const { return dir_; }
-  std::filesystem::path file(const std::string& name) const { return dir_ / name; }
   /// DIR/summary.json through a temporary file and a rename: a reader (or a
   /// kill) sees the old summary or the new one, never half of one.
   void writeSummary(const nlohmann::json& summary) const;

@@ -19,7 +19,6 @@ class SessionRun {
              const std::atomic<bool>& stop_flag);
 
   Phase phase() const { return s_.phase; }
-  const SessionState& state() const { return s_; }
 
   // ---- the stages of one control period, in order ----------------------
   /// Reads the clock, the joint state and the force sample of this period.
