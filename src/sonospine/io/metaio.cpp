@@ -246,19 +246,10 @@ std::size_t PayloadReader::read(std::uint8_t* dst, std::size_t n) {
   zs.next_out = dst;
   zs.avail_out = static_cast<uInt>(n);
   while (zs.avail_out > 0) {
-    if (zs.avail_in == 0) {
-      std::size_t want = inbuf_.size();
-      if (compressed_left_ > 0) want = static_cast<std::size_t>(std::min<std::uint64_t>(want, compressed_left_));
-      in_.read(reinterpret_cast<char*>(inbuf_.data()), static_cast<std::streamsize>(want));
-      const auto got = static_cast<std::size_t>(in_.gcount());
-      if (compressed_left_ > 0) compressed_left_ -= got;
-      if (got == 0) {
-        ended_ = true;
-        problem_ = "the compressed pixel data ends early (file truncated?)";
-        break;
-      }
-      zs.next_in = inbuf_.data();
-      zs.avail_in = static_cast<uInt>(got);
+    if (zs.avail_in == 0 && !refillCompressedInput()) {
+      ended_ = true;
+      problem_ = "the compressed pixel data ends early (file truncated?)";
+      break;
     }
     const int rc = inflate(&zs, Z_NO_FLUSH);
     if (rc == Z_STREAM_END) {
@@ -275,6 +266,20 @@ std::size_t PayloadReader::read(std::uint8_t* dst, std::size_t n) {
   return n - zs.avail_out;
 }
 
+/// zlib's input refilled from the file, at most to the end of CompressedDataSize;
+/// false when the file has nothing more.
+bool PayloadReader::refillCompressedInput() {
+  std::size_t want = inbuf_.size();
+  if (compressed_left_ > 0) want = static_cast<std::size_t>(std::min<std::uint64_t>(want, compressed_left_));
+  in_.read(reinterpret_cast<char*>(inbuf_.data()), static_cast<std::streamsize>(want));
+  const auto got = static_cast<std::size_t>(in_.gcount());
+  if (compressed_left_ > 0) compressed_left_ -= got;
+  if (got == 0) return false;
+  z_->zs.next_in = inbuf_.data();
+  z_->zs.avail_in = static_cast<uInt>(got);
+  return true;
+}
+
 std::string PayloadReader::verifyEnd() {
   if (!compressed_) return problem_;
   if (ended_) return problem_;
@@ -283,18 +288,9 @@ std::string PayloadReader::verifyEnd() {
   std::uint8_t extra = 0;
   z_stream& zs = z_->zs;
   for (;;) {
-    if (zs.avail_in == 0) {
-      std::size_t want = inbuf_.size();
-      if (compressed_left_ > 0) want = static_cast<std::size_t>(std::min<std::uint64_t>(want, compressed_left_));
-      in_.read(reinterpret_cast<char*>(inbuf_.data()), static_cast<std::streamsize>(want));
-      const auto got = static_cast<std::size_t>(in_.gcount());
-      if (compressed_left_ > 0) compressed_left_ -= got;
-      if (got == 0) {
-        problem_ = "the compressed pixel data ends before its checksum (file truncated?)";
-        break;
-      }
-      zs.next_in = inbuf_.data();
-      zs.avail_in = static_cast<uInt>(got);
+    if (zs.avail_in == 0 && !refillCompressedInput()) {
+      problem_ = "the compressed pixel data ends before its checksum (file truncated?)";
+      break;
     }
     zs.next_out = &extra;
     zs.avail_out = 1;

@@ -109,6 +109,7 @@ class PayloadReader {
   std::uint64_t availableRaw() const { return available_; }
 
  private:
+  bool refillCompressedInput();
   struct Z;
   std::filesystem::path file_;
   std::ifstream in_;

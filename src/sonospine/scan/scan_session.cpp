@@ -458,8 +458,9 @@ ScanResult SessionRun::finish() {
 /// The planned sweep when it ran to its end; else what was swept before the stop.
 void SessionRun::recordSweptExtent() {
   ScanFigures& fig = result_.figures;
-  const bool started = s_.sweep_end_t >= 0.0 || s_.phase == Phase::Sweep;
-  const double swept_s = !started ? 0.0 : (s_.sweep_end_t >= 0.0 ? s_.sweep_end_t : s_.t) - s_.sweep_t0;
+  // The loop ends in Done, so a sweep that started was left (sweep_end_t set).
+  const bool started = s_.sweep_end_t >= 0.0;
+  const double swept_s = started ? s_.sweep_end_t - s_.sweep_t0 : 0.0;
   fig.sweep_completed = started && swept_s >= sweep_T_;
   fig.sweep_duration_s = fig.sweep_completed ? sweep_T_ : std::clamp(swept_s, 0.0, sweep_T_);
   fig.sweep_length_m = fig.sweep_duration_s * planner_.config().speed_m_per_s;
