@@ -41,8 +41,12 @@ nlohmann::json summaryJson(const ScanResult& r, const ScanMetadata& m) {
                  {"simulated_s", f.simulated_s},
                  {"sweep_s", f.sweep_duration_s}};
   nlohmann::json events = nlohmann::json::array();
-  for (const auto& e : f.events) events.push_back({{"t_s", e.t}, {"cause", e.text()}, {"action", e.action}});
-  j["safety"] = {{"aborted", f.aborted}, {"events", events}, {"qp_failures", f.qp_failures}};
+  nlohmann::json abort_reason = nullptr;  // the first fault of an aborted scan: what stopped it
+  for (const auto& e : f.events) {
+    events.push_back({{"t_s", e.t}, {"severity", severityName(e.severity)}, {"cause", e.text()}, {"action", e.action}});
+    if (f.aborted && abort_reason.is_null() && e.severity == EventSeverity::Fault) abort_reason = e.text();
+  }
+  j["safety"] = {{"aborted", f.aborted}, {"abort_reason", abort_reason}, {"events", events}, {"qp_failures", f.qp_failures}};
   j["sweep"] = {{"length_m", f.sweep_length_m},
                 {"duration_s", f.sweep_duration_s},
                 {"completed", f.sweep_completed},

@@ -27,6 +27,15 @@ control::ImpedanceGains gainsAt(const lfd::ImpedanceSchedule& schedule, double p
   return out;
 }
 
+const char* severityName(EventSeverity s) {
+  switch (s) {
+    case EventSeverity::Notice: return "notice";
+    case EventSeverity::Warning: return "warning";
+    case EventSeverity::Fault: return "fault";
+  }
+  return "fault";
+}
+
 std::string SafetyEvent::text() const {
   if (kind != EventKind::Supervisor) return cause;
   if (fault == control::Fault::None) return "notice: " + cause;

@@ -149,6 +149,8 @@ enum class EventKind { Supervisor, NoContact, ForceNotSettled, LiftWaitExceeded 
 /// Notice: a glitch the scan rode through; Warning: the scan went on in a
 /// degraded way; Fault: the scan stops (or, after the first, was stopping).
 enum class EventSeverity { Notice, Warning, Fault };
+/// "notice", "warning", "fault".
+const char* severityName(EventSeverity s);
 
 struct SafetyEvent {
   double t = 0;  ///< scan clock, s

@@ -1,0 +1,141 @@
+#include "sonospine/trial/local_pool.hpp"
+
+#include <fcntl.h>
+#include <sys/prctl.h>
+#include <sys/wait.h>
+#include <unistd.h>
+
+#include <chrono>
+#include <cstring>
+#include <stdexcept>
+#include <thread>
+
+namespace sonospine::trial {
+
+namespace {
+
+using Clock = std::chrono::steady_clock;
+
+struct Child {
+  const RunSpec* run = nullptr;
+  pid_t pid = -1;
+  Clock::time_point start;
+  std::string command;
+};
+
+/// fork + exec of argv with stdout and stderr to `log`, stdin from /dev/null.
+pid_t spawn(const std::vector<std::string>& argv, const std::filesystem::path& log) {
+  std::vector<char*> args;
+  for (const auto& a : argv) args.push_back(const_cast<char*>(a.c_str()));
+  args.push_back(nullptr);
+  const pid_t parent = ::getpid();
+  const pid_t pid = ::fork();
+  if (pid < 0) throw std::runtime_error(std::string("cannot start a scan process: ") + std::strerror(errno));
+  if (pid == 0) {
+    ::setpgid(0, 0);  // terminal signals go to the trial, which stops its runs itself
+    ::prctl(PR_SET_PDEATHSIG, SIGTERM);
+    if (::getppid() != parent) ::_exit(127);
+    for (int s : {SIGINT, SIGTERM, SIGHUP, SIGPIPE}) ::signal(s, SIG_DFL);
+    sigset_t none;
+    sigemptyset(&none);
+    ::sigprocmask(SIG_SETMASK, &none, nullptr);
+    const int out = ::open(log.c_str(), O_WRONLY | O_CREAT | O_TRUNC, 0644);
+    const int in = ::open("/dev/null", O_RDONLY);
+    if (out < 0 || in < 0) ::_exit(127);
+    ::dup2(in, 0);
+    ::dup2(out, 1);
+    ::dup2(out, 2);
+    ::execv(args[0], args.data());
+    const char msg[] = "cannot execute the sonospine binary\n";
+    (void)!::write(2, msg, sizeof msg - 1);
+    ::_exit(127);
+  }
+  return pid;
+}
+
+RunStatus statusOf(int wstatus, const Child& c) {
+  RunStatus s;
+  if (WIFSIGNALED(wstatus)) {
+    s.signal = WTERMSIG(wstatus);
+    s.exit_code = 128 + s.signal;
+  } else {
+    s.exit_code = WEXITSTATUS(wstatus);
+  }
+  s.wall_s = std::chrono::duration<double>(Clock::now() - c.start).count();
+  s.backend = "local";
+  s.host = hostName();
+  s.command = c.command;
+  return s;
+}
+
+void stopChildren(std::vector<Child>& running, double grace_s) {
+  for (const Child& c : running) ::kill(-c.pid, SIGTERM);
+  const auto deadline = Clock::now() + std::chrono::duration<double>(grace_s);
+  while (!running.empty()) {
+    std::erase_if(running, [](const Child& c) {
+      int ws = 0;
+      return ::waitpid(c.pid, &ws, WNOHANG) == c.pid;
+    });
+    if (running.empty()) break;
+    if (Clock::now() > deadline) {
+      for (const Child& c : running) ::kill(-c.pid, SIGKILL);
+      for (const Child& c : running) ::waitpid(c.pid, nullptr, 0);
+      running.clear();
+      break;
+    }
+    std::this_thread::sleep_for(std::chrono::milliseconds(20));
+  }
+}
+
+}  // namespace
+
+std::filesystem::path currentExecutable() {
+  std::error_code ec;
+  const std::filesystem::path p = std::filesystem::read_symlink("/proc/self/exe", ec);
+  if (ec) throw std::runtime_error("cannot find the sonospine binary (/proc/self/exe): " + ec.message());
+  return p;
+}
+
+PoolOutcome runLocalPool(const TrialPlan& plan, const std::vector<const RunSpec*>& todo, const std::filesystem::path& exe,
+                         const LocalPoolConfig& cfg, const PoolEvents& events, const volatile std::sig_atomic_t* stop) {
+  if (cfg.jobs < 1) throw std::invalid_argument("runLocalPool: jobs must be at least 1");
+  PoolOutcome outcome;
+  std::vector<Child> running;
+  std::size_t next = 0;
+  while (next < todo.size() || !running.empty()) {
+    if (stop && *stop) {
+      stopChildren(running, cfg.stop_grace_s);
+      outcome.interrupted = true;
+      return outcome;
+    }
+    while (running.size() < static_cast<std::size_t>(cfg.jobs) && next < todo.size()) {
+      const RunSpec& r = *todo[next++];
+      const std::filesystem::path dir = plan.runDir(r);
+      std::error_code ec;
+      std::filesystem::remove_all(dir, ec);  // an unfinished run starts from nothing
+      std::filesystem::create_directories(dir, ec);
+      if (ec) throw std::runtime_error(dir.string() + ": cannot create the run folder (" + ec.message() + ")");
+      const std::vector<std::string> argv = r.command(exe, dir);
+      Child c{&r, spawn(argv, dir / "scan.log"), Clock::now(), shellQuoted(argv)};
+      running.push_back(c);
+      if (events.on_start) events.on_start(r);
+    }
+    for (auto it = running.begin(); it != running.end();) {
+      int ws = 0;
+      if (::waitpid(it->pid, &ws, WNOHANG) != it->pid) {
+        ++it;
+        continue;
+      }
+      const RunStatus s = statusOf(ws, *it);
+      writeRunStatus(plan.runDir(*it->run), s);
+      ++outcome.finished;
+      if (events.on_finish) events.on_finish(*it->run, s);
+      it = running.erase(it);
+    }
+    if (events.on_tick) events.on_tick();
+    std::this_thread::sleep_for(std::chrono::duration<double>(cfg.poll_s));
+  }
+  return outcome;
+}
+
+}  // namespace sonospine::trial
