@@ -23,3 +23,6 @@ target_link_libraries(sonospine PRIVATE sonospine::demos)
 # sonospine bench: every stage timed in-process against a baseline (bench/README.md).
 target_sources(sonospine PRIVATE cmd_bench.cpp)
 target_link_libraries(sonospine PRIVATE sonospine::scan mujoco::mujoco)
+# sonospine population and trial: virtual patients and in-silico trials over many scans.
+target_sources(sonospine PRIVATE cmd_population.cpp cmd_trial.cpp)
+target_link_libraries(sonospine PRIVATE sonospine::trial)

@@ -26,5 +26,7 @@ void addSynthUsCommand(CLI::App& app, CommandContext& ctx);
 void addDetectCommand(CLI::App& app, CommandContext& ctx);
 void addSubjectsCommand(CLI::App& app, CommandContext& ctx);
 void addBenchCommand(CLI::App& app, CommandContext& ctx);
+void addPopulationCommand(CLI::App& app, CommandContext& ctx);
+void addTrialCommand(CLI::App& app, CommandContext& ctx);
 
 }  // namespace sonospine::app

@@ -21,6 +21,8 @@ int main(int argc, char** argv) {
   sonospine::app::addDetectCommand(app, ctx);
   sonospine::app::addSubjectsCommand(app, ctx);
   sonospine::app::addBenchCommand(app, ctx);
+  sonospine::app::addPopulationCommand(app, ctx);
+  sonospine::app::addTrialCommand(app, ctx);
   try {
     app.parse(argc, argv);
   } catch (const CLI::ParseError& e) {

@@ -1,5 +1,6 @@
 #include "sonospine/trial/trial_plan.hpp"
 
+#include <cctype>
 #include <cstdio>
 #include <map>
 #include <set>

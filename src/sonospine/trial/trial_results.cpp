@@ -145,6 +145,13 @@ RunResult collectRun(const TrialPlan& plan, const RunSpec& spec, const std::stri
   return r;
 }
 
+std::vector<RunResult> collectTrial(const TrialPlan& plan, const std::filesystem::path& exe) {
+  std::vector<RunResult> out;
+  out.reserve(plan.runs.size());
+  for (const RunSpec& r : plan.runs) out.push_back(collectRun(plan, r, shellQuoted(r.command(exe, plan.runDir(r)))));
+  return out;
+}
+
 Spread spreadOf(std::vector<double> v) {
   std::erase_if(v, [](double x) { return !std::isfinite(x); });
   Spread s;

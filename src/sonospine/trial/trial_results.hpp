@@ -51,6 +51,8 @@ std::string curveClass(const std::string& subject_curve);
 /// Reads one run's folder; `command` is the planned command line (a status
 /// recorded for another command counts as pending).
 RunResult collectRun(const TrialPlan& plan, const RunSpec& spec, const std::string& command);
+/// Every run of the plan, in plan order, as run by the sonospine binary `exe`.
+std::vector<RunResult> collectTrial(const TrialPlan& plan, const std::filesystem::path& exe);
 
 /// Aggregates (docs/trials.md "Figures"): counts by state and abort reason;
 /// per mode the median and max of the force rms/max error and the lateral

@@ -1,0 +1,318 @@
+// sonospine trial: many scans over a manifest of subjects, modes, forces,
+// seeds and faults, with one report (docs/trials.md).
+//   sonospine trial MANIFEST.yaml --out DIR [--jobs N] [--backend local|slurm]
+//                   [--dry-run] [--collect] [--no-wait]
+// Each run is its own `sonospine scan` process into DIR/runs/<id>/. Running
+// the same command again resumes: runs that finished are kept.
+#include <fcntl.h>
+#include <sys/file.h>
+#include <unistd.h>
+
+#include <array>
+#include <cerrno>
+#include <chrono>
+#include <csignal>
+#include <cstdio>
+#include <fstream>
+#include <iostream>
+#include <thread>
+
+#include "cli_checks.hpp"
+#include "commands.hpp"
+#include "sonospine/trial/local_pool.hpp"
+#include "sonospine/trial/manifest.hpp"
+#include "sonospine/trial/slurm_backend.hpp"
+#include "sonospine/trial/trial_report.hpp"
+
+namespace sonospine::app {
+
+namespace {
+
+struct TrialOptions {
+  std::string manifest, out, backend = "local";
+  int jobs = 1;
+  bool dry_run = false, collect = false, no_wait = false;
+  double poll_s = 5.0;
+};
+
+volatile std::sig_atomic_t g_trial_stop = 0;
+extern "C" void onTrialStop(int) {
+  const int saved_errno = errno;
+  g_trial_stop = 1;
+  const char msg[] = "\nstop requested: running scans are stopped, finished ones kept (again to end at once)\n";
+  [[maybe_unused]] const ssize_t n = write(STDERR_FILENO, msg, sizeof msg - 1);
+  errno = saved_errno;
+}
+
+/// SIGINT, SIGTERM and SIGHUP stop the trial (once; a second one ends it at once).
+class TrialStopSignals {
+ public:
+  TrialStopSignals() {
+    g_trial_stop = 0;
+    struct sigaction sa {};
+    sa.sa_handler = onTrialStop;
+    sigemptyset(&sa.sa_mask);
+    sa.sa_flags = SA_RESETHAND;
+    for (std::size_t i = 0; i < kSignals.size(); ++i) sigaction(kSignals[i], &sa, &previous_[i]);
+  }
+  ~TrialStopSignals() {
+    for (std::size_t i = 0; i < kSignals.size(); ++i) sigaction(kSignals[i], &previous_[i], nullptr);
+  }
+  TrialStopSignals(const TrialStopSignals&) = delete;
+  TrialStopSignals& operator=(const TrialStopSignals&) = delete;
+
+ private:
+  static constexpr std::array<int, 3> kSignals{SIGINT, SIGTERM, SIGHUP};
+  std::array<struct sigaction, 3> previous_{};
+};
+
+/// DIR/.trial.lock held for the command's life: one trial per folder at a time.
+class TrialDirLock {
+ public:
+  explicit TrialDirLock(const std::filesystem::path& dir) {
+    const std::filesystem::path file = dir / ".trial.lock";
+    fd_ = ::open(file.c_str(), O_RDWR | O_CREAT | O_CLOEXEC, 0644);
+    if (fd_ < 0) throw std::runtime_error(file.string() + ": cannot open the trial lock");
+    if (::flock(fd_, LOCK_EX | LOCK_NB) != 0) {
+      ::close(fd_);
+      throw std::runtime_error(dir.string() + ": another sonospine trial is running in this folder");
+    }
+  }
+  ~TrialDirLock() { ::close(fd_); }
+  TrialDirLock(const TrialDirLock&) = delete;
+  TrialDirLock& operator=(const TrialDirLock&) = delete;
+
+ private:
+  int fd_ = -1;
+};
+
+std::string duration(double s) {
+  char buf[32];
+  const long t = static_cast<long>(s + 0.5);
+  if (t >= 3600) {
+    std::snprintf(buf, sizeof buf, "%ldh%02ldm", t / 3600, t / 60 % 60);
+  } else {
+    std::snprintf(buf, sizeof buf, "%ldm%02lds", t / 60, t % 60);
+  }
+  return buf;
+}
+
+/// Progress over the runs still to do: a bar on a terminal, a line per finished run otherwise.
+class TrialProgress {
+ public:
+  TrialProgress(int total, int already_done, int todo)
+      : tty_(isatty(STDERR_FILENO) != 0), total_(total), done_before_(already_done), todo_(todo),
+        t0_(std::chrono::steady_clock::now()) {}
+
+  void finished(const trial::RunResult& r) {
+    ++finished_;
+    if (tty_) std::cerr << "\r\033[K";
+    std::cerr << "[" << done_before_ + finished_ << "/" << total_ << "] " << r.spec->id << ": " << trial::runStateName(r.state);
+    if (r.state == trial::RunState::Aborted && !r.figures.abort_reason.empty()) std::cerr << " (" << r.figures.abort_reason << ")";
+    if (!r.problem.empty()) std::cerr << " (" << r.problem << ")";
+    if (r.figures.force_rms_error_N) std::cerr << ", force rms error " << *r.figures.force_rms_error_N << " N";
+    std::cerr << "; " << left() << "\n";
+    tick(running_);
+  }
+  void tick(int running) {
+    running_ = running;
+    if (!tty_) return;
+    const int done = done_before_ + finished_;
+    const int filled = total_ > 0 ? 25 * done / total_ : 25;
+    std::string bar(static_cast<std::size_t>(filled), '#');
+    bar.resize(25, '.');
+    std::cerr << "\r\033[K[" << bar << "] " << done << "/" << total_ << " runs, " << running << " running, elapsed "
+              << duration(elapsed()) << ", " << left() << std::flush;
+  }
+  void end() const {
+    if (tty_) std::cerr << "\r\033[K";
+  }
+
+ private:
+  double elapsed() const { return std::chrono::duration<double>(std::chrono::steady_clock::now() - t0_).count(); }
+  std::string left() const {
+    if (finished_ == 0) return "time left unknown";
+    return "about " + duration(elapsed() / finished_ * (todo_ - finished_)) + " left";
+  }
+  bool tty_;
+  int total_, done_before_, todo_, finished_ = 0, running_ = 0;
+  std::chrono::steady_clock::time_point t0_;
+};
+
+void printOutcome(const trial::TrialPlan& plan, const std::vector<trial::RunResult>& runs) {
+  const nlohmann::json a = trial::aggregateJson(runs);
+  std::printf("%zu runs: %d completed, %d aborted, %d crashed, %d failed, %d pending\n", runs.size(), a["completed"].get<int>(),
+              a["aborted"].get<int>(), a["crashed"].get<int>(), a["failed"].get<int>(), a["pending"].get<int>());
+  for (const auto& [mode, m] : a["modes"].items()) {
+    const nlohmann::json& f = m["force_rms_error_N"];
+    if (f["median"].is_number())
+      std::printf("  %s: force rms error median %.2f N, max %.2f N over %d runs\n", mode.c_str(), f["median"].get<double>(),
+                  f["max"].get<double>(), f["n"].get<int>());
+  }
+  const nlohmann::json& c = a["cobb"];
+  if (c["curves"].get<int>() > 0)
+    std::printf("  Cobb: MAE %.2f deg, mean error %.2f deg, 95 %% limits %.2f to %.2f deg over %d curves\n",
+                c["mean_absolute_error_deg"].get<double>(), c["mean_error_deg"].get<double>(),
+                c["limits_of_agreement_deg"][0].get<double>(), c["limits_of_agreement_deg"][1].get<double>(),
+                c["curves"].get<int>());
+  std::printf("report: %s\n", (plan.out_dir / "trial.html").c_str());
+}
+
+std::vector<std::string> stateNames(const std::vector<trial::RunResult>& runs) {
+  std::vector<std::string> s;
+  for (const trial::RunResult& r : runs) s.push_back(trial::runStateName(r.state));
+  return s;
+}
+
+/// The local backend; returns false when it was interrupted.
+bool runLocally(const trial::TrialPlan& plan, const std::vector<int>& todo, const std::filesystem::path& exe, int jobs,
+                int already_done) {
+  std::vector<const trial::RunSpec*> specs;
+  for (const int i : todo) specs.push_back(&plan.runs[static_cast<std::size_t>(i)]);
+  TrialProgress progress(static_cast<int>(plan.runs.size()), already_done, static_cast<int>(todo.size()));
+  int running = 0;
+  trial::PoolEvents events;
+  events.on_start = [&](const trial::RunSpec&) { ++running; };
+  events.on_finish = [&](const trial::RunSpec& r, const trial::RunStatus& s) {
+    --running;
+    progress.finished(trial::collectRun(plan, r, s.command));
+  };
+  events.on_tick = [&] { progress.tick(running); };
+  trial::LocalPoolConfig cfg;
+  cfg.jobs = jobs;
+  cfg.poll_s = 0.2;
+  const trial::PoolOutcome outcome = trial::runLocalPool(plan, specs, exe, cfg, events, &g_trial_stop);
+  progress.end();
+  return !outcome.interrupted;
+}
+
+/// The Slurm backend: submit, then (unless no_wait) wait; returns false when interrupted while waiting.
+bool runOnSlurm(const trial::TrialPlan& plan, const std::vector<int>& todo, const std::filesystem::path& exe,
+                const TrialOptions& o, const std::filesystem::path& script, int already_done) {
+  const std::string job = trial::submitArrayJob(script);
+  {
+    std::ofstream(plan.out_dir / "slurm" / "job_id") << job << "\n";
+  }
+  std::printf("submitted Slurm array job %s (%zu tasks, at most %d at once)\n", job.c_str(), todo.size(), o.jobs);
+  std::fflush(stdout);
+  if (o.no_wait) return true;
+  TrialProgress progress(static_cast<int>(plan.runs.size()), already_done, static_cast<int>(todo.size()));
+  std::vector<bool> reported(todo.size(), false);
+  while (true) {
+    const int in_queue = trial::tasksInQueue(job);
+    for (std::size_t k = 0; k < todo.size(); ++k) {
+      if (reported[k]) continue;
+      const trial::RunSpec& r = plan.runs[static_cast<std::size_t>(todo[k])];
+      const trial::RunResult res = trial::collectRun(plan, r, trial::shellQuoted(r.command(exe, plan.runDir(r))));
+      if (res.state == trial::RunState::Pending) continue;
+      reported[k] = true;
+      progress.finished(res);
+    }
+    if (in_queue == 0) break;
+    progress.tick(in_queue);
+    for (int i = 0; i < static_cast<int>(o.poll_s * 10) && !g_trial_stop; ++i)
+      std::this_thread::sleep_for(std::chrono::milliseconds(100));
+    if (g_trial_stop) {
+      progress.end();
+      std::fprintf(stderr, "the Slurm job %s keeps running: collect it later with --collect, or stop it with scancel %s\n",
+                   job.c_str(), job.c_str());
+      return false;
+    }
+  }
+  progress.end();
+  return true;
+}
+
+int runTrial(const TrialOptions& o) {
+  trial::Manifest manifest;
+  try {
+    manifest = trial::loadManifest(o.manifest);
+  } catch (const trial::ManifestError& e) {
+    printError(e.what());
+    return kExitUsage;
+  }
+  std::filesystem::create_directories(o.out);
+  const TrialDirLock lock(o.out);
+  const std::filesystem::path exe = trial::currentExecutable();
+  const trial::TrialPlan plan = trial::planTrial(manifest, o.out);
+  if (plan.runs.empty()) throw std::runtime_error(o.manifest + ": the manifest gives no runs");
+  std::filesystem::copy_file(o.manifest, plan.out_dir / "manifest.yaml", std::filesystem::copy_options::overwrite_existing);
+
+  std::vector<trial::RunResult> results = trial::collectTrial(plan, exe);
+  std::vector<int> todo;
+  for (std::size_t i = 0; i < results.size(); ++i)
+    if (results[i].state == trial::RunState::Pending) todo.push_back(static_cast<int>(i));
+  const int already_done = static_cast<int>(plan.runs.size() - todo.size());
+  trial::writeRunList(plan.out_dir / "run_list.tsv", plan, stateNames(results), exe);
+
+  std::filesystem::path script;
+  if (o.backend == "slurm" && !todo.empty() && !o.collect) {
+    std::filesystem::create_directories(plan.out_dir / "slurm");
+    trial::SlurmScriptConfig cfg;
+    cfg.jobs = o.jobs;
+    cfg.working_dir = std::filesystem::current_path();
+    script = plan.out_dir / "slurm" / "trial.sbatch";
+    std::ofstream(script) << trial::sbatchScript(plan, todo, exe, cfg);
+    std::filesystem::permissions(script, std::filesystem::perms::owner_exec, std::filesystem::perm_options::add);
+  }
+  std::printf("trial %s: %zu runs, %d finished before, %zu to run (%s backend, %d at a time)\n", o.manifest.c_str(),
+              plan.runs.size(), already_done, todo.size(), o.backend.c_str(), o.jobs);
+  if (o.dry_run) {
+    std::printf("run list: %s\n", (plan.out_dir / "run_list.tsv").c_str());
+    if (!script.empty()) std::printf("array script: %s\n", script.c_str());
+    return kExitOk;
+  }
+  std::fflush(stdout);
+
+  bool complete = true;
+  if (!o.collect && !todo.empty()) {
+    const TrialStopSignals signals;
+    complete = o.backend == "slurm" ? runOnSlurm(plan, todo, exe, o, script, already_done)
+                                    : runLocally(plan, todo, exe, o.jobs, already_done);
+    if (o.no_wait && o.backend == "slurm") {
+      std::printf("collect the results when the job has finished: sonospine trial %s --out %s --collect\n",
+                  o.manifest.c_str(), o.out.c_str());
+      return kExitOk;
+    }
+  }
+  results = trial::collectTrial(plan, exe);
+  trial::writeTrialFiles(plan, o.manifest, results);
+  trial::writeRunList(plan.out_dir / "run_list.tsv", plan, stateNames(results), exe);
+  printOutcome(plan, results);
+  if (!complete) {
+    std::fprintf(stderr, "interrupted: run the same command again to run the unfinished runs\n");
+    return 130;
+  }
+  return kExitOk;
+}
+
+}  // namespace
+
+void addTrialCommand(CLI::App& app, CommandContext& ctx) {
+  auto o = std::make_shared<TrialOptions>();
+  CLI::App* cmd = app.add_subcommand("trial", "Run many scans over a manifest of subjects, modes and seeds (docs/trials.md)");
+  cmd->add_option("manifest", o->manifest, "Trial manifest (YAML)")->required()->check(inputFile());
+  cmd->add_option("--out", o->out, "Trial folder (DIR/runs/<id>/, trial.csv, trial.json, trial.html)")->required();
+  cmd->add_option("--jobs", o->jobs, "Scans at once (Slurm: array tasks at once)")->check(CLI::Range(1, 4096))->capture_default_str();
+  cmd->add_option("--backend", o->backend, "Where the scans run")->check(CLI::IsMember({"local", "slurm"}))->capture_default_str();
+  auto* dry = cmd->add_flag("--dry-run", o->dry_run, "Plan only: write the run list (and the Slurm script), run nothing");
+  auto* collect = cmd->add_flag("--collect", o->collect, "Run nothing: collect the finished runs into the trial files");
+  cmd->add_flag("--no-wait", o->no_wait, "Slurm: submit and return (collect later with --collect)");
+  cmd->add_option("--poll-seconds", o->poll_s, "Slurm: how often the queue is asked")->check(finiteRange(0.2, 600.0))->capture_default_str();
+  dry->excludes(collect);
+  cmd->callback([o, &ctx] {
+    if (o->no_wait && o->backend != "slurm") {
+      printError("--no-wait needs --backend slurm");
+      ctx.exit_code = kExitUsage;
+      return;
+    }
+    try {
+      ctx.exit_code = runTrial(*o);
+    } catch (const std::exception& e) {
+      printError(e.what());
+      ctx.exit_code = kExitFailure;
+    }
+  });
+}
+
+}  // namespace sonospine::app
