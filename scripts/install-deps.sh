@@ -14,6 +14,7 @@ PACKAGES=(
   libmodbus-dev libopenigtlink-dev zlib1g-dev
   chromium
   clang libclang-rt-14-dev
+  slurm-wlm munge
 )
 
 if [[ "${1:-}" == "--print" ]]; then
@@ -40,5 +41,22 @@ if [[ $(id -u) -ne 0 ]]; then
 fi
 echo "install-deps: installing ${#missing[@]} packages: ${missing[*]}"
 export DEBIAN_FRONTEND=noninteractive
+
+# Packages such as munge and slurm-wlm try to start their services from their
+# maintainer scripts. Where no policy-rc.d is in place, add one for the length
+# of the install that forbids it (exit 101), so no daemon is left running and
+# a container without an init system does not fail the install.
+POLICY=/usr/sbin/policy-rc.d
+added_policy=0
+remove_policy() {
+  if [[ $added_policy -eq 1 ]]; then $SUDO rm -f "$POLICY"; fi
+}
+trap remove_policy EXIT
+if [[ ! -e "$POLICY" ]]; then
+  printf '#!/bin/sh\nexit 101\n' | $SUDO tee "$POLICY" >/dev/null
+  $SUDO chmod 0755 "$POLICY"
+  added_policy=1
+fi
+
 $SUDO apt-get update -qq
 $SUDO apt-get install -y -qq --no-install-recommends "${missing[@]}"
