@@ -171,6 +171,8 @@ start_munge() {
   # folders that others may write to).
   chmod 0755 "$STATE_DIR"
   install -d -o munge -g munge -m 0755 "$MUNGE_DIR"
+  runuser -u munge -- test -w "$MUNGE_DIR" ||
+    fail_start "user munge cannot reach $MUNGE_DIR: every folder above it must be searchable by others (chmod o+x)"
   rm -f "$MUNGE_SOCKET" "$MUNGE_SOCKET.lock"
   runuser -u munge -- munged \
     --socket="$MUNGE_SOCKET" --pid-file="$MUNGE_PID" \
