@@ -3,6 +3,7 @@
 # machine (scripts/slurm-local.sh) and checks what it collected.
 #
 # Usage: tests/slurm/slurm_trial_test.sh SONOSPINE_BINARY PROJECT_SOURCE_DIR
+#   (the trial runs from PROJECT_SOURCE_DIR)
 #
 # Needs root and the slurm-wlm and munge packages (scripts/install-deps.sh);
 # without them it fails rather than skips. Whatever happens, the cluster is
@@ -23,7 +24,8 @@ SRC=$2
 BIN=$(cd "$(dirname "$BIN")" && pwd -P)/$(basename "$BIN")
 [[ -d $SRC ]] || fail "project source folder not found: $SRC"
 SRC=$(cd "$SRC" && pwd -P)
-CLUSTER_SCRIPT=$SRC/scripts/slurm-local.sh
+# The cluster script of the same checkout as this test.
+CLUSTER_SCRIPT=$(cd "$(dirname "${BASH_SOURCE[0]}")/../.." && pwd -P)/scripts/slurm-local.sh
 [[ -x $CLUSTER_SCRIPT ]] || fail "missing $CLUSTER_SCRIPT"
 
 [[ $(id -u) -eq 0 ]] || fail "must run as root to start a local Slurm cluster (this is uid $(id -u))"
