@@ -53,12 +53,15 @@ SLURMD_LOG=$STATE_DIR/slurmd.log
 MUNGE_LOG=$MUNGE_DIR/munged.log
 TIMEOUT=${SLURM_LOCAL_TIMEOUT:-60}
 
-# The pid in FILE if that process is alive, else nothing.
+# The pid in FILE if that process is alive and is the daemon the file belongs
+# to (a stale pid file may name a pid that has since been reused), else nothing.
 live_pid() {
-  local file=$1 pid
+  local file=$1 pid comm
   [[ -s $file ]] || return 1
   pid=$(tr -dc '0-9' <"$file")
   [[ -n $pid ]] && kill -0 "$pid" 2>/dev/null || return 1
+  comm=$(cat "/proc/$pid/comm" 2>/dev/null) || return 1
+  [[ $comm == "$(basename "$file" .pid)" ]] || return 1
   echo "$pid"
 }
 
