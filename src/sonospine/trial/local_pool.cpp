@@ -1,6 +1,7 @@
 #include "sonospine/trial/local_pool.hpp"
 
 #include <fcntl.h>
+#include <sys/file.h>
 #include <sys/prctl.h>
 #include <sys/wait.h>
 #include <unistd.h>
@@ -68,6 +69,24 @@ RunStatus statusOf(int wstatus, const Child& c) {
   return s;
 }
 
+/// A scan of an earlier, killed trial may still be stopping in `dir` (it
+/// holds DIR/.scan.lock until it exits): wait for it before the folder is
+/// cleared for the new run, and refuse when it does not end.
+void waitForEarlierScan(const std::filesystem::path& dir, double timeout_s) {
+  const std::filesystem::path lock = dir / ".scan.lock";
+  const int fd = ::open(lock.c_str(), O_RDONLY | O_CLOEXEC);
+  if (fd < 0) return;  // no scan ever ran here
+  const auto deadline = Clock::now() + std::chrono::duration<double>(timeout_s);
+  while (::flock(fd, LOCK_EX | LOCK_NB) != 0) {
+    if (Clock::now() > deadline) {
+      ::close(fd);
+      throw std::runtime_error(dir.string() + ": a scan of an earlier trial is still writing here (it holds .scan.lock)");
+    }
+    std::this_thread::sleep_for(std::chrono::milliseconds(50));
+  }
+  ::close(fd);
+}
+
 void stopChildren(std::vector<Child>& running, double grace_s) {
   for (const Child& c : running) ::kill(-c.pid, SIGTERM);
   const auto deadline = Clock::now() + std::chrono::duration<double>(grace_s);
@@ -111,6 +130,7 @@ PoolOutcome runLocalPool(const TrialPlan& plan, const std::vector<const RunSpec*
     while (running.size() < static_cast<std::size_t>(cfg.jobs) && next < todo.size()) {
       const RunSpec& r = *todo[next++];
       const std::filesystem::path dir = plan.runDir(r);
+      waitForEarlierScan(dir, cfg.earlier_scan_timeout_s);
       std::error_code ec;
       std::filesystem::remove_all(dir, ec);  // an unfinished run starts from nothing
       std::filesystem::create_directories(dir, ec);

@@ -20,6 +20,7 @@ struct LocalPoolConfig {
   int jobs = 1;
   double poll_s = 0.05;          ///< how often finished children are looked for
   double stop_grace_s = 10.0;    ///< after SIGTERM on interrupt, before SIGKILL
+  double earlier_scan_timeout_s = 60.0;  ///< for a scan of a killed trial still stopping in a run folder
 };
 
 struct PoolEvents {
