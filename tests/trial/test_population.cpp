@@ -54,7 +54,9 @@ TEST(Population, SameSeedSamePatientsAndPrefixStable) {
   int differing = 0;
   for (std::size_t i = 0; i < 30; ++i) {
     EXPECT_EQ(a.patients[i].yaml, b.patients[i].yaml);
-    if (i < 20) EXPECT_EQ(a.patients[i].yaml, small.patients[i].yaml) << "patient " << i + 1;
+    if (i < 20) {
+      EXPECT_EQ(a.patients[i].yaml, small.patients[i].yaml) << "patient " << i + 1;
+    }
     differing += a.patients[i].yaml != other.patients[i].yaml;
   }
   EXPECT_EQ(differing, 30);

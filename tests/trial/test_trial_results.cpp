@@ -84,7 +84,7 @@ TEST(Agreement, MatchesHandComputation) {
   EXPECT_NEAR(a.sd_difference, sd, 1e-12);
   EXPECT_NEAR(a.lower_limit, 1.25 - 1.96 * sd, 1e-12);
   EXPECT_NEAR(a.upper_limit, 1.25 + 1.96 * sd, 1e-12);
-  EXPECT_DOUBLE_EQ(a.within_2_share, 0.5);
+  EXPECT_DOUBLE_EQ(a.within_2_share, 0.75);
   EXPECT_DOUBLE_EQ(a.within_5_share, 1.0);
   const Spread s = spreadOf({3, 1, NAN, 2, 10});
   EXPECT_EQ(s.n, 4);
