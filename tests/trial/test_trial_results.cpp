@@ -209,12 +209,12 @@ TEST(Slurm, ArrayTasksRunTheSameCommandsAndWriteTheirStatus) {
 }
 
 TEST(Report, ScatterPlotPlacesPointsInsideItsFrame) {
-  ScatterPlot p{"t", "x", "y", {{0, 0, "a", "", "#000"}, {10, 5, "b<", "", "#000"}}, {}, false, {}};
+  ScatterPlot p{"t", "x", "y", {{0, 0, "a", "", "#000"}, {10, 5, "b<", "", "#000"}}, {}, false, false, {}};
   const std::string svg = svgScatter(p);
   EXPECT_NE(svg.find("b&lt;"), std::string::npos);
   EXPECT_EQ(svg.find("b<"), std::string::npos);
   EXPECT_NE(svg.find("<circle"), std::string::npos);
-  EXPECT_NE(svgScatter(ScatterPlot{"t", "x", "y", {}, {}, false, {}}).find("no values"), std::string::npos);
+  EXPECT_NE(svgScatter(ScatterPlot{"t", "x", "y", {}, {}, false, false, {}}).find("no values"), std::string::npos);
 }
 
 }  // namespace

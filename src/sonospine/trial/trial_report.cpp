@@ -142,27 +142,32 @@ std::string abortTable(const nlohmann::json& agg, const std::vector<RunResult>& 
   return o.str();
 }
 
+/// One strip plot per figure: every run's value per actuation mode, coloured by state.
+std::string stripPlot(const std::vector<RunResult>& runs, const std::vector<std::string>& modes,
+                      std::optional<double> RunFigures::* field, const std::string& title, const std::string& unit,
+                      const PlotLine& limit) {
+  ScatterPlot p{title, "actuation mode", unit, {}, {limit}, false, true, modes};
+  int k = 0;
+  for (const RunResult& r : runs) {
+    const auto& v = r.figures.*field;
+    if (!v) continue;
+    const double cat = static_cast<double>(std::find(modes.begin(), modes.end(), r.spec->mode) - modes.begin());
+    const double jitter = 0.28 * (std::fmod(0.618034 * (++k), 1.0) - 0.5);  // spread, deterministically
+    p.points.push_back({cat + jitter, *v, r.spec->id + ": " + num(*v) + " (" + runStateName(r.state) + ")", runHref(r),
+                        stateColor(r.state)});
+  }
+  return svgScatter(p);
+}
+
 std::string forcePlots(const std::vector<RunResult>& runs) {
   std::vector<std::string> modes;
   for (const RunResult& r : runs)
     if (std::find(modes.begin(), modes.end(), r.spec->mode) == modes.end()) modes.push_back(r.spec->mode);
-  std::string out = "<div class=\"plots\">";
-  for (const auto& [field, title] : {std::pair{&RunFigures::force_rms_error_N, "Force rms error per run"},
-                                     std::pair{&RunFigures::force_max_abs_error_N, "Force max error per run"}}) {
-    ScatterPlot p{title, "actuation mode", "error (N)", {}, {}, false, modes};
-    int k = 0;
-    for (const RunResult& r : runs) {
-      const auto& v = r.figures.*field;
-      if (!v) continue;
-      const double cat = static_cast<double>(std::find(modes.begin(), modes.end(), r.spec->mode) - modes.begin());
-      const double jitter = 0.28 * (std::fmod(0.618034 * (++k), 1.0) - 0.5);  // spread, deterministically
-      p.points.push_back({cat + jitter, *v, r.spec->id + ": " + num(*v) + " N (" + runStateName(r.state) + ")",
-                          runHref(r), stateColor(r.state)});
-    }
-    p.horizontal.push_back({1.0, "1 N", true});
-    out += svgScatter(p);
-  }
-  return out + "</div><p class=\"note\">Colour: state of the run (green completed, orange aborted).</p>";
+  return "<div class=\"plots\">" +
+         stripPlot(runs, modes, &RunFigures::force_rms_error_N, "Force rms error per run", "error (N)", {1.0, "1 N", true}) +
+         stripPlot(runs, modes, &RunFigures::force_max_abs_error_N, "Force max error per run", "error (N)", {1.0, "1 N", true}) +
+         stripPlot(runs, modes, &RunFigures::lateral_rms_mm, "Lateral rms error per run", "error (mm)", {2.0, "2 mm", true}) +
+         "</div><p class=\"note\">Colour: state of the run (green completed, orange aborted, red crashed).</p>";
 }
 
 std::string cobbSection(const nlohmann::json& agg, const std::vector<RunResult>& runs) {
@@ -187,11 +192,11 @@ std::string cobbSection(const nlohmann::json& agg, const std::vector<RunResult>&
   };
   const double mean = c["mean_error_deg"].get<double>();
   const double lo = c["limits_of_agreement_deg"][0].get<double>(), hi = c["limits_of_agreement_deg"][1].get<double>();
-  ScatterPlot ba{"Bland-Altman", "mean of estimate and truth (deg)", "estimate - truth (deg)", {}, {}, false, {}};
-  ScatterPlot et{"Estimate against truth", "true Cobb angle (deg)", "estimated (deg)", {}, {}, true, {}};
-  ScatterPlot e_cobb{"Error against the true Cobb angle", "true Cobb angle (deg)", "estimate - truth (deg)", {}, {}, false, {}};
-  ScatterPlot e_bmi{"Error against BMI", "BMI (kg/m2)", "estimate - truth (deg)", {}, {}, false, {}};
-  ScatterPlot e_breath{"Error against breathing", "breathing amplitude (mm)", "estimate - truth (deg)", {}, {}, false, {}};
+  ScatterPlot ba{"Bland-Altman", "mean of estimate and truth (deg)", "estimate - truth (deg)", {}, {}, false, false, {}};
+  ScatterPlot et{"Estimate against truth", "true Cobb angle (deg)", "estimated (deg)", {}, {}, true, true, {}};
+  ScatterPlot e_cobb{"Error against the true Cobb angle", "true Cobb angle (deg)", "estimate - truth (deg)", {}, {}, false, false, {}};
+  ScatterPlot e_bmi{"Error against BMI", "BMI (kg/m2)", "estimate - truth (deg)", {}, {}, false, false, {}};
+  ScatterPlot e_breath{"Error against breathing", "breathing amplitude (mm)", "estimate - truth (deg)", {}, {}, false, false, {}};
   for (const CobbPair& q : pairs) {
     const double d = q.estimate - q.truth;
     ba.points.push_back(point(q, 0.5 * (q.estimate + q.truth), d));
@@ -225,6 +230,7 @@ std::string worstTables(const std::vector<RunResult>& runs) {
       << optNum(r->figures.force_max_abs_error_N) << "</td><td>" << optNum(r->figures.lateral_rms_mm) << "</td></tr>";
   o << "</table></div>";
   std::vector<CobbPair> pairs = cobbPairs(runs);
+  if (pairs.empty()) return o.str() + "</div>";
   std::sort(pairs.begin(), pairs.end(),
             [](const CobbPair& a, const CobbPair& b) { return std::abs(a.estimate - a.truth) > std::abs(b.estimate - b.truth); });
   pairs.resize(std::min(pairs.size(), kShown));
@@ -291,6 +297,7 @@ std::string svgScatter(const ScatterPlot& p) {
   }
   for (const PlotLine& l : p.horizontal)
     if (std::isfinite(l.y)) yr.lo = std::min(yr.lo, l.y), yr.hi = std::max(yr.hi, l.y);
+  if (p.y_from_zero) yr.lo = std::min(yr.lo, 0.0), yr.hi = std::max(yr.hi, 0.0);
   if (p.identity) {
     xr.lo = yr.lo = std::min(xr.lo, yr.lo);
     xr.hi = yr.hi = std::max(xr.hi, yr.hi);

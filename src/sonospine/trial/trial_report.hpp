@@ -30,6 +30,7 @@ struct ScatterPlot {
   std::vector<PlotPoint> points;
   std::vector<PlotLine> horizontal;  ///< e.g. the mean and limits of agreement
   bool identity = false;             ///< draw y = x
+  bool y_from_zero = false;          ///< the y axis includes 0 (errors, magnitudes)
   /// Category names for x = 0, 1, ... (a strip plot); empty for a numeric x axis.
   std::vector<std::string> categories;
 };
