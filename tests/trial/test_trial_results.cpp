@@ -128,6 +128,7 @@ TEST(LocalPool, RunsEveryRunRecordsItsStateAndAggregates) {
   // Cobb errors seed - 2: -1, 0, 1, 3.
   const Agreement g = agreementOf({19, 20, 21, 23}, {20, 20, 20, 20});
   EXPECT_EQ(a["cobb"]["curves"], 4);
+  EXPECT_EQ(a["cobb"]["curves_not_measured"], 0);
   EXPECT_DOUBLE_EQ(a["cobb"]["mean_error_deg"].get<double>(), g.mean_difference);
   EXPECT_DOUBLE_EQ(a["cobb"]["mean_absolute_error_deg"].get<double>(), 1.25);
   EXPECT_DOUBLE_EQ(a["cobb"]["sd_difference_deg"].get<double>(), g.sd_difference);

@@ -278,9 +278,12 @@ nlohmann::json aggregateJson(const std::vector<RunResult>& runs) {
   }
 
   std::vector<double> est, truth;
-  int typed = 0, type_right = 0;
+  int typed = 0, type_right = 0, missed = 0;
   for (const RunResult& r : runs) {
     const RunFigures& f = r.figures;
+    // A curve the subject has (true angle reported) that the scan did not measure.
+    missed += f.cobb_true_deg && !f.cobb_estimated_deg;
+    missed += f.secondary_cobb_true_deg && !f.secondary_cobb_estimated_deg;
     if (f.cobb_estimated_deg && f.cobb_true_deg) {
       est.push_back(*f.cobb_estimated_deg);
       truth.push_back(*f.cobb_true_deg);
@@ -295,7 +298,7 @@ nlohmann::json aggregateJson(const std::vector<RunResult>& runs) {
     }
   }
   const Agreement g = agreementOf(est, truth);
-  nlohmann::json cobb = {{"curves", g.n}};
+  nlohmann::json cobb = {{"curves", g.n}, {"curves_not_measured", missed}};
   if (g.n > 0) {
     cobb.update({{"mean_error_deg", g.mean_difference},
                  {"mean_absolute_error_deg", g.mean_absolute_error},
