@@ -1,6 +1,6 @@
 find_package(CLI11 REQUIRED)
 # One file per command; commands.hpp lists them.
-add_executable(sonospine main.cpp cli_checks.cpp cmd_model.cpp cmd_learn.cpp cmd_reconstruct.cpp cmd_measure.cpp)
+add_executable(sonospine main.cpp cli_checks.cpp stop_signals.cpp cmd_model.cpp cmd_learn.cpp cmd_reconstruct.cpp cmd_measure.cpp)
 target_link_libraries(sonospine PRIVATE sonospine::imaging sonospine::io sonospine::input sonospine::robot sonospine::lfd CLI11::CLI11 nlohmann_json::nlohmann_json sonospine_warnings)
 # sonospine qp: the control stage's QP solver on a JSON problem.
 target_sources(sonospine PRIVATE cmd_qp.cpp)

@@ -19,6 +19,7 @@
 
 #include "cli_checks.hpp"
 #include "commands.hpp"
+#include "stop_signals.hpp"
 #include "sonospine/lfd/impedance_schedule.hpp"
 #include "sonospine/robot/ft300.hpp"
 #include "sonospine/robot/xarm_client.hpp"
@@ -283,51 +284,15 @@ robot::XArmConfig parseRobotUrl(const std::string& url) {
 
 
 /// SIGINT (Ctrl-C), SIGTERM and SIGHUP are the operator stop, from the start
-/// of the command to its end: during the scan the probe is released and
-/// lifted and the files are written; after it (reconstruction, report) the
-/// summary and log are already on disk and the command finishes. A second
-/// signal of the same kind ends the process at once.
-volatile std::sig_atomic_t g_stop_requested = 0;
-extern "C" void onStopSignal(int) {
-  const int saved_errno = errno;
-  g_stop_requested = 1;
-  const char msg[] = "\nstop requested: the scan stops safely and its files are written (again to end at once)\n";
-  [[maybe_unused]] const ssize_t n = write(STDERR_FILENO, msg, sizeof msg - 1);
-  errno = saved_errno;
-}
-
-class StopSignals {
- public:
-  StopSignals() {
-    g_stop_requested = 0;
-    struct sigaction sa {};
-    sa.sa_handler = onStopSignal;
-    sigemptyset(&sa.sa_mask);
-    sa.sa_flags = SA_RESETHAND;
-    for (std::size_t i = 0; i < kSignals.size(); ++i) sigaction(kSignals[i], &sa, &previous_[i]);
-    // A console that goes away (a closed pipe, a hung-up terminal) must not
-    // end the scan on its next progress line: writes then fail with EPIPE.
-    struct sigaction ignore {};
-    ignore.sa_handler = SIG_IGN;
-    sigemptyset(&ignore.sa_mask);
-    sigaction(SIGPIPE, &ignore, &previous_pipe_);
-  }
-  ~StopSignals() {
-    for (std::size_t i = 0; i < kSignals.size(); ++i) sigaction(kSignals[i], &previous_[i], nullptr);
-    sigaction(SIGPIPE, &previous_pipe_, nullptr);
-  }
-  StopSignals(const StopSignals&) = delete;
-  StopSignals& operator=(const StopSignals&) = delete;
-
- private:
-  static constexpr std::array<int, 3> kSignals{SIGINT, SIGTERM, SIGHUP};
-  std::array<struct sigaction, 3> previous_{};
-  struct sigaction previous_pipe_ {};
-};
+/// of the command to its end (stop_signals.hpp): during the scan the probe is
+/// released and lifted and the files are written; after it (reconstruction,
+/// report) the summary and log are already on disk and the command finishes.
+constexpr char kScanStopMessage[] =
+    "\nstop requested: the scan stops safely and its files are written (again to end at once)\n";
 
 /// A stop requested while the scan was being set up: nothing has moved, and nothing will.
 void refuseToStartIfStopped() {
-  if (g_stop_requested) throw std::runtime_error("stopped before the scan started: nothing moved");
+  if (StopSignals::requested()) throw std::runtime_error("stopped before the scan started: nothing moved");
 }
 
 /// log.csv streamed while the scan runs, and the console's reason when a scan stops.
@@ -446,7 +411,7 @@ int runHardwareScan(const ScanOptions& o) {
   Progress progress;
   scan::SessionHooks hooks;
   hooks.on_progress = [&](double f, double t, scan::Phase p) { progress.update(f, t, p); };
-  hooks.stop_requested = [](double) { return g_stop_requested != 0; };
+  hooks.stop_requested = [](double) { return StopSignals::requested(); };
   if (received) hooks.on_image = withPublishing(received->callback(), igtl.get(), *imaging);
   streamLog(hooks, log);
   refuseToStartIfStopped();
@@ -480,7 +445,7 @@ int runHardwareScan(const ScanOptions& o) {
 }
 
 int runScan(const ScanOptions& o) {
-  const StopSignals stop_signals;
+  const StopSignals stop_signals(kScanStopMessage);
   if (!o.robot.empty()) return runHardwareScan(o);
   const sim::Subject subject = o.subject_file.empty() ? sim::builtinSubject(o.subject) : sim::loadSubject(o.subject_file);
   auto anatomy = std::make_shared<const sim::Anatomy>(subject);
@@ -545,7 +510,7 @@ int runScan(const ScanOptions& o) {
   scan::SessionHooks hooks;
   hooks.on_image = on_image;
   hooks.on_progress = [&](double f, double t, scan::Phase p) { progress.update(f, t, p); };
-  hooks.stop_requested = [](double) { return g_stop_requested != 0; };
+  hooks.stop_requested = [](double) { return StopSignals::requested(); };
   if (!faults.empty()) hooks = injector.attach(hooks);
   streamLog(hooks, log);
   refuseToStartIfStopped();

@@ -8,6 +8,7 @@
 #include <sys/file.h>
 #include <unistd.h>
 
+#include <algorithm>
 #include <array>
 #include <cerrno>
 #include <chrono>
@@ -19,6 +20,7 @@
 
 #include "cli_checks.hpp"
 #include "commands.hpp"
+#include "stop_signals.hpp"
 #include "sonospine/trial/local_pool.hpp"
 #include "sonospine/trial/manifest.hpp"
 #include "sonospine/trial/slurm_backend.hpp"
@@ -35,36 +37,8 @@ struct TrialOptions {
   double poll_s = 5.0;
 };
 
-volatile std::sig_atomic_t g_trial_stop = 0;
-extern "C" void onTrialStop(int) {
-  const int saved_errno = errno;
-  g_trial_stop = 1;
-  const char msg[] = "\nstop requested: running scans are stopped, finished ones kept (again to end at once)\n";
-  [[maybe_unused]] const ssize_t n = write(STDERR_FILENO, msg, sizeof msg - 1);
-  errno = saved_errno;
-}
-
-/// SIGINT, SIGTERM and SIGHUP stop the trial (once; a second one ends it at once).
-class TrialStopSignals {
- public:
-  TrialStopSignals() {
-    g_trial_stop = 0;
-    struct sigaction sa {};
-    sa.sa_handler = onTrialStop;
-    sigemptyset(&sa.sa_mask);
-    sa.sa_flags = SA_RESETHAND;
-    for (std::size_t i = 0; i < kSignals.size(); ++i) sigaction(kSignals[i], &sa, &previous_[i]);
-  }
-  ~TrialStopSignals() {
-    for (std::size_t i = 0; i < kSignals.size(); ++i) sigaction(kSignals[i], &previous_[i], nullptr);
-  }
-  TrialStopSignals(const TrialStopSignals&) = delete;
-  TrialStopSignals& operator=(const TrialStopSignals&) = delete;
-
- private:
-  static constexpr std::array<int, 3> kSignals{SIGINT, SIGTERM, SIGHUP};
-  std::array<struct sigaction, 3> previous_{};
-};
+constexpr char kTrialStopMessage[] =
+    "\nstop requested: running scans are stopped, finished ones kept (again to end at once)\n";
 
 /// DIR/.trial.lock held for the command's life: one trial per folder at a time.
 class TrialDirLock {
@@ -181,7 +155,7 @@ bool runLocally(const trial::TrialPlan& plan, const std::vector<int>& todo, cons
   trial::LocalPoolConfig cfg;
   cfg.jobs = jobs;
   cfg.poll_s = 0.2;
-  const trial::PoolOutcome outcome = trial::runLocalPool(plan, specs, exe, cfg, events, &g_trial_stop);
+  const trial::PoolOutcome outcome = trial::runLocalPool(plan, specs, exe, cfg, events, StopSignals::flag());
   progress.end();
   return !outcome.interrupted;
 }
@@ -210,9 +184,9 @@ bool runOnSlurm(const trial::TrialPlan& plan, const std::vector<int>& todo, cons
     }
     if (in_queue == 0) break;
     progress.tick(in_queue);
-    for (int i = 0; i < static_cast<int>(o.poll_s * 10) && !g_trial_stop; ++i)
+    for (int i = 0; i < static_cast<int>(o.poll_s * 10) && !StopSignals::requested(); ++i)
       std::this_thread::sleep_for(std::chrono::milliseconds(100));
-    if (g_trial_stop) {
+    if (StopSignals::requested()) {
       progress.end();
       std::fprintf(stderr, "the Slurm job %s keeps running: collect it later with --collect, or stop it with scancel %s\n",
                    job.c_str(), job.c_str());
@@ -266,7 +240,7 @@ int runTrial(const TrialOptions& o) {
 
   bool complete = true;
   if (!o.collect && !todo.empty()) {
-    const TrialStopSignals signals;
+    const StopSignals signals(kTrialStopMessage);
     complete = o.backend == "slurm" ? runOnSlurm(plan, todo, exe, o, script, already_done)
                                     : runLocally(plan, todo, exe, o.jobs, already_done);
     if (o.no_wait && o.backend == "slurm") {
@@ -290,10 +264,11 @@ int runTrial(const TrialOptions& o) {
 
 void addTrialCommand(CLI::App& app, CommandContext& ctx) {
   auto o = std::make_shared<TrialOptions>();
+  o->jobs = static_cast<int>(std::max(1u, std::thread::hardware_concurrency()));
   CLI::App* cmd = app.add_subcommand("trial", "Run many scans over a manifest of subjects, modes and seeds (docs/trials.md)");
   cmd->add_option("manifest", o->manifest, "Trial manifest (YAML)")->required()->check(inputFile());
   cmd->add_option("--out", o->out, "Trial folder (DIR/runs/<id>/, trial.csv, trial.json, trial.html)")->required();
-  cmd->add_option("--jobs", o->jobs, "Scans at once (Slurm: array tasks at once)")->check(CLI::Range(1, 4096))->capture_default_str();
+  cmd->add_option("--jobs", o->jobs, "Scans at once (Slurm: array tasks at once); default: this machine's cores")->check(CLI::Range(1, 4096))->capture_default_str();
   cmd->add_option("--backend", o->backend, "Where the scans run")->check(CLI::IsMember({"local", "slurm"}))->capture_default_str();
   auto* dry = cmd->add_flag("--dry-run", o->dry_run, "Plan only: write the run list (and the Slurm script), run nothing");
   auto* collect = cmd->add_flag("--collect", o->collect, "Run nothing: collect the finished runs into the trial files");

@@ -7,7 +7,9 @@
    when started again: the finished run is kept, the others run.
 3. trial.json's per-run figures equal each run's summary.json, and its
    aggregates equal those computed here from the summaries.
-4. --backend slurm --dry-run writes an array script bash accepts and the run
+4. SIGTERM stops the running scans (none is left behind), writes the trial
+   files with the unfinished runs pending and exits 130.
+5. --backend slurm --dry-run writes an array script bash accepts and the run
    list, and runs nothing.
 
 Usage: check_trial_cli.py SONOSPINE_BINARY WORK_DIR
@@ -160,6 +162,46 @@ def check_trial(binary, work):
     return manifest
 
 
+def scans_running(out):
+    """sonospine scan processes writing under `out` (from /proc)."""
+    found = []
+    for pid in os.listdir("/proc"):
+        if not pid.isdigit():
+            continue
+        try:
+            with open("/proc/%s/cmdline" % pid, "rb") as f:
+                argv = f.read().split(b"\0")
+        except OSError:
+            continue
+        if b"scan" in argv and any(a.startswith(out.encode()) for a in argv):
+            found.append(int(pid))
+    return found
+
+
+def check_interrupt(binary, work, manifest):
+    out = os.path.join(work, "interrupted")
+    shutil.rmtree(out, ignore_errors=True)
+    child = subprocess.Popen([binary, "trial", manifest, "--out", out, "--jobs", "2"],
+                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    wait_for("running scans", lambda: len(scans_running(out)) >= 1, child)
+    child.send_signal(signal.SIGTERM)
+    try:
+        text, _ = child.communicate(timeout=60)
+    except subprocess.TimeoutExpired:
+        child.kill()
+        fail("the trial did not stop within 60 s of SIGTERM")
+    if child.returncode != 130:
+        fail("interrupted trial: exit code %d, expected 130\n%s" % (child.returncode, text))
+    left = scans_running(out)
+    if left:
+        fail("scan processes left running after the trial stopped: %s" % left)
+    with open(os.path.join(out, "trial.json")) as f:
+        agg = json.load(f)["aggregate"]
+    if agg["pending"] < 1 or agg["runs"] != 4:
+        fail("interrupted trial: expected pending runs in trial.json, got %r" % agg)
+    print("SIGTERM: exit 130, %d runs pending, no scan left running" % agg["pending"])
+
+
 def check_slurm_dry_run(binary, work, manifest):
     out = os.path.join(work, "slurm-dry")
     shutil.rmtree(out, ignore_errors=True)
@@ -188,6 +230,7 @@ def main():
     os.makedirs(work)
     check_bad_manifests(binary, work)
     manifest = check_trial(binary, work)
+    check_interrupt(binary, work, manifest)
     check_slurm_dry_run(binary, work, manifest)
     print("PASS")
 
