@@ -455,9 +455,9 @@ int runScan(const ScanOptions& o) {
   sim::Twin twin(tc, anatomy);
 
   // Perception: one depth image of the back, the surface, the sweep path.
-  const scan::ScanPath path = o.cloud.empty() ? scan::planPathOnTwin(twin)
-                                               : planFromCloudFile(o, o.path_range.empty() ? scan::pathRangeFromAnatomy(*anatomy)
-                                                                                            : pathRangeOption(o));
+  // --path-range (start, end, midline guess) overrides the subject's own range, on the twin's camera or a cloud file.
+  const scan::ScanPathConfig range = o.path_range.empty() ? scan::pathRangeFromAnatomy(*anatomy) : pathRangeOption(o);
+  const scan::ScanPath path = o.cloud.empty() ? scan::planPathOnTwin(twin, range) : planFromCloudFile(o, range);
   scan::SweepConfig sc;
   sc.speed_m_per_s = o.speed_mm_s * 1e-3;
   sc.force_N = o.force_N > 0 ? o.force_N : scan::defaultForceN(subject.bmi, subject.phantom);

@@ -38,7 +38,7 @@ struct TrialOptions {
 };
 
 constexpr char kTrialStopMessage[] =
-    "\nstop requested: running scans are stopped, finished ones kept (again to end at once)\n";
+    "\nstop requested: the trial stops, finished runs are kept (again to end at once)\n";
 
 /// DIR/.trial.lock held for the command's life: one trial per folder at a time.
 class TrialDirLock {
@@ -210,7 +210,10 @@ int runTrial(const TrialOptions& o) {
   const std::filesystem::path exe = trial::currentExecutable();
   const trial::TrialPlan plan = trial::planTrial(manifest, o.out);
   if (plan.runs.empty()) throw std::runtime_error(o.manifest + ": the manifest gives no runs");
-  std::filesystem::copy_file(o.manifest, plan.out_dir / "manifest.yaml", std::filesystem::copy_options::overwrite_existing);
+  const std::filesystem::path record = plan.out_dir / "manifest.yaml";  // what the trial ran, for the record
+  std::error_code same_ec;
+  if (!std::filesystem::equivalent(o.manifest, record, same_ec))
+    std::filesystem::copy_file(o.manifest, record, std::filesystem::copy_options::overwrite_existing);
 
   std::vector<trial::RunResult> results = trial::collectTrial(plan, exe);
   std::vector<int> todo;

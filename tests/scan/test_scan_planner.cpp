@@ -8,6 +8,10 @@
 #include <random>
 
 #include "sonospine/scan/scan_planner.hpp"
+#include "sonospine/scan/twin_scan_io.hpp"
+#include "sonospine/sim/anatomy.hpp"
+#include "sonospine/sim/subject.hpp"
+#include "sonospine/sim/twin.hpp"
 
 using namespace sonospine;
 using namespace sonospine::scan;
@@ -94,4 +98,37 @@ TEST(ScanPath, BodyAxesFollowTheSweepAndTheSkin) {
   EXPECT_NEAR(across.norm(), 1.0, 1e-12);
   EXPECT_NEAR(across.dot(along), 0.0, 1e-12);
   EXPECT_NEAR(std::abs(across.x()), 1.0, 1e-3);
+}
+
+// The twin's depth camera on the most curved spines the subject schema allows:
+// the planned path stays on the spinous-process line (the detector steers the
+// last millimetres; a path on the flank cannot be steered back).
+TEST(ScanPath, FindsTheSpineOfTheMostCurvedBacksOnTheTwin) {
+  // label, subject; single curves reach further from their waist end than the old +-60 mm search window.
+  const std::vector<std::pair<std::string, std::string>> backs{
+      {"thoracic 80", "name: t80\nheight_m: 1.62\nbmi: 18.5\nspine: {curve: thoracic, cobb_deg: 80, apex_level: T8}\n"},
+      {"lumbar 80", "name: l80\nheight_m: 1.62\nbmi: 18.5\nspine: {curve: lumbar, cobb_deg: 80, apex_level: L2}\n"},
+      {"double 80 + 75", "name: d80\nheight_m: 1.55\nbmi: 17\nspine: {curve: double, cobb_deg: 80, apex_level: T8, "
+                         "secondary_cobb_deg: 75, secondary_apex_level: L2}\n"},
+      {"thoracic 58 left", "name: t58\nheight_m: 1.75\nbmi: 21\nspine: {curve: thoracic, cobb_deg: 58, apex_level: T9, side: left}\n"},
+  };
+  for (const auto& [label, yaml] : backs) {
+    auto anatomy = std::make_shared<const sim::Anatomy>(sim::parseSubject(yaml, label));
+    sim::Twin twin(sim::TwinConfig{}, anatomy);
+    const ScanPath path = planPathOnTwin(twin);
+    double worst = 0, sum = 0, reach = 0;
+    const double x0 = anatomy->midline(path.stations().front().point.y()).x();
+    for (const auto& st : path.stations()) {
+      const double line_x = anatomy->midline(st.point.y()).x();
+      worst = std::max(worst, std::abs(st.point.x() - line_x));
+      sum += std::abs(st.point.x() - line_x);
+      reach = std::max(reach, std::abs(line_x - x0));
+    }
+    const double mean = sum / static_cast<double>(path.stations().size());
+    if (label.rfind("double", 0) != 0) {
+      EXPECT_GT(reach, 0.06) << label << ": the spine should leave a +-60 mm window";
+    }
+    EXPECT_LT(worst, 0.016) << label;
+    EXPECT_LT(mean, 0.006) << label;
+  }
 }

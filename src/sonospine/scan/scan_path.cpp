@@ -38,7 +38,8 @@ std::vector<double> smoothedProfile(const std::vector<Eigen::Vector3d>& pts, dou
 /// profile, d(x) = z(x) - (z(x - w) + z(x + w)) / 2 with w = 20 mm (so the
 /// rounded shape of the back does not pull the answer outwards), chosen
 /// jointly over all slices by dynamic programming with a penalty on lateral
-/// jumps between neighbouring slices.
+/// jumps between neighbouring slices. Candidates span the whole back but only
+/// its top (within crest_band_m of each slice's highest point) can win.
 std::vector<double> grooveLine(const perception::BackSurface& surface, const std::vector<double>& ys, double x_centre,
                                const ScanPathConfig& c) {
   const double step = 0.001, w = 0.02;
@@ -52,15 +53,21 @@ std::vector<double> grooveLine(const perception::BackSurface& surface, const std
   for (std::size_t i = 0; i < n; ++i) {
     const std::vector<double> z = smoothedProfile(surface.points(), ys[i], xs, 0.004, 0.006);
     int valid = 0;
+    double crest = -1e9;
+    for (int k = 0; k < ncand; ++k) {
+      const double zk = z[static_cast<std::size_t>(k + nw)];
+      if (std::isfinite(zk)) crest = std::max(crest, zk);
+    }
     for (int k = 0; k < ncand; ++k) {
       const std::size_t j = static_cast<std::size_t>(k + nw);
       const double d = z[j] - 0.5 * (z[j - static_cast<std::size_t>(nw)] + z[j + static_cast<std::size_t>(nw)]);
       if (std::isfinite(d)) {
-        score[i][static_cast<std::size_t>(k)] = d;
         ++valid;
+        if (z[j] >= crest - c.crest_band_m) score[i][static_cast<std::size_t>(k)] = d;
       }
     }
-    if (valid < ncand / 2) {
+    // Wider than the back: the cloud must cover the 120 mm around the spine (3 processes' width each side).
+    if (valid < std::min(ncand / 2, static_cast<int>(std::lround(0.12 / step)))) {
       throw std::runtime_error("scan path: the point cloud does not cover the back at y = " + std::to_string(ys[i]) + " m");
     }
   }
@@ -69,7 +76,7 @@ std::vector<double> grooveLine(const perception::BackSurface& surface, const std
   std::vector<std::vector<double>> cost(n, std::vector<double>(static_cast<std::size_t>(ncand)));
   std::vector<std::vector<int>> from(n, std::vector<int>(static_cast<std::size_t>(ncand), 0));
   cost[0] = score[0];
-  const int max_jump = std::max(1, static_cast<int>(std::lround(0.5 * c.station_spacing_m / step)));
+  const int max_jump = std::max(1, static_cast<int>(std::lround(c.max_midline_slope * c.station_spacing_m / step)));
   for (std::size_t i = 1; i < n; ++i) {
     for (int k = 0; k < ncand; ++k) {
       double best = 1e18;

@@ -16,7 +16,17 @@ struct ScanPathConfig {
   double start_y_m = -0.22;              ///< lower end (about L5 on the twin's adult; the twin's scans start midway between L5 and S1, pathRangeFromAnatomy), world y
   double end_y_m = 0.22;                 ///< neck end (about T1), world y
   double midline_guess_x_m = 0.40;       ///< where to start looking for the midline at the waist
-  double search_halfwidth_m = 0.06;      ///< lateral search range around the guess
+  /// Lateral search range around the guess: the whole back of the twin's
+  /// torso (half-width 0.16 m) but a margin. The spine of an 80 deg curve
+  /// (the schema's largest) runs up to 0.12 m from its waist end.
+  double search_halfwidth_m = 0.13;
+  /// Largest lateral slope of the midline (m per m along y) the search follows:
+  /// the spinous line of an 80 deg curve leans by up to 0.85 (40 deg).
+  double max_midline_slope = 1.2;
+  /// Only the top of the back is searched: points more than this below the
+  /// highest point of their slice (the flanks, where the torso falls off to
+  /// the table) cannot be the midline groove, however concave they are.
+  double crest_band_m = 0.025;
   double station_spacing_m = 0.004;
   double smoothing_window_m = 0.02;      ///< moving average of the midline along y
   double normal_radius_m = 0.02;         ///< neighbourhood of the smoothed normal
