@@ -175,7 +175,7 @@ Manifest parseManifest(const std::string& yaml_text, const std::string& source, 
   bool has_subjects = false;
   for (auto it = root.begin(); it != root.end(); ++it) {
     const std::string key = it->first.Scalar();
-    const YAML::Node& v = it->second;
+    const YAML::Node v = it->second;  // a copy: the iterator's pair is a temporary
     if (std::find(kKeys.begin(), kKeys.end(), key) == kKeys.end())
       r.fail(it->first, key, "unknown key (allowed keys: " + joined(kKeys) + ")");
     const std::vector<YAML::Node> items = r.list(v, key);
