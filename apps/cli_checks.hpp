@@ -35,5 +35,6 @@ void printError(const std::string& message);
 inline constexpr int kExitOk = 0;
 inline constexpr int kExitFailure = 1;  ///< bad or malformed input file, runtime failure
 inline constexpr int kExitUsage = 2;    ///< bad command line (CLI11 or a check of an option's value)
+inline constexpr int kExitAborted = 3;  ///< a scan that stopped itself safely (a fault or the operator); its files are written
 
 }  // namespace sonospine::app

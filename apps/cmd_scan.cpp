@@ -305,19 +305,36 @@ void reportAbort(const scan::ScanResult& result) {
   if (!result.figures.aborted) return;
   for (const scan::SafetyEvent& e : result.figures.events) {
     if (e.severity != scan::EventSeverity::Fault) continue;
-    std::cerr << "scan stopped at " << e.t << " s: " << e.text() << "; " << e.action << "\n";
+    std::cerr << "scan aborted at " << e.t << " s: " << e.text() << "; the robot: " << e.action << " (exit code "
+              << kExitAborted << ")\n";
     return;
   }
-  std::cerr << "scan stopped\n";
+  std::cerr << "scan aborted (exit code " << kExitAborted << ")\n";
 }
 
 /// A progress line: a bar on a terminal, plain lines (every 10 %) otherwise.
+/// Once the scan stops itself the line says so where it happened (one line
+/// with the reason) and the bar stays where the sweep stopped.
 class Progress {
  public:
   Progress() : tty_(isatty(STDERR_FILENO) != 0), wall0_(std::chrono::steady_clock::now()) {}
+
+  /// Watches the session for the start of a safe stop (SessionHooks::on_step).
+  void watch(const scan::SessionState& st) {
+    if (aborted_ || st.stop.reason.empty()) return;
+    aborted_ = true;
+    char line[120];
+    std::snprintf(line, sizeof line, "%saborted at %.1f s during the %s: ", tty_ ? "\n" : "", st.stop.reason_t,
+                  scan::phaseName(st.stop.reason_phase));
+    std::cerr << line << st.stop.reason << "; the probe is released and lifted\n";
+  }
+
   void update(double frac, double t_sim, scan::Phase phase) {
+    if (!aborted_) last_frac_ = frac;
+    frac = last_frac_;
+    const char* label = aborted_ && phase != scan::Phase::Done ? "aborted" : scan::phaseName(phase);
     const double wall = std::chrono::duration<double>(std::chrono::steady_clock::now() - wall0_).count();
-    const double remaining = frac > 0.02 ? wall * (1.0 - frac) / frac : -1.0;
+    const double remaining = frac > 0.02 && !aborted_ ? wall * (1.0 - frac) / frac : -1.0;
     char line[200];
     const int pct = static_cast<int>(frac * 100.0 + 0.5);
     if (tty_) {
@@ -325,12 +342,13 @@ class Progress {
       std::string bar(static_cast<std::size_t>(filled), '#');
       bar.resize(25, '.');
       std::snprintf(line, sizeof line, "\r[%s] %3d%% %-8s sim %6.1f s  elapsed %5.1f s  remaining %s", bar.c_str(), pct,
-                    scan::phaseName(phase), t_sim, wall, remaining < 0 ? "  ?  " : (std::to_string(static_cast<int>(remaining)) + " s").c_str());
+                    label, t_sim, wall, remaining < 0 ? "  ?  " : (std::to_string(static_cast<int>(remaining)) + " s").c_str());
       std::cerr << line << std::flush;
       if (phase == scan::Phase::Done) std::cerr << "\n";
-    } else if (pct / 10 != last_decile_ || phase == scan::Phase::Done) {
+    } else if (pct / 10 != last_decile_ || phase == scan::Phase::Done || (aborted_ && !abort_line_done_)) {
+      abort_line_done_ = aborted_;
       last_decile_ = pct / 10;
-      std::snprintf(line, sizeof line, "scan %3d%% %-8s sim %.1f s elapsed %.1f s\n", pct, scan::phaseName(phase), t_sim, wall);
+      std::snprintf(line, sizeof line, "scan %3d%% %-8s sim %.1f s elapsed %.1f s\n", pct, label, t_sim, wall);
       std::cerr << line;
     }
   }
@@ -339,6 +357,8 @@ class Progress {
   bool tty_;
   std::chrono::steady_clock::time_point wall0_;
   int last_decile_ = -1;
+  double last_frac_ = 0.0;
+  bool aborted_ = false, abort_line_done_ = false;
 };
 
 /// The planned path with the true spinous-process line at the same y.
@@ -411,6 +431,7 @@ int runHardwareScan(const ScanOptions& o) {
   Progress progress;
   scan::SessionHooks hooks;
   hooks.on_progress = [&](double f, double t, scan::Phase p) { progress.update(f, t, p); };
+  hooks.on_step = [&](const scan::SessionState& st) { progress.watch(st); };
   hooks.stop_requested = [](double) { return StopSignals::requested(); };
   if (received) hooks.on_image = withPublishing(received->callback(), igtl.get(), *imaging);
   streamLog(hooks, log);
@@ -441,7 +462,7 @@ int runHardwareScan(const ScanOptions& o) {
   std::cout << "hardware scan: " << n.commands_sent << " velocity commands, " << result.figures.events.size()
             << " safety events" << (io.failure().empty() ? "" : "; link: " + io.failure()) << "\nwrote "
             << (out / "summary.json").string() << ", " << (out / "log.csv").string() << "\n";
-  return result.figures.aborted ? 1 : 0;
+  return result.figures.aborted ? kExitAborted : kExitOk;
 }
 
 int runScan(const ScanOptions& o) {
@@ -510,6 +531,7 @@ int runScan(const ScanOptions& o) {
   scan::SessionHooks hooks;
   hooks.on_image = on_image;
   hooks.on_progress = [&](double f, double t, scan::Phase p) { progress.update(f, t, p); };
+  hooks.on_step = [&](const scan::SessionState& st) { progress.watch(st); };
   hooks.stop_requested = [](double) { return StopSignals::requested(); };
   if (!faults.empty()) hooks = injector.attach(hooks);
   streamLog(hooks, log);
@@ -555,7 +577,7 @@ int runScan(const ScanOptions& o) {
             << summary["curvature"]["true_deg"] << " deg\nwrote " << (out / "summary.json").string() << ", "
             << (out / "log.csv").string() << "\n";
   std::cout << "report " << report.string() << "\n";
-  return result.figures.aborted ? 1 : 0;
+  return result.figures.aborted ? kExitAborted : kExitOk;
 }
 
 }  // namespace

@@ -8,7 +8,7 @@ namespace sonospine::app {
 /// Exit codes (cli_checks.hpp, README "Exit codes"): 0 success; 1 a bad or
 /// malformed input file, or a runtime failure (unwritable output, solver error);
 /// 2 a bad command line (unknown option, a value out of range, an output that
-/// would replace an input).
+/// would replace an input); 3 a scan that stopped itself safely (its files are written).
 struct CommandContext {
   int exit_code = 0;
 };

@@ -3,7 +3,7 @@
 # The emulators have no patient and the emulated arm starts with the probe
 # turned 180 deg about z from the sweep direction, so the approach turns joint 6
 # fast: the run must connect, command the arm, fault in the supervisor, retract
-# and write its summary (exit 1, aborted, a hardware block with the counters).
+# and write its summary (exit 3, aborted, a hardware block with the counters).
 file(REMOVE_RECURSE "${WORK}")
 file(MAKE_DIRECTORY "${WORK}")
 execute_process(COMMAND "${PYTHON}" "${MAKE_PCD}" "${WORK}/back.pcd" RESULT_VARIABLE rc)
@@ -39,8 +39,8 @@ execute_process(COMMAND "${FT300_EMU}" --run "${XARM_EMU}" --run "${BIN}" scan
                         --robot "xarm://127.0.0.1:{command_port}?report={realtime_port}" --ft {device} --mode velocity
                         --cloud "${WORK}/back.pcd" --camera-pose ${POSE} --path-range -0.03,0.03,0.334 --out "${WORK}/out"
                 OUTPUT_VARIABLE out ERROR_VARIABLE err RESULT_VARIABLE rc TIMEOUT 60)
-if(NOT rc EQUAL 1)
-  message(FATAL_ERROR "hardware scan: exit ${rc}, expected 1 (aborted); stdout: ${out} stderr: ${err}")
+if(NOT rc EQUAL 3)
+  message(FATAL_ERROR "hardware scan: exit ${rc}, expected 3 (aborted); stdout: ${out} stderr: ${err}")
 endif()
 file(READ "${WORK}/out/summary.json" summary)
 string(JSON aborted GET "${summary}" safety aborted)

@@ -13,6 +13,7 @@ Usage: check_stop_signals.py SONOSPINE_BINARY WORK_DIR
 import csv
 import json
 import os
+import re
 import shutil
 import signal
 import subprocess
@@ -56,8 +57,8 @@ def stop_mid_sweep(binary, work, sig):
     child.send_signal(sig)
     rc = child.wait(timeout=TIMEOUT_S)
     console.close()
-    if rc != 1:
-        fail("%s: exit code %d, expected 1 (an aborted scan)" % (sig.name, rc))
+    if rc != 3:
+        fail("%s: exit code %d, expected 3 (an aborted scan)" % (sig.name, rc))
     with open(os.path.join(out, "summary.json")) as f:
         s = json.load(f)
     causes = [e["cause"] for e in s["safety"]["events"]]
@@ -65,6 +66,12 @@ def stop_mid_sweep(binary, work, sig):
         fail("%s: the summary does not show an operator stop: %s" % (sig.name, causes))
     if s["sweep"]["completed"] or not 0 < s["sweep"]["length_m"] < s["sweep"]["planned_length_m"]:
         fail("%s: the summary's sweep is not what was swept: %s" % (sig.name, s["sweep"]))
+    with open(out + ".log", "rb") as f:
+        text = f.read().decode("utf-8", "replace")
+    # Said where it happened (the progress line) and once more at the end, with what the robot did.
+    if not re.search(r"aborted at [0-9.]+ s during the sweep: operator_stop", text) or \
+            not re.search(r"scan aborted at [0-9.]+ s: operator_stop: .*; the robot: .*\(exit code 3\)", text):
+        fail("%s: the console does not say the scan aborted and why:\n%s" % (sig.name, text[-2000:]))
     phases = log_phases(os.path.join(out, "log.csv"))
     if not phases or phases[-1] != "retract":
         fail("%s: log.csv does not end in the retract: %s" % (sig.name, phases[-3:]))

@@ -339,7 +339,9 @@ void SessionRun::actuate() {
 /// After a retract_force fault: torque mode floats on gravity compensation
 /// with joint damping (the patient pushes the probe off); velocity mode lifts
 /// along the fault-time -z_E by retract_m in retract_time_s (min-jerk, so it
-/// ends at rest) by damped least squares. Neither depends on the QP or the gains.
+/// ends at rest), plus an escape speed that grows with the contact force (a
+/// push is outrun at once, not after the min-jerk start), by damped least
+/// squares. Neither depends on the QP or the gains.
 void SessionRun::actuateWithoutQp() {
   const SafeStop& stop = s_.stop;
   if (torque_mode_) {
@@ -348,11 +350,25 @@ void SessionRun::actuateWithoutQp() {
     return;
   }
   if (!out_->velocity_command_due) return;
-  const double speed = cfg_.retract_m * math::minJerk((s_.t - stop.qp_free_t0) / cfg_.retract_time_s).ds / cfg_.retract_time_s;
+  const double lift = cfg_.retract_m * math::minJerk((s_.t - stop.qp_free_t0) / cfg_.retract_time_s).ds / cfg_.retract_time_s;
+  const double speed = lift + escapeSpeed();
   robot::VecN qd = robot::VecN::Zero();
   if (s_.joint_ok) qd = control::Supervisor::liftVelocity(s_.terms.J, stop.qp_free_out * speed);
   s_.qd_hold = sup_.sanitizeVelocity(s_.t, qd, s_.robot.q);
   io_.commandVelocity(s_.qd_hold);
+}
+
+/// The QP-free exit's speed away from a patient who pushes: proportional to
+/// the largest current reading of the contact force (filtered, fast, last
+/// sample, or the joint-torque estimate when the F/T is not trusted).
+double SessionRun::escapeSpeed() const {
+  double f = std::max(sup_.forceTrusted() ? s_.force.measured_N : s_.force.estimate_N, 0.0);
+  if (sup_.forceTrusted()) {
+    if (std::isfinite(sup_.fastForce())) f = std::max(f, sup_.fastForce());
+    f = std::max(f, sup_.lastForce());
+  }
+  if (!std::isfinite(f)) return 0.0;
+  return std::min(cfg_.retract_escape_m_per_s_per_N * f, cfg_.retract_escape_max_m_per_s);
 }
 
 /// Velocity mode: the QP's command, or after a failed solve the supervisor's
@@ -477,6 +493,20 @@ void SessionRun::recordSweptExtent() {
 
 void SessionRun::addEvent(EventKind kind, EventSeverity severity, const std::string& cause, const std::string& action) {
   result_.figures.events.push_back({s_.t - s_.t_start, kind, severity, control::Fault::None, cause, action});
+}
+
+void SessionRun::noteAbort(const std::string& reason) {
+  result_.figures.aborted = true;
+  if (!s_.stop.reason.empty()) return;
+  s_.stop.reason = reason.empty() ? "stopped" : reason;
+  s_.stop.reason_phase = s_.phase;
+  s_.stop.reason_t = s_.t - s_.t_start;
+}
+
+std::string SessionRun::firstSupervisorFault() const {
+  for (const control::SupervisorEvent& e : sup_.events())
+    if (e.fault != control::Fault::None) return SafetyEvent{e.t, EventKind::Supervisor, EventSeverity::Fault, e.fault, e.cause, e.action}.text();
+  return "";
 }
 
 }  // namespace sonospine::scan

@@ -49,6 +49,13 @@ struct ScanSessionConfig {
   double release_time_s = 1.0;             ///< force ramp down to 0 before lifting
   double retract_m = 0.05;
   double retract_time_s = 1.5;
+  /// Velocity mode, the QP-free exit after a retract_force fault: on top of
+  /// the min-jerk lift (which starts from rest) the probe leaves faster the
+  /// harder the patient pushes, this fast per newton of contact force, up to
+  /// retract_escape_max_m_per_s. 10 mm/s per N outruns a 40 mm/s push from
+  /// 4 N on (the F/T's lag, about 40 ms, still lets a faster push through first).
+  double retract_escape_m_per_s_per_N = 0.010;
+  double retract_escape_max_m_per_s = 0.15;
   /// Velocity mode: when the abort's lift has waited this long for a valid
   /// joint state (a lost link), the scan ends with a safety event; the arm
   /// was last commanded to stop and its deadman holds it still.

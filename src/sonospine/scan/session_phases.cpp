@@ -159,7 +159,7 @@ void SessionRun::descend() {
     char cause[120];
     std::snprintf(cause, sizeof cause, "no contact within %.0f mm below the planned skin", cfg_.descent_max_below_skin_m * 1e3);
     addEvent(EventKind::NoContact, EventSeverity::Fault, cause, "retract");
-    result_.figures.aborted = true;
+    noteAbort(cause);
     enter(Phase::Retract);
     s_.move = PoseMove{s_.terms.p_E, s_.terms.p_E + start_.normal_out * cfg_.retract_m, s_.terms.R_E, s_.terms.R_E,
                        s_.t, cfg_.retract_time_s};
@@ -344,7 +344,7 @@ void SessionRun::superviseRetractForce() {
   if (!sup_.faulted()) stop.action = torque_mode_ ? "float on gravity compensation (no QP); hold" : "QP-free lift along -z_E; hold";
   sup_.raise(s_.t, control::Fault::RetractForce, cause);
   stop.aborting = true;
-  result_.figures.aborted = true;
+  noteAbort(firstSupervisorFault());
   stop.qp_free_exit = true;
   stop.qp_free_t0 = s_.t;
   stop.qp_free_out = -s_.terms.R_E.col(2);
@@ -394,7 +394,7 @@ void SessionRun::abortAfterLiftWait() {
   std::snprintf(cause, sizeof cause, "no valid joint state for %.1f s during the retract (link lost?)", cfg_.lift_wait_max_s);
   addEvent(EventKind::LiftWaitExceeded, EventSeverity::Fault, cause,
            "end the scan without the lift; the arm was commanded to stop (velocity deadman)");
-  result_.figures.aborted = true;
+  noteAbort(cause);
   enter(Phase::Done);
 }
 
@@ -403,7 +403,7 @@ void SessionRun::abortAfterLiftWait() {
 /// the admittance needs it), then lift along -z_E.
 void SessionRun::startSafeStop() {
   s_.stop.aborting = true;
-  result_.figures.aborted = true;
+  noteAbort(firstSupervisorFault());
   // Already lifting off: that retract is the safe action; keep it.
   if (s_.phase == Phase::Retract) {
     s_.stop.action = "continue the retract; hold";

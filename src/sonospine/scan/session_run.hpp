@@ -61,7 +61,12 @@ class SessionRun {
   void exitWithoutQp();
   void abortAfterLiftWait();
   void recordSweptExtent();
+  double escapeSpeed() const;
   void addEvent(EventKind kind, EventSeverity severity, const std::string& cause, const std::string& action);
+  /// The scan is stopping for `reason` (the first reason is kept).
+  void noteAbort(const std::string& reason);
+  /// The supervisor's first fault, as SafetyEvent::text gives it (empty: none).
+  std::string firstSupervisorFault() const;
 
   // ---- stage helpers (scan_session.cpp) --------------------------------
   void screenForceSample(const ForceSample& sample);

@@ -92,6 +92,11 @@ struct SafeStop {
   bool frames_failed = false;  ///< the image callback threw: no more frames are taken
   bool log_failed = false;     ///< the log-row hook threw: no more rows are streamed (they stay in the result)
   std::string action;            ///< this period's description of the stop, for the supervisor's log
+  /// Why the scan is stopping ("force_rate: ..." as SafetyEvent::text), from
+  /// the first fault on; empty while it is not. The console shows it live.
+  std::string reason;
+  Phase reason_phase = Phase::Approach;  ///< the phase it happened in
+  double reason_t = 0.0;                 ///< when, on the scan clock
 };
 
 /// Figures accumulated during the scan (the truth only on the twin).
