@@ -77,7 +77,7 @@ TEST(BackSurface, TooSmallCloudIsAClearError) {
   EXPECT_THROW((void)BackSurface::fromCloud(few), SurfaceError);
 }
 
-TEST(BackSurface, PointsBeyondSinglePrecisionAndHugeExtentsAreRefusedClearly) {
+TEST(BackSurface, PointsBeyondSinglePrecisionAreRefusedAndHugeExtentsFiltered) {
   std::mt19937 g(43);
   // A pose 1e308 m away moves every point out of float's range: none is finite for PCL.
   std::vector<Eigen::Vector3d> far = cloud(g, 0);
@@ -88,16 +88,19 @@ TEST(BackSurface, PointsBeyondSinglePrecisionAndHugeExtentsAreRefusedClearly) {
   } catch (const SurfaceError& e) {
     EXPECT_NE(std::string(e.what()).find("0 finite points"), std::string::npos) << e.what();
   }
-  // A few stray points kilometres away: more voxels than PCL's grid can index.
-  std::vector<Eigen::Vector3d> stray = cloud(g, 0);
-  stray.emplace_back(5000.0, 5000.0, 5000.0);
-  try {
-    (void)BackSurface::fromCloud(stray);
-    ADD_FAILURE() << "a cloud spanning kilometres was accepted";
-  } catch (const SurfaceError& e) {
-    EXPECT_NE(std::string(e.what()).find("too large for 0.003 m voxels"), std::string::npos) << e.what();
-  }
-  // The same cloud without the stray point builds.
-  stray.pop_back();
-  EXPECT_GT(BackSurface::fromCloud(stray).size(), 1000u);
+  // A back seen with the room around it (stray points kilometres away, far
+  // more voxels than 32-bit indices reach): still filtered, and the back's
+  // surface is the one of the back alone.
+  std::vector<Eigen::Vector3d> room = cloud(g, 0);
+  const BackSurface alone = BackSurface::fromCloud(room);
+  for (int i = 0; i < 40; ++i) room.emplace_back(5000.0 + 7.0 * i, -3000.0 + 11.0 * i, 2000.0 - 5.0 * i);
+  const BackSurface with_room = BackSurface::fromCloud(room);
+  // (The far points weaken the outlier removal's global statistics, so a few
+  // more noisy back points stay; the surface does not move.)
+  EXPECT_GE(with_room.size(), alone.size());
+  for (const double x : {0.35, 0.40, 0.45})
+    for (const double y : {-0.1, 0.0, 0.1}) {
+      const SurfaceSample a = alone.below(x, y, 0.004), b = with_room.below(x, y, 0.004);
+      EXPECT_NEAR(a.point.z(), b.point.z(), 5e-4) << x << ", " << y;
+    }
 }

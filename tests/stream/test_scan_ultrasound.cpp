@@ -104,7 +104,7 @@ TEST(ScanUltrasound, FramesStoppingMidSweepTripTheImageWatchdog) {
       return false;  // being written
     }
   });
-  EXPECT_EQ(runScan(sender.port(), out), 1) << "the scan must end as aborted";
+  EXPECT_EQ(runScan(sender.port(), out), 3) << "the scan must end as aborted (exit code 3)";
   EXPECT_TRUE(sender.stoppedEarly());
   const nlohmann::json summary = readJson(out / "summary.json");
   EXPECT_TRUE(summary["safety"]["aborted"].get<bool>());

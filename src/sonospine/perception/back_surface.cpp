@@ -2,15 +2,16 @@
 
 #include <pcl/features/normal_3d.h>
 #include <pcl/filters/statistical_outlier_removal.h>
-#include <pcl/filters/voxel_grid.h>
 #include <pcl/kdtree/kdtree_flann.h>
 #include <pcl/point_types.h>
 
+#include <array>
 #include <cmath>
 #include <cstdint>
 #include <limits>
 #include <sstream>
 #include <string>
+#include <unordered_map>
 
 namespace sonospine::perception {
 
@@ -36,23 +37,44 @@ pcl::PointCloud<pcl::PointXYZ>::Ptr finitePoints(const std::vector<Eigen::Vector
   return raw;
 }
 
-/// PCL's voxel grid indexes voxels with 32-bit integers: on a larger bounding
-/// box it prints a warning and passes the cloud through unfiltered. Refused
-/// here instead, with the extent (a back seen by a depth camera spans a metre or two).
-void checkVoxelCount(const pcl::PointCloud<pcl::PointXYZ>& cloud, double leaf_m) {
-  Eigen::Array3d lo = Eigen::Array3d::Constant(std::numeric_limits<double>::infinity()), hi = -lo;
+/// One point per occupied voxel of side leaf_m (the mean of its points), in
+/// the order the voxels were first met. Voxels are keyed by their 64-bit
+/// indices in a hash map, so any extent works: PCL's VoxelGrid indexes with
+/// 32 bits and passes a cloud larger than 2^31 voxels (a camera frame that
+/// sees the room: about 58 m^3 at 3 mm) through unfiltered.
+pcl::PointCloud<pcl::PointXYZ>::Ptr voxelMeans(const pcl::PointCloud<pcl::PointXYZ>& cloud, double leaf_m) {
+  struct Cell {
+    double x = 0, y = 0, z = 0;
+    int n = 0;
+  };
+  struct KeyHash {
+    std::size_t operator()(const std::array<std::int64_t, 3>& k) const {
+      std::uint64_t h = 1469598103934665603ULL;
+      for (const std::int64_t v : k) h = (h ^ static_cast<std::uint64_t>(v)) * 1099511628211ULL;
+      return static_cast<std::size_t>(h);
+    }
+  };
+  std::unordered_map<std::array<std::int64_t, 3>, std::size_t, KeyHash> index;
+  std::vector<Cell> cells;
+  index.reserve(cloud.size());
   for (const auto& p : cloud) {
-    const Eigen::Array3d q(p.x, p.y, p.z);
-    lo = lo.min(q);
-    hi = hi.max(q);
+    // Finite floats divided by a millimetre-scale leaf stay far inside int64.
+    const std::array<std::int64_t, 3> key{static_cast<std::int64_t>(std::floor(p.x / leaf_m)),
+                                          static_cast<std::int64_t>(std::floor(p.y / leaf_m)),
+                                          static_cast<std::int64_t>(std::floor(p.z / leaf_m))};
+    const auto [it, added] = index.try_emplace(key, cells.size());
+    if (added) cells.emplace_back();
+    Cell& c = cells[it->second];
+    c.x += p.x;
+    c.y += p.y;
+    c.z += p.z;
+    ++c.n;
   }
-  const Eigen::Array3d cells = ((hi - lo) / leaf_m).floor() + 1.0;
-  if (cells.prod() > static_cast<double>(std::numeric_limits<std::int32_t>::max())) {
-    std::ostringstream os;
-    os << "point cloud spans " << hi(0) - lo(0) << " x " << hi(1) - lo(1) << " x " << hi(2) - lo(2) << " m, too large for "
-       << leaf_m << " m voxels (at most 2^31 of them; crop the cloud to the patient's back)";
-    throw SurfaceError(os.str());
-  }
+  auto out = pcl::make_shared<pcl::PointCloud<pcl::PointXYZ>>();
+  out->reserve(cells.size());
+  for (const Cell& c : cells)
+    out->push_back(pcl::PointXYZ(static_cast<float>(c.x / c.n), static_cast<float>(c.y / c.n), static_cast<float>(c.z / c.n)));
+  return out;
 }
 
 }  // namespace
@@ -60,14 +82,8 @@ void checkVoxelCount(const pcl::PointCloud<pcl::PointXYZ>& cloud, double leaf_m)
 BackSurface BackSurface::fromCloud(const std::vector<Eigen::Vector3d>& points, const BackSurfaceConfig& cfg) {
   const auto raw = finitePoints(points);
   if (raw->size() < 50) throw SurfaceError("point cloud has " + std::to_string(raw->size()) + " finite points; need at least 50");
-  checkVoxelCount(*raw, cfg.voxel_size_m);
-
-  auto voxel = pcl::make_shared<pcl::PointCloud<pcl::PointXYZ>>();
-  pcl::VoxelGrid<pcl::PointXYZ> vg;
-  vg.setInputCloud(raw);
-  const float leaf = static_cast<float>(cfg.voxel_size_m);
-  vg.setLeafSize(leaf, leaf, leaf);
-  vg.filter(*voxel);
+  if (!(cfg.voxel_size_m > 0.0)) throw SurfaceError("voxel size must be positive");
+  const auto voxel = voxelMeans(*raw, cfg.voxel_size_m);
 
   auto clean = pcl::make_shared<pcl::PointCloud<pcl::PointXYZ>>();
   pcl::StatisticalOutlierRemoval<pcl::PointXYZ> sor;
