@@ -87,7 +87,11 @@ void addXArmCommand(CLI::App& app, CommandContext& ctx) {
                           std::chrono::duration<double>(robot::HwClock::now() - t0).count();
       const auto rep = *client.latestReport();
       const auto js = *client.jointState();
-      const auto health = client.reportHealth(robot::HwClock::now());
+      // The stream is judged over the half-second window: on a loaded machine the
+      // reader thread can be later than the few-period stale threshold at any one
+      // instant although the reports keep coming. Stale only when none came.
+      robot::LinkHealth health = client.reportHealth(robot::HwClock::now());
+      if (health.state == robot::LinkState::Stale && client.counters().reports > n0) health = {robot::LinkState::Ok, {}};
       if (health.state == robot::LinkState::Lost) {
         // A corrupt or implausible frame (e.g. the other report layout): nothing read from it is printed.
         std::cerr << "error: xArm " << cfg.host << ": " << health.message << "\n";
