@@ -132,6 +132,24 @@ void printOutcome(const trial::TrialPlan& plan, const std::vector<trial::RunResu
   std::printf("report: %s\n", (plan.out_dir / "trial.html").c_str());
 }
 
+/// The Slurm job this folder submitted last, if it still has tasks queued or
+/// running: submitting the pending runs again would run them twice.
+void refuseWhileJobRuns(const std::filesystem::path& out_dir) {
+  std::ifstream in(out_dir / "slurm" / "job_id");
+  std::string job;
+  if (!(in >> job)) return;
+  int queued = 0;
+  try {
+    queued = trial::tasksInQueue(job);
+  } catch (const std::exception& e) {
+    throw std::runtime_error("cannot ask Slurm about job " + job + " of this trial (" + e.what() +
+                             "): is it still running? Delete " + (out_dir / "slurm" / "job_id").string() + " if not");
+  }
+  if (queued > 0)
+    throw std::runtime_error("Slurm job " + job + " of this trial still has " + std::to_string(queued) +
+                             " tasks queued or running: wait for it (or --collect what it has done), or scancel " + job);
+}
+
 std::vector<std::string> stateNames(const std::vector<trial::RunResult>& runs) {
   std::vector<std::string> s;
   for (const trial::RunResult& r : runs) s.push_back(trial::runStateName(r.state));
@@ -172,12 +190,22 @@ bool runOnSlurm(const trial::TrialPlan& plan, const std::vector<int>& todo, cons
   if (o.no_wait) return true;
   TrialProgress progress(static_cast<int>(plan.runs.size()), already_done, static_cast<int>(todo.size()));
   std::vector<bool> reported(todo.size(), false);
+  int queue_failures = 0;
   while (true) {
-    const int in_queue = trial::tasksInQueue(job);
+    int in_queue = 0;
+    try {
+      in_queue = trial::tasksInQueue(job);
+      queue_failures = 0;
+    } catch (const std::exception&) {
+      // Ctrl-C reaches squeue too (it runs in the terminal's process group); a
+      // busy controller may not answer once: ask again before giving up.
+      if (!StopSignals::requested() && ++queue_failures >= 5) throw;
+      in_queue = 1;
+    }
     for (std::size_t k = 0; k < todo.size(); ++k) {
       if (reported[k]) continue;
       const trial::RunSpec& r = plan.runs[static_cast<std::size_t>(todo[k])];
-      const trial::RunResult res = trial::collectRun(plan, r, trial::shellQuoted(r.command(exe, plan.runDir(r))));
+      const trial::RunResult res = trial::collectRun(plan, r, plan.commandLine(r, exe));
       if (res.state == trial::RunState::Pending) continue;
       reported[k] = true;
       progress.finished(res);
@@ -223,6 +251,7 @@ int runTrial(const TrialOptions& o) {
   trial::writeRunList(plan.out_dir / "run_list.tsv", plan, stateNames(results), exe);
 
   std::filesystem::path script;
+  if (o.backend == "slurm" && !todo.empty() && !o.collect && !o.dry_run) refuseWhileJobRuns(plan.out_dir);
   if (o.backend == "slurm" && !todo.empty() && !o.collect) {
     std::filesystem::create_directories(plan.out_dir / "slurm");
     trial::SlurmScriptConfig cfg;
@@ -259,6 +288,13 @@ int runTrial(const TrialOptions& o) {
   if (!complete) {
     std::fprintf(stderr, "interrupted: run the same command again to run the unfinished runs\n");
     return 130;
+  }
+  const auto pending = std::count_if(results.begin(), results.end(),
+                                     [](const trial::RunResult& r) { return r.state == trial::RunState::Pending; });
+  if (pending > 0) {
+    std::fprintf(stderr, "%ld runs have no result yet (%s): run the same command again to run them\n",
+                 static_cast<long>(pending), o.collect ? "not run, or still running" : "their tasks ended without a status");
+    return kExitFailure;
   }
   return kExitOk;
 }

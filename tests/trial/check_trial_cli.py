@@ -130,7 +130,10 @@ def check_trial(binary, work):
         fail("trial.json has %d runs, expected 4" % len(runs))
     pairs = {"force_rms_error_N": ("force", "rms_error_N"), "force_max_abs_error_N": ("force", "max_abs_error_N"),
              "lateral_rms_mm": ("pose", "lateral_rms_mm"), "orientation_rms_deg": ("pose", "orientation_rms_deg"),
+             "centering_offset_rms_mm": ("centering", "offset_rms_mm"), "force_N": ("settings", "force_N"),
              "cobb_estimated_deg": ("curvature", "estimated_deg"), "cobb_true_deg": ("curvature", "true_deg"),
+             "secondary_cobb_estimated_deg": ("curvature", "secondary_estimated_deg"),
+             "secondary_cobb_true_deg": ("curvature", "secondary_true_deg"),
              "real_time_factor": ("timing", "real_time_factor")}
     force_rms = []
     for run_ in runs:
@@ -139,6 +142,10 @@ def check_trial(binary, work):
         for key, path in pairs.items():
             if not same(run_[key], number(summary, *path)):
                 fail("%s: %s is %r in trial.json, %r in summary.json" % (run_["id"], key, run_[key], number(summary, *path)))
+        if run_["aborted"] != summary["safety"]["aborted"] or run_["abort_reason"] != summary["safety"].get("abort_reason"):
+            fail("%s: aborted/abort_reason differ from summary.json" % run_["id"])
+        if run_["curve_type_estimated"] != summary["curvature"].get("curve_type"):
+            fail("%s: curve_type_estimated differs from summary.json" % run_["id"])
         want = "aborted" if summary["safety"]["aborted"] else "completed"
         if run_["status"] != want:
             fail("%s: status %s, summary says %s" % (run_["id"], run_["status"], want))

@@ -1,6 +1,7 @@
 // Manifests: what they expand to, and one clear line for each kind of mistake.
 #include <gtest/gtest.h>
 
+#include <cstdlib>
 #include <filesystem>
 #include <fstream>
 
@@ -128,7 +129,16 @@ TEST(TrialPlan, EveryCombinationOnceWithUniqueIds) {
 }
 
 TEST(TrialPlan, ShellQuotingRoundTripsThroughTheShell) {
+  const std::vector<std::string> argv{"a", "b c", "it's", "", "$HOME", "x\"y", "tab\there", "*"};
   EXPECT_EQ(shellQuoted({"a", "b c", "it's", ""}), "a 'b c' 'it'\\''s' ''");
+  // bash splits the quoted line back into exactly these words.
+  const std::filesystem::path out = tempDir("quoting") / "words.txt";
+  const std::string cmd = "bash -c " + shellQuoted({"printf '%s\\n' " + shellQuoted(argv) + " > " + shellQuoted({out.string()})});
+  ASSERT_EQ(std::system(cmd.c_str()), 0) << cmd;
+  std::ifstream in(out);
+  std::vector<std::string> words;
+  for (std::string w; std::getline(in, w);) words.push_back(w);
+  EXPECT_EQ(words, argv);
 }
 
 }  // namespace

@@ -82,6 +82,9 @@ TEST(Population, RejectedDrawsAreRecordedWithTheSchemaReason) {
   int extra_attempts = 0;
   for (const Patient& pt : p.patients) extra_attempts += pt.attempts - 1;
   EXPECT_EQ(static_cast<int>(p.rejections.size()), extra_attempts);
+  // Thin adolescents: a log-normal BMI (median 19.5) falls below the schema's 15 in about 3 % of draws.
+  ASSERT_GT(p.rejections.size(), 0u);
+  EXPECT_GT(p.rejectionsByKey().count("bmi"), 0u);
   for (const Rejection& r : p.rejections) {
     EXPECT_FALSE(r.key.empty());
     EXPECT_FALSE(r.message.empty());

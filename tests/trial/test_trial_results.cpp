@@ -6,6 +6,7 @@
 #include <sys/stat.h>
 
 #include <cmath>
+#include <cstdlib>
 #include <csignal>
 #include <filesystem>
 #include <fstream>
@@ -39,7 +40,7 @@ while [ $# -gt 0 ]; do
   case "$1" in --out) out=$2; shift;; --seed) seed=$2; shift;; esac; shift
 done
 echo "fake scan seed $seed"
-[ "$seed" = 9 ] && exec sleep 60
+[ "$seed" = 9 ] && sleep "${FAKE_SCAN_SLEEP_S:-60}"
 [ "$seed" = 4 ] && kill -SEGV $$
 aborted=false reason=null code=0
 if [ "$seed" = 3 ]; then aborted=true; reason='"force_limit: the true force reached 31 N"'; code=3; fi
@@ -171,6 +172,24 @@ TEST(LocalPool, AnInterruptedRunIsPendingAndOnlyItRunsAgain) {
   // A status recorded for another command line does not count either.
   EXPECT_EQ(collectTrial(plan, dir / "other-binary")[0].state, RunState::Pending);
   EXPECT_EQ(runs[0].figures.force_rms_error_N, 0.1);
+
+  // Resumed: only the pending run runs; the finished one keeps its status.
+  const auto kept = std::filesystem::last_write_time(plan.runDir(plan.runs[0]) / "status.json");
+  ::setenv("FAKE_SCAN_SLEEP_S", "0", 1);
+  std::vector<const RunSpec*> pending;
+  for (const RunResult& r : runs)
+    if (r.state == RunState::Pending) pending.push_back(r.spec);
+  ASSERT_EQ(pending.size(), 1u);
+  int started = 0;
+  PoolEvents count;
+  count.on_start = [&](const RunSpec&) { ++started; };
+  EXPECT_FALSE(runLocalPool(plan, pending, exe, fastPool(), count, nullptr).interrupted);
+  ::unsetenv("FAKE_SCAN_SLEEP_S");
+  EXPECT_EQ(started, 1);
+  runs = collectTrial(plan, exe);
+  EXPECT_EQ(runs[0].state, RunState::Completed);
+  EXPECT_EQ(runs[1].state, RunState::Completed);
+  EXPECT_EQ(std::filesystem::last_write_time(plan.runDir(plan.runs[0]) / "status.json"), kept);
 }
 
 TEST(Slurm, ArraySpecCompressesRanges) {

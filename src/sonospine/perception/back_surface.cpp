@@ -57,11 +57,12 @@ pcl::PointCloud<pcl::PointXYZ>::Ptr voxelMeans(const pcl::PointCloud<pcl::PointX
   std::unordered_map<std::array<std::int64_t, 3>, std::size_t, KeyHash> index;
   std::vector<Cell> cells;
   index.reserve(cloud.size());
+  constexpr double kMaxIndex = 4.0e18;  // inside int64 (9.2e18): a point beyond has no voxel and is dropped
   for (const auto& p : cloud) {
-    // Finite floats divided by a millimetre-scale leaf stay far inside int64.
-    const std::array<std::int64_t, 3> key{static_cast<std::int64_t>(std::floor(p.x / leaf_m)),
-                                          static_cast<std::int64_t>(std::floor(p.y / leaf_m)),
-                                          static_cast<std::int64_t>(std::floor(p.z / leaf_m))};
+    const double ix = std::floor(p.x / leaf_m), iy = std::floor(p.y / leaf_m), iz = std::floor(p.z / leaf_m);
+    if (!(std::abs(ix) < kMaxIndex && std::abs(iy) < kMaxIndex && std::abs(iz) < kMaxIndex)) continue;
+    const std::array<std::int64_t, 3> key{static_cast<std::int64_t>(ix), static_cast<std::int64_t>(iy),
+                                          static_cast<std::int64_t>(iz)};
     const auto [it, added] = index.try_emplace(key, cells.size());
     if (added) cells.emplace_back();
     Cell& c = cells[it->second];

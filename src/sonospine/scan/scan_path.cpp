@@ -52,7 +52,7 @@ std::vector<double> grooveLine(const perception::BackSurface& surface, const std
   std::vector<std::vector<double>> score(n, std::vector<double>(static_cast<std::size_t>(ncand), 1e9));
   for (std::size_t i = 0; i < n; ++i) {
     const std::vector<double> z = smoothedProfile(surface.points(), ys[i], xs, 0.004, 0.006);
-    int valid = 0;
+    int valid = 0, in_band = 0;
     double crest = -1e9;
     for (int k = 0; k < ncand; ++k) {
       const double zk = z[static_cast<std::size_t>(k + nw)];
@@ -63,11 +63,14 @@ std::vector<double> grooveLine(const perception::BackSurface& surface, const std
       const double d = z[j] - 0.5 * (z[j - static_cast<std::size_t>(nw)] + z[j + static_cast<std::size_t>(nw)]);
       if (std::isfinite(d)) {
         ++valid;
-        if (z[j] >= crest - c.crest_band_m) score[i][static_cast<std::size_t>(k)] = d;
+        if (z[j] >= crest - c.crest_band_m) {
+          score[i][static_cast<std::size_t>(k)] = d;
+          ++in_band;
+        }
       }
     }
-    // Wider than the back: the cloud must cover the 120 mm around the spine (3 processes' width each side).
-    if (valid < std::min(ncand / 2, static_cast<int>(std::lround(0.12 / step)))) {
+    // The window is wider than a back: the cloud must cover 60 mm of it, and the top of the back.
+    if (valid < std::min(ncand / 2, static_cast<int>(std::lround(0.06 / step))) || in_band == 0) {
       throw std::runtime_error("scan path: the point cloud does not cover the back at y = " + std::to_string(ys[i]) + " m");
     }
   }

@@ -51,6 +51,7 @@ pid_t spawn(const std::vector<std::string>& argv, const std::filesystem::path& l
     (void)!::write(2, msg, sizeof msg - 1);
     ::_exit(127);
   }
+  ::setpgid(pid, pid);  // also here: a stop right after the fork must reach the child's group
   return pid;
 }
 
@@ -69,22 +70,26 @@ RunStatus statusOf(int wstatus, const Child& c) {
   return s;
 }
 
-/// A scan of an earlier, killed trial may still be stopping in `dir` (it
-/// holds DIR/.scan.lock until it exits): wait for it before the folder is
-/// cleared for the new run, and refuse when it does not end.
-void waitForEarlierScan(const std::filesystem::path& dir, double timeout_s) {
-  const std::filesystem::path lock = dir / ".scan.lock";
-  const int fd = ::open(lock.c_str(), O_RDONLY | O_CLOEXEC);
-  if (fd < 0) return;  // no scan ever ran here
+/// DIR/runs/<id>.lock, locked (flock) and handed to the run's process: the
+/// descriptor survives the exec, so the lock is held until the scan itself
+/// exits, even when the trial that started it was killed. A resumed trial
+/// waits for it before it clears the folder; refuses when it does not come.
+int lockRunFolder(const std::filesystem::path& dir, double timeout_s) {
+  const std::filesystem::path lock = dir.string() + ".lock";
+  std::error_code ec;
+  std::filesystem::create_directories(dir.parent_path(), ec);  // DIR/runs
+  const int fd = ::open(lock.c_str(), O_RDWR | O_CREAT, 0644);  // no O_CLOEXEC: the scan keeps it
+  if (fd < 0) throw std::runtime_error(lock.string() + ": cannot open (" + std::strerror(errno) + ")");
   const auto deadline = Clock::now() + std::chrono::duration<double>(timeout_s);
   while (::flock(fd, LOCK_EX | LOCK_NB) != 0) {
     if (Clock::now() > deadline) {
       ::close(fd);
-      throw std::runtime_error(dir.string() + ": a scan of an earlier trial is still writing here (it holds .scan.lock)");
+      throw std::runtime_error(dir.string() + ": a scan of an earlier trial is still running there (it holds " +
+                               lock.filename().string() + ")");
     }
     std::this_thread::sleep_for(std::chrono::milliseconds(50));
   }
-  ::close(fd);
+  return fd;
 }
 
 void stopChildren(std::vector<Child>& running, double grace_s) {
@@ -115,45 +120,72 @@ std::filesystem::path currentExecutable() {
   return p;
 }
 
+namespace {
+
+/// Writes the status of every child that has exited and drops it from `running`.
+void reapFinished(const TrialPlan& plan, std::vector<Child>& running, PoolOutcome& outcome, const PoolEvents& events) {
+  for (auto it = running.begin(); it != running.end();) {
+    int ws = 0;
+    if (::waitpid(it->pid, &ws, WNOHANG) != it->pid) {
+      ++it;
+      continue;
+    }
+    const RunStatus s = statusOf(ws, *it);
+    writeRunStatus(plan.runDir(*it->run), s);
+    ++outcome.finished;
+    if (events.on_finish) events.on_finish(*it->run, s);
+    it = running.erase(it);
+  }
+}
+
+Child startRun(const TrialPlan& plan, const RunSpec& r, const std::filesystem::path& exe, const LocalPoolConfig& cfg) {
+  const std::filesystem::path dir = plan.runDir(r);
+  const int lock = lockRunFolder(dir, cfg.earlier_scan_timeout_s);
+  std::error_code ec;
+  std::filesystem::remove_all(dir, ec);  // an unfinished run starts from nothing
+  std::filesystem::create_directories(dir, ec);
+  if (ec) {
+    ::close(lock);
+    throw std::runtime_error(dir.string() + ": cannot create the run folder (" + ec.message() + ")");
+  }
+  const std::vector<std::string> argv = r.command(exe, dir);
+  try {
+    Child c{&r, spawn(argv, dir / "scan.log"), Clock::now(), shellQuoted(argv)};
+    ::close(lock);  // the child holds it now
+    return c;
+  } catch (...) {
+    ::close(lock);
+    throw;
+  }
+}
+
+}  // namespace
+
 PoolOutcome runLocalPool(const TrialPlan& plan, const std::vector<const RunSpec*>& todo, const std::filesystem::path& exe,
                          const LocalPoolConfig& cfg, const PoolEvents& events, const volatile std::sig_atomic_t* stop) {
   if (cfg.jobs < 1) throw std::invalid_argument("runLocalPool: jobs must be at least 1");
   PoolOutcome outcome;
   std::vector<Child> running;
   std::size_t next = 0;
-  while (next < todo.size() || !running.empty()) {
-    if (stop && *stop) {
-      stopChildren(running, cfg.stop_grace_s);
-      outcome.interrupted = true;
-      return outcome;
-    }
-    while (running.size() < static_cast<std::size_t>(cfg.jobs) && next < todo.size()) {
-      const RunSpec& r = *todo[next++];
-      const std::filesystem::path dir = plan.runDir(r);
-      waitForEarlierScan(dir, cfg.earlier_scan_timeout_s);
-      std::error_code ec;
-      std::filesystem::remove_all(dir, ec);  // an unfinished run starts from nothing
-      std::filesystem::create_directories(dir, ec);
-      if (ec) throw std::runtime_error(dir.string() + ": cannot create the run folder (" + ec.message() + ")");
-      const std::vector<std::string> argv = r.command(exe, dir);
-      Child c{&r, spawn(argv, dir / "scan.log"), Clock::now(), shellQuoted(argv)};
-      running.push_back(c);
-      if (events.on_start) events.on_start(r);
-    }
-    for (auto it = running.begin(); it != running.end();) {
-      int ws = 0;
-      if (::waitpid(it->pid, &ws, WNOHANG) != it->pid) {
-        ++it;
-        continue;
+  try {
+    while (next < todo.size() || !running.empty()) {
+      reapFinished(plan, running, outcome, events);  // first: a run that ended before a stop keeps its status
+      if (stop && *stop) {
+        stopChildren(running, cfg.stop_grace_s);
+        outcome.interrupted = true;
+        return outcome;
       }
-      const RunStatus s = statusOf(ws, *it);
-      writeRunStatus(plan.runDir(*it->run), s);
-      ++outcome.finished;
-      if (events.on_finish) events.on_finish(*it->run, s);
-      it = running.erase(it);
+      while (running.size() < static_cast<std::size_t>(cfg.jobs) && next < todo.size()) {
+        const RunSpec& r = *todo[next++];
+        running.push_back(startRun(plan, r, exe, cfg));
+        if (events.on_start) events.on_start(r);
+      }
+      if (events.on_tick) events.on_tick();
+      std::this_thread::sleep_for(std::chrono::duration<double>(cfg.poll_s));
     }
-    if (events.on_tick) events.on_tick();
-    std::this_thread::sleep_for(std::chrono::duration<double>(cfg.poll_s));
+  } catch (...) {
+    stopChildren(running, cfg.stop_grace_s);  // no scan outlives a failed trial
+    throw;
   }
   return outcome;
 }

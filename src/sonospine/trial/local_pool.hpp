@@ -2,7 +2,8 @@
 // The local backend of `sonospine trial`: each run is its own `sonospine scan`
 // process (so one crashing run cannot take the trial down), `jobs` at a time.
 // A child runs in its own process group with its output in
-// DIR/runs/<id>/scan.log and dies with the trial (PR_SET_PDEATHSIG). When the
+// DIR/runs/<id>/scan.log, holds DIR/runs/<id>.lock until it exits (a resumed
+// trial waits for it) and is told to stop when the trial dies (PR_SET_PDEATHSIG). When the
 // run ends the pool writes its status.json; runs still going when the trial
 // is interrupted are stopped and get none, so a resumed trial runs them again.
 #include <csignal>
@@ -20,7 +21,7 @@ struct LocalPoolConfig {
   int jobs = 1;
   double poll_s = 0.05;          ///< how often finished children are looked for
   double stop_grace_s = 10.0;    ///< after SIGTERM on interrupt, before SIGKILL
-  double earlier_scan_timeout_s = 60.0;  ///< for a scan of a killed trial still stopping in a run folder
+  double earlier_scan_timeout_s = 60.0;  ///< for a scan of a killed trial still running in a run folder
 };
 
 struct PoolEvents {

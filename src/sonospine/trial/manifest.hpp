@@ -36,7 +36,7 @@ struct SubjectRef {
 /// A `{population: {n, seed}}` entry: drawn when the trial is planned.
 struct PopulationRef {
   int n = 0;
-  std::uint64_t seed = 0;
+  std::uint64_t seed = 1;  ///< as `sonospine population`'s default
 };
 
 /// One entry of `subjects`, in manifest order.

@@ -1,5 +1,7 @@
 #include "sonospine/trial/population.hpp"
 
+#include "sonospine/trial/atomic_file.hpp"
+
 #include <cctype>
 #include <cmath>
 #include <cstdio>
@@ -244,12 +246,10 @@ void writePopulation(const Population& p, const std::filesystem::path& dir) {
   std::error_code ec;
   std::filesystem::create_directories(dir, ec);
   if (ec) throw std::runtime_error(dir.string() + ": cannot create folder (" + ec.message() + ")");
-  const auto write = [](const std::filesystem::path& file, const std::string& text) {
-    std::ofstream out(file, std::ios::trunc);
-    if (!(out << text) || !out.flush()) throw std::runtime_error(file.string() + ": cannot write");
-  };
-  for (const Patient& pt : p.patients) write(dir / (pt.name + ".yaml"), pt.yaml);
-  write(dir / "population.json", populationJson(p).dump(2) + "\n");
+  // Unchanged files are left alone: a trial that plans again (resume, --collect)
+  // does not touch the subject files its running scans read.
+  for (const Patient& pt : p.patients) writeFileIfChanged(dir / (pt.name + ".yaml"), pt.yaml);
+  writeFileIfChanged(dir / "population.json", populationJson(p).dump(2) + "\n");
 }
 
 }  // namespace sonospine::trial

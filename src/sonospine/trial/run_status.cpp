@@ -1,5 +1,7 @@
 #include "sonospine/trial/run_status.hpp"
 
+#include "sonospine/trial/atomic_file.hpp"
+
 #include <unistd.h>
 
 #include <fstream>
@@ -11,14 +13,7 @@ namespace sonospine::trial {
 void writeRunStatus(const std::filesystem::path& run_dir, const RunStatus& s) {
   const nlohmann::json j = {{"exit_code", s.exit_code}, {"signal", s.signal}, {"wall_s", s.wall_s},
                             {"backend", s.backend},     {"host", s.host},     {"command", s.command}};
-  const std::filesystem::path tmp = run_dir / "status.json.tmp";
-  {
-    std::ofstream out(tmp, std::ios::trunc);
-    if (!(out << j.dump(2) << "\n") || !out.flush()) throw std::runtime_error(tmp.string() + ": cannot write");
-  }
-  std::error_code ec;
-  std::filesystem::rename(tmp, run_dir / "status.json", ec);
-  if (ec) throw std::runtime_error((run_dir / "status.json").string() + ": cannot write (" + ec.message() + ")");
+  writeFileAtomically(run_dir / "status.json", j.dump(2, ' ', false, nlohmann::json::error_handler_t::replace) + "\n");
 }
 
 std::optional<RunStatus> readRunStatus(const std::filesystem::path& run_dir) {

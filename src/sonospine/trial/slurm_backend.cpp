@@ -59,6 +59,15 @@ std::string arraySpec(std::vector<int> indices, int jobs) {
 std::string sbatchScript(const TrialPlan& plan, const std::vector<int>& indices, const std::filesystem::path& exe,
                          const SlurmScriptConfig& cfg) {
   const std::filesystem::path slurm_dir = plan.out_dir / "slurm";
+  // #SBATCH lines take no shell quoting: a folder with white space cannot be
+  // named there, and '%' would be read as one of Slurm's filename patterns.
+  for (const std::filesystem::path& p : {plan.out_dir, cfg.working_dir}) {
+    if (p.string().find_first_of(" \t\n\r") != std::string::npos)
+      throw std::runtime_error(p.string() + ": the Slurm backend needs folder names without white space");
+  }
+  std::string output = (slurm_dir / "task-").string();
+  for (std::size_t at = 0; (at = output.find('%', at)) != std::string::npos; at += 2) output.insert(at, 1, '%');
+  output += "%a.out";
   std::ostringstream s;
   s << "#!/bin/bash\n"
     << "# sonospine trial: one array task per run (docs/trials.md). Written by\n"
@@ -67,14 +76,14 @@ std::string sbatchScript(const TrialPlan& plan, const std::vector<int>& indices,
     << "#SBATCH --array=" << arraySpec(indices, cfg.jobs) << "\n"
     << "#SBATCH --ntasks=1\n"
     << "#SBATCH --cpus-per-task=" << cfg.cpus_per_task << "\n"
-    << "#SBATCH --output=" << (slurm_dir / "task-%a.out").string() << "\n"
+    << "#SBATCH --output=" << output << "\n"
     << "#SBATCH --chdir=" << cfg.working_dir.string() << "\n"
     << "set -u\n"
     << "case \"${SLURM_ARRAY_TASK_ID:?not started as a Slurm array task}\" in\n";
   for (const int i : indices) {
     const RunSpec& r = plan.runs.at(static_cast<std::size_t>(i));
     const std::filesystem::path dir = plan.runDir(r);
-    const std::string command = shellQuoted(r.command(exe, dir));
+    const std::string command = plan.commandLine(r, exe);
     s << "  " << i << ")\n"
       << "    run_dir=" << shellQuoted({dir.string()}) << "\n"
       << "    command_json=" << shellQuoted({nlohmann::json(command).dump()}) << "\n"
@@ -107,7 +116,7 @@ void writeRunList(const std::filesystem::path& file, const TrialPlan& plan, cons
   out << "index\tid\tstate\tcommand\n";
   for (std::size_t i = 0; i < plan.runs.size(); ++i) {
     const RunSpec& r = plan.runs[i];
-    out << i << '\t' << r.id << '\t' << states[i] << '\t' << shellQuoted(r.command(exe, plan.runDir(r))) << '\n';
+    out << i << '\t' << r.id << '\t' << states[i] << '\t' << plan.commandLine(r, exe) << '\n';
   }
   if (!out.flush()) throw std::runtime_error(file.string() + ": cannot write");
 }

@@ -1,9 +1,12 @@
 #include "sonospine/trial/trial_plan.hpp"
 
+#include <algorithm>
 #include <cctype>
+#include <charconv>
 #include <cstdio>
 #include <map>
 #include <set>
+#include <stdexcept>
 
 #include "sonospine/sim/subject.hpp"
 #include "sonospine/trial/population.hpp"
@@ -12,11 +15,21 @@ namespace sonospine::trial {
 
 namespace {
 
+/// The shortest text that reads back as the same double (7.5, 12.25, 7.3).
 std::string forceText(const std::optional<double>& f) {
   if (!f) return "auto";
   char buf[32];
-  std::snprintf(buf, sizeof buf, "%g", *f);
-  return buf;
+  const auto res = std::to_chars(buf, buf + sizeof buf, *f);
+  return std::string(buf, res.ptr);
+}
+
+/// The list without repeated entries, in first-seen order.
+template <typename T>
+std::vector<T> distinct(const std::vector<T>& v) {
+  std::vector<T> out;
+  for (const T& x : v)
+    if (std::find(out.begin(), out.end(), x) == out.end()) out.push_back(x);
+  return out;
 }
 
 /// Letters, digits, '.', '-' and '_' kept; everything else becomes '_'.
@@ -72,23 +85,24 @@ TrialPlan planTrial(const Manifest& m, const std::filesystem::path& out_dir) {
   // Subjects in manifest order; the same subject twice runs once; labels made unique.
   std::vector<SubjectRef> subjects;
   std::set<std::string> seen_sources;
-  std::map<std::string, int> label_uses;
+  std::set<std::string> labels;
   for (const SubjectEntry& e : m.subjects) {
     const std::vector<SubjectRef> refs = e.population ? populationRefs(*e.population, plan.out_dir) : e.refs;
     for (SubjectRef r : refs) {
       const std::string source = r.builtin.empty() ? r.file.string() : "builtin:" + r.builtin;
       if (!seen_sources.insert(source).second) continue;
       r.label = slug(r.label);
-      if (const int n = ++label_uses[r.label]; n > 1) r.label += "-" + std::to_string(n);
+      const std::string base = r.label;
+      for (int n = 2; !labels.insert(r.label).second; ++n) r.label = base + "-" + std::to_string(n);
       subjects.push_back(r);
     }
   }
-  const std::vector<std::string> faults = m.faults.empty() ? std::vector<std::string>{""} : m.faults;
+  const std::vector<std::string> faults = m.faults.empty() ? std::vector<std::string>{""} : distinct(m.faults);
   for (const SubjectRef& s : subjects) {
     const SubjectFacts facts = factsOf(s);
-    for (const std::string& mode : m.modes)
-      for (const auto& force : m.forces_N)
-        for (const std::int64_t seed : m.seeds)
+    for (const std::string& mode : distinct(m.modes))
+      for (const auto& force : distinct(m.forces_N))
+        for (const std::int64_t seed : distinct(m.seeds))
           for (const std::string& fault : faults) {
             RunSpec r{"", s, facts, mode, force, seed, fault, m.scan_args};
             r.id = s.label + "-" + mode + "-" + forceText(force) + "-s" + std::to_string(seed);
@@ -96,10 +110,18 @@ TrialPlan planTrial(const Manifest& m, const std::filesystem::path& out_dir) {
             plan.runs.push_back(std::move(r));
           }
   }
-  // Duplicate entries in a list (seeds: [1, 1]) would give the same id twice: keep the first.
-  std::set<std::string> ids;
-  std::erase_if(plan.runs, [&](const RunSpec& r) { return !ids.insert(r.id).second; });
+  std::map<std::string, const RunSpec*> ids;
+  for (const RunSpec& r : plan.runs) {
+    const auto [it, added] = ids.emplace(r.id, &r);
+    if (!added)
+      throw std::runtime_error("two runs would share the folder runs/" + r.id + " (faults '" + it->second->fault + "' and '" +
+                               r.fault + "'): make them differ in letters or digits");
+  }
   return plan;
+}
+
+std::string TrialPlan::commandLine(const RunSpec& r, const std::filesystem::path& exe) const {
+  return shellQuoted(r.command(exe, runDir(r)));
 }
 
 std::string shellQuoted(const std::vector<std::string>& argv) {

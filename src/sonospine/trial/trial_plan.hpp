@@ -44,10 +44,14 @@ struct TrialPlan {
   std::filesystem::path out_dir;
   std::vector<RunSpec> runs;
   std::filesystem::path runDir(const RunSpec& r) const { return out_dir / "runs" / r.id; }
+  /// The run's command line as one shell-quoted string: what status.json records.
+  std::string commandLine(const RunSpec& r, const std::filesystem::path& exe) const;
 };
 
 /// Expands the manifest (drawing and writing its populations under out_dir).
-/// Run ids are unique: "<subject>-<mode>-<force>-s<seed>[-<fault>]".
+/// Repeated list entries count once; run ids are "<subject>-<mode>-<force>-s<seed>[-<fault>]"
+/// and two different runs with one id (faults that differ only in characters
+/// an id cannot hold) are a std::runtime_error.
 TrialPlan planTrial(const Manifest& m, const std::filesystem::path& out_dir);
 
 /// A command line as one shell-quoted string.

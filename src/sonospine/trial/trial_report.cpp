@@ -1,5 +1,7 @@
 #include "sonospine/trial/trial_report.hpp"
 
+#include "sonospine/trial/atomic_file.hpp"
+
 #include <algorithm>
 #include <cmath>
 #include <cstdio>
@@ -363,26 +365,16 @@ std::string trialReportHtml(const nlohmann::json& trial_json, const std::vector<
 
 std::filesystem::path writeTrialReport(const std::filesystem::path& dir, const nlohmann::json& trial_json,
                                        const std::vector<RunResult>& runs) {
-  const std::filesystem::path file = dir / "trial.html", tmp = dir / "trial.html.tmp";
-  {
-    std::ofstream out(tmp, std::ios::binary | std::ios::trunc);
-    const std::string html = trialReportHtml(trial_json, runs);
-    if (!out.write(html.data(), static_cast<std::streamsize>(html.size())) || !out.flush())
-      throw std::runtime_error(tmp.string() + ": cannot write");
-  }
-  std::filesystem::rename(tmp, file);
+  const std::filesystem::path file = dir / "trial.html";
+  writeFileAtomically(file, trialReportHtml(trial_json, runs));
   return file;
 }
 
 void writeTrialFiles(const TrialPlan& plan, const std::filesystem::path& manifest, const std::vector<RunResult>& runs) {
   const nlohmann::json j = trialJson(plan, manifest, runs);
   writeTrialCsv(plan.out_dir / "trial.csv", runs);
-  const std::filesystem::path file = plan.out_dir / "trial.json", tmp = plan.out_dir / "trial.json.tmp";
-  {
-    std::ofstream out(tmp, std::ios::trunc);
-    if (!(out << j.dump(2) << "\n") || !out.flush()) throw std::runtime_error(tmp.string() + ": cannot write");
-  }
-  std::filesystem::rename(tmp, file);
+  // Text from the runs (a log line) may hold invalid UTF-8: replaced, not fatal.
+  writeFileAtomically(plan.out_dir / "trial.json", j.dump(2, ' ', false, nlohmann::json::error_handler_t::replace) + "\n");
   writeTrialReport(plan.out_dir, j, runs);
 }
 

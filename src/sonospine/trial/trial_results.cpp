@@ -6,6 +6,7 @@
 #include <sstream>
 #include <stdexcept>
 
+#include "sonospine/trial/atomic_file.hpp"
 #include "sonospine/trial/run_status.hpp"
 
 namespace sonospine::trial {
@@ -41,6 +42,7 @@ RunFigures figuresOf(const nlohmann::json& s) {
   f.real_time_factor = numberAt(s, P("/timing/real_time_factor"));
   f.aborted = s.contains(P("/safety/aborted")) && s.at(P("/safety/aborted")).is_boolean() && s.at(P("/safety/aborted")).get<bool>();
   f.abort_reason = stringAt(s, P("/safety/abort_reason"));
+  f.imaged = s.contains("imaging") && s.at("imaging").is_object();
   return f;
 }
 
@@ -53,7 +55,10 @@ std::string lastLogLine(const std::filesystem::path& log) {
     if (const auto cr = line.rfind('\r'); cr != std::string::npos) line = line.substr(cr + 1);  // progress lines
     if (!line.empty()) last = line;
   }
-  return last.size() > 300 ? last.substr(0, 300) : last;
+  if (last.size() <= 300) return last;
+  std::size_t cut = 300;
+  while (cut > 0 && (static_cast<unsigned char>(last[cut]) & 0xC0) == 0x80) --cut;  // not inside a UTF-8 character
+  return last.substr(0, cut);
 }
 
 nlohmann::json orNull(const std::optional<double>& v) { return v ? nlohmann::json(*v) : nlohmann::json(); }
@@ -81,12 +86,7 @@ std::string csvField(const nlohmann::json& v) {
     s = v.get<std::string>();
   } else if (v.is_boolean()) {
     s = v.get<bool>() ? "true" : "false";
-  } else if (v.is_number_float()) {
-    std::ostringstream o;
-    o.precision(17);
-    o << v.get<double>();
-    s = o.str();
-  } else {
+  } else {  // numbers as summary.json writes them (the shortest text that reads back the same)
     s = v.dump();
   }
   if (s.find_first_of(",\"\n\r") == std::string::npos) return s;
@@ -148,7 +148,7 @@ RunResult collectRun(const TrialPlan& plan, const RunSpec& spec, const std::stri
 std::vector<RunResult> collectTrial(const TrialPlan& plan, const std::filesystem::path& exe) {
   std::vector<RunResult> out;
   out.reserve(plan.runs.size());
-  for (const RunSpec& r : plan.runs) out.push_back(collectRun(plan, r, shellQuoted(r.command(exe, plan.runDir(r)))));
+  for (const RunSpec& r : plan.runs) out.push_back(collectRun(plan, r, plan.commandLine(r, exe)));
   return out;
 }
 
@@ -281,9 +281,11 @@ nlohmann::json aggregateJson(const std::vector<RunResult>& runs) {
   int typed = 0, type_right = 0, missed = 0;
   for (const RunResult& r : runs) {
     const RunFigures& f = r.figures;
-    // A curve the subject has (true angle reported) that the scan did not measure.
-    missed += f.cobb_true_deg && !f.cobb_estimated_deg;
-    missed += f.secondary_cobb_true_deg && !f.secondary_cobb_estimated_deg;
+    // A curve the subject has that a scan with images did not measure.
+    if (f.imaged) {
+      missed += f.cobb_true_deg && !f.cobb_estimated_deg;
+      missed += f.secondary_cobb_true_deg && !f.secondary_cobb_estimated_deg;
+    }
     if (f.cobb_estimated_deg && f.cobb_true_deg) {
       est.push_back(*f.cobb_estimated_deg);
       truth.push_back(*f.cobb_true_deg);
@@ -314,20 +316,16 @@ nlohmann::json aggregateJson(const std::vector<RunResult>& runs) {
 }
 
 void writeTrialCsv(const std::filesystem::path& file, const std::vector<RunResult>& runs) {
-  const std::filesystem::path tmp = file.string() + ".tmp";
-  {
-    std::ofstream out(tmp, std::ios::trunc);
-    const auto& cols = trialCsvColumns();
-    for (std::size_t i = 0; i < cols.size(); ++i) out << (i ? "," : "") << cols[i];
+  std::ostringstream out;
+  const auto& cols = trialCsvColumns();
+  for (std::size_t i = 0; i < cols.size(); ++i) out << (i ? "," : "") << cols[i];
+  out << "\n";
+  for (const RunResult& r : runs) {
+    const nlohmann::json j = runJson(r);
+    for (std::size_t i = 0; i < cols.size(); ++i) out << (i ? "," : "") << csvField(j.at(cols[i]));
     out << "\n";
-    for (const RunResult& r : runs) {
-      const nlohmann::json j = runJson(r);
-      for (std::size_t i = 0; i < cols.size(); ++i) out << (i ? "," : "") << csvField(j.at(cols[i]));
-      out << "\n";
-    }
-    if (!out.flush()) throw std::runtime_error(tmp.string() + ": cannot write");
   }
-  std::filesystem::rename(tmp, file);
+  writeFileAtomically(file, out.str());
 }
 
 nlohmann::json trialJson(const TrialPlan& plan, const std::filesystem::path& manifest, const std::vector<RunResult>& runs) {

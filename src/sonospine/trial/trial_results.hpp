@@ -33,6 +33,7 @@ struct RunFigures {
   std::optional<double> real_time_factor;
   bool aborted = false;
   std::string abort_reason;
+  bool imaged = false;  ///< the scan recorded images (summary imaging block): it could measure curves
 };
 
 struct RunResult {
@@ -58,8 +59,8 @@ std::vector<RunResult> collectTrial(const TrialPlan& plan, const std::filesystem
 /// per mode the median and max of the force rms/max error and the lateral
 /// rms over runs that swept; the Cobb agreement of estimate and truth over
 /// every curve measured (mean difference, MAE, SD, 95 % limits of agreement,
-/// share within 2 and 5 deg), the curves of a subject no estimate was given
-/// for, and the curve-type accuracy.
+/// share within 2 and 5 deg), the curves of a subject a scan with images gave
+/// no estimate for, and the curve-type accuracy.
 nlohmann::json aggregateJson(const std::vector<RunResult>& runs);
 
 /// One run as in trial.json and a row of trial.csv.
