@@ -10,6 +10,7 @@
 #include <csignal>
 #include <filesystem>
 #include <fstream>
+#include <set>
 #include <thread>
 
 #include "sonospine/trial/local_pool.hpp"
@@ -135,6 +136,12 @@ TEST(LocalPool, RunsEveryRunRecordsItsStateAndAggregates) {
   EXPECT_DOUBLE_EQ(a["cobb"]["sd_difference_deg"].get<double>(), g.sd_difference);
   EXPECT_DOUBLE_EQ(a["cobb"]["within_2_deg_share"].get<double>(), 0.75);
   EXPECT_DOUBLE_EQ(a["cobb"]["curve_type_accuracy"].get<double>(), 1.0);
+
+  // trial.csv's columns are exactly the keys of a run in trial.json.
+  std::set<std::string> keys;
+  for (const auto& [k, v] : runJson(runs[0]).items()) keys.insert(k);
+  EXPECT_EQ(keys, std::set<std::string>(trialCsvColumns().begin(), trialCsvColumns().end()));
+  EXPECT_EQ(keys.size(), trialCsvColumns().size());
 
   writeTrialFiles(plan, "m.yaml", runs);
   std::ifstream csv(plan.out_dir / "trial.csv");

@@ -73,24 +73,6 @@ std::string section(const std::string& title, const std::string& body) {
   return "<section class=\"card\"><h2>" + htmlEscaped(title) + "</h2>" + body + "</section>\n";
 }
 
-/// The Cobb pairs of a run: primary, then secondary.
-struct CobbPair {
-  const RunResult* run;
-  double estimate, truth;
-  bool secondary;
-};
-
-std::vector<CobbPair> cobbPairs(const std::vector<RunResult>& runs) {
-  std::vector<CobbPair> out;
-  for (const RunResult& r : runs) {
-    const RunFigures& f = r.figures;
-    if (f.cobb_estimated_deg && f.cobb_true_deg) out.push_back({&r, *f.cobb_estimated_deg, *f.cobb_true_deg, false});
-    if (f.secondary_cobb_estimated_deg && f.secondary_cobb_true_deg)
-      out.push_back({&r, *f.secondary_cobb_estimated_deg, *f.secondary_cobb_true_deg, true});
-  }
-  return out;
-}
-
 std::string overviewTable(const nlohmann::json& agg) {
   std::ostringstream o;
   o << "<table><tr><th>runs</th><th>completed</th><th>aborted</th><th>crashed</th><th>failed</th><th>pending</th></tr><tr>";

@@ -145,6 +145,17 @@ RunResult collectRun(const TrialPlan& plan, const RunSpec& spec, const std::stri
   return r;
 }
 
+std::vector<CobbPair> cobbPairs(const std::vector<RunResult>& runs) {
+  std::vector<CobbPair> out;
+  for (const RunResult& r : runs) {
+    const RunFigures& f = r.figures;
+    if (f.cobb_estimated_deg && f.cobb_true_deg) out.push_back({&r, *f.cobb_estimated_deg, *f.cobb_true_deg, false});
+    if (f.secondary_cobb_estimated_deg && f.secondary_cobb_true_deg)
+      out.push_back({&r, *f.secondary_cobb_estimated_deg, *f.secondary_cobb_true_deg, true});
+  }
+  return out;
+}
+
 std::vector<RunResult> collectTrial(const TrialPlan& plan, const std::filesystem::path& exe) {
   std::vector<RunResult> out;
   out.reserve(plan.runs.size());
@@ -278,6 +289,10 @@ nlohmann::json aggregateJson(const std::vector<RunResult>& runs) {
   }
 
   std::vector<double> est, truth;
+  for (const CobbPair& q : cobbPairs(runs)) {
+    est.push_back(q.estimate);
+    truth.push_back(q.truth);
+  }
   int typed = 0, type_right = 0, missed = 0;
   for (const RunResult& r : runs) {
     const RunFigures& f = r.figures;
@@ -285,14 +300,6 @@ nlohmann::json aggregateJson(const std::vector<RunResult>& runs) {
     if (f.imaged) {
       missed += f.cobb_true_deg && !f.cobb_estimated_deg;
       missed += f.secondary_cobb_true_deg && !f.secondary_cobb_estimated_deg;
-    }
-    if (f.cobb_estimated_deg && f.cobb_true_deg) {
-      est.push_back(*f.cobb_estimated_deg);
-      truth.push_back(*f.cobb_true_deg);
-    }
-    if (f.secondary_cobb_estimated_deg && f.secondary_cobb_true_deg) {
-      est.push_back(*f.secondary_cobb_estimated_deg);
-      truth.push_back(*f.secondary_cobb_true_deg);
     }
     if (!f.curve_type_estimated.empty()) {
       ++typed;

@@ -46,6 +46,15 @@ struct RunResult {
   std::string problem;  ///< why a run failed or crashed, from its log's last line
 };
 
+/// One curve measured by a run: its estimate and the twin's truth.
+struct CobbPair {
+  const RunResult* run;
+  double estimate, truth;
+  bool secondary;  ///< the lumbar curve of a double curve
+};
+/// Every curve measured, run by run (primary, then secondary).
+std::vector<CobbPair> cobbPairs(const std::vector<RunResult>& runs);
+
 /// "single" for a thoracic or lumbar subject, "double" for a double curve.
 std::string curveClass(const std::string& subject_curve);
 
