@@ -139,7 +139,8 @@ TEST(LocalPool, RunsEveryRunRecordsItsStateAndAggregates) {
 
   // trial.csv's columns are exactly the keys of a run in trial.json.
   std::set<std::string> keys;
-  for (const auto& [k, v] : runJson(runs[0]).items()) keys.insert(k);
+  const nlohmann::json first = runJson(runs[0]);
+  for (const auto& [k, v] : first.items()) keys.insert(k);
   EXPECT_EQ(keys, std::set<std::string>(trialCsvColumns().begin(), trialCsvColumns().end()));
   EXPECT_EQ(keys.size(), trialCsvColumns().size());
 
