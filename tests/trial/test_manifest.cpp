@@ -7,17 +7,11 @@
 
 #include "sonospine/sim/subject.hpp"
 #include "sonospine/trial/manifest.hpp"
+#include "temp_dir.hpp"
 #include "sonospine/trial/trial_plan.hpp"
 
 namespace sonospine::trial {
 namespace {
-
-std::filesystem::path tempDir(const std::string& name) {
-  const std::filesystem::path d = std::filesystem::path(testing::TempDir()) / name;
-  std::filesystem::remove_all(d);
-  std::filesystem::create_directories(d);
-  return d;
-}
 
 /// The error a manifest gives (empty when it parses).
 std::string errorOf(const std::string& yaml, const std::filesystem::path& base = ".") {

@@ -15,6 +15,7 @@
 
 #include "sonospine/trial/local_pool.hpp"
 #include "sonospine/trial/manifest.hpp"
+#include "temp_dir.hpp"
 #include "sonospine/trial/run_status.hpp"
 #include "sonospine/trial/slurm_backend.hpp"
 #include "sonospine/trial/trial_report.hpp"
@@ -22,13 +23,6 @@
 
 namespace sonospine::trial {
 namespace {
-
-std::filesystem::path tempDir(const std::string& name) {
-  const std::filesystem::path d = std::filesystem::path(testing::TempDir()) / name;
-  std::filesystem::remove_all(d);
-  std::filesystem::create_directories(d);
-  return d;
-}
 
 /// A stand-in for `sonospine scan`: writes summary.json into --out with
 /// force rms error = seed / 10 N, Cobb estimate = truth + seed - 2, and
