@@ -267,7 +267,9 @@ nlohmann::json aggregateJson(const std::vector<RunResult>& runs) {
   std::map<std::string, std::vector<const RunResult*>> by_mode;
   for (const RunResult& r : runs) by_mode[r.spec->mode].push_back(&r);
   a["modes"] = nlohmann::json::object();
-  for (const auto& [mode, rs] : by_mode) {
+  for (const auto& entry : by_mode) {
+    const std::string& mode = entry.first;
+    const std::vector<const RunResult*>& rs = entry.second;  // a plain reference: lambdas may capture it
     const auto spread = [&](std::optional<double> RunFigures::* field) {
       std::vector<double> v;
       for (const RunResult* r : rs)
