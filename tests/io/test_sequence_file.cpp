@@ -267,6 +267,47 @@ TEST(SequenceFile, FlipsOtherOrientationsToMF) {
       EXPECT_EQ(r.frames[0].image.at(col, row), px[static_cast<std::size_t>((2 - row) * 4 + (3 - col))]);
 }
 
+TEST(SequenceFile, ThreeLetterOrientationsOfPlusReadAsTheirFirstTwo) {
+  ScratchDir dir;
+  const std::vector<std::uint8_t> px = plusPixels();
+  const auto withOrientation = [&](const std::string& o) {
+    std::string h = plusHeader("4 3 3", "LOCAL");
+    h.replace(h.find("UltrasoundImageOrientation = MF"), 31, "UltrasoundImageOrientation = " + o);
+    std::vector<std::uint8_t> bytes(h.begin(), h.end());
+    bytes.insert(bytes.end(), px.begin(), px.end());
+    const std::filesystem::path file = dir / (o + ".seq.mha");
+    writeBytes(file, bytes.data(), bytes.size());
+    return file;
+  };
+  const SequenceReadResult un = readSequenceFile(withOrientation("UN"));
+  for (const std::string o : {"UNA", "UND", "UNN"}) {
+    const SequenceReadResult r = readSequenceFile(withOrientation(o));
+    ASSERT_EQ(r.frames.size(), 3u) << o;
+    EXPECT_EQ(r.frames[1].image.pixels, un.frames[1].image.pixels) << o;
+  }
+  for (const std::string o : {"MFX", "MFAA", "AMF"}) {
+    try {
+      (void)readSequenceFile(withOrientation(o));
+      ADD_FAILURE() << o << " was accepted";
+    } catch (const sonospine::io::FileError& e) {
+      EXPECT_NE(std::string(e.what()).find("UltrasoundImageOrientation"), std::string::npos) << e.what();
+    }
+  }
+}
+
+// A recording written by PLUS itself (tests/data/plus/README.md).
+TEST(SequenceFile, ReadsARecordingWrittenByPlus) {
+  const std::filesystem::path file = std::filesystem::path(SONOSPINE_SOURCE_DIR) / "tests/data/plus/NwirePhantomFreehand.igs.mha";
+  const SequenceReadResult r = readSequenceFile(file);
+  ASSERT_EQ(r.frames.size(), 97u);
+  EXPECT_FALSE(r.truncated);
+  EXPECT_EQ(r.frames[0].image.width, 820);
+  EXPECT_EQ(r.frames[0].image.height, 616);
+  // Frame 0's ProbeToTracker translation as the file writes it (mm): -190.886 -98.0911 -1949.07.
+  EXPECT_NEAR(r.frames[0].probe_to_tracker(0, 3), -190.886, 1e-3);
+  EXPECT_NEAR(r.frames[0].probe_to_tracker(2, 3), -1949.07, 1e-2);
+}
+
 TEST(SequenceFileCrashSafety, TruncationAtEveryByteKeepsTheCompleteFrames) {
   ScratchDir dir;
   const auto path = dir / "scan.seq.mha";

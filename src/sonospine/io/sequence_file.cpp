@@ -354,9 +354,16 @@ void parseEncoding(const std::filesystem::path& path, const MetaHeader& h, Seque
     lay.compressed_size = parseCounts(path, "CompressedDataSize", *c, 1)[0];
   std::string orientation = "MF";
   if (const std::string* o = h.find("UltrasoundImageOrientation")) orientation = *o;
-  if (orientation.size() != 2 || (orientation[0] != 'M' && orientation[0] != 'U') ||
+  // PLUS writes two letters (MF: the marked side of the transducer at the first
+  // column, the transducer at the first row) or, in its newer files, three: the
+  // third (A, D or N) orders the slices of a 3D frame, which a sequence of 2D
+  // frames does not have, so it is checked and has no effect here.
+  const bool third_ok = orientation.size() == 2 ||
+                        (orientation.size() == 3 && (orientation[2] == 'A' || orientation[2] == 'D' || orientation[2] == 'N'));
+  if ((orientation.size() != 2 && orientation.size() != 3) || !third_ok || (orientation[0] != 'M' && orientation[0] != 'U') ||
       (orientation[1] != 'F' && orientation[1] != 'N'))
-    throw FileError(path, "UltrasoundImageOrientation", "expected MF, MN, UF or UN, got '" + orientation + "'");
+    throw FileError(path, "UltrasoundImageOrientation",
+                    "expected MF, MN, UF or UN, optionally followed by A, D or N (PLUS's slice order), got '" + orientation + "'");
   lay.flip_x = orientation[0] == 'U';
   lay.flip_y = orientation[1] == 'N';
   if (const std::string* t = h.find("UltrasoundImageType"); t && *t != "BRIGHTNESS")
