@@ -65,6 +65,7 @@ struct ScanOptions {
   std::string ft;                // --ft /dev/ttyUSB0
   bool xarm_torques = false;     // --xarm-torques: the report's joint torques feed the force estimate
   int igtl_port = -1;            // --igtl-port 18944: live IMAGE + TRANSFORM (OpenIGTLink)
+  std::string igtl_bind = "127.0.0.1";  // --igtl-bind ADDR: where the server listens
   std::string ultrasound;        // --ultrasound igtl://HOST[:PORT]: frames and probe poses from a PLUS server
 };
 
@@ -203,9 +204,11 @@ std::unique_ptr<stream::IgtlServer> startIgtl(const ScanOptions& o) {
   if (o.igtl_port < 0) return nullptr;
   stream::IgtlServerConfig c;
   c.port = o.igtl_port;
+  c.bind_address = o.igtl_bind;
   auto s = std::make_unique<stream::IgtlServer>(c);
   s->start();
-  std::cerr << "OpenIGTLink: serving IMAGE and TRANSFORM on port " << s->port() << "\n";
+  std::cerr << "OpenIGTLink: serving IMAGE and TRANSFORM on " << c.bind_address << ":" << s->port()
+            << (c.bind_address == "127.0.0.1" ? " (this machine only; --igtl-bind 0.0.0.0 for every interface)" : "") << "\n";
   return s;
 }
 
@@ -643,6 +646,8 @@ void addScanCommand(CLI::App& app, CommandContext& ctx) {
                 "channel and the F/T consistency check; check the estimate against the F/T first, docs/safety.md)");
   cmd->add_option("--igtl-port", o->igtl_port, "Serve live OpenIGTLink IMAGE and TRANSFORM messages on this TCP port (e.g. 18944)")
       ->check(CLI::Range(0, 65535));
+  cmd->add_option("--igtl-bind", o->igtl_bind, "IPv4 address the OpenIGTLink server listens on (0.0.0.0: every interface)")
+      ->capture_default_str();
   cmd->add_option("--ultrasound", o->ultrasound,
                   "Ultrasound frames from an OpenIGTLink server (e.g. PLUS) instead of the simulator: "
                   "igtl://HOST[:PORT][?image=DEVICE&transform=DEVICE] (default port 18944, devices Image_Reference "

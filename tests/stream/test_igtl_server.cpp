@@ -10,6 +10,9 @@
 
 #include <Eigen/Geometry>
 #include <chrono>
+#include <cstdio>
+#include <fstream>
+#include <string>
 #include <cstring>
 #include <thread>
 
@@ -210,6 +213,35 @@ TEST(IgtlServer, StopReturnsWhileAStalledClientKeepsItsConnection) {
   EXPECT_LT(stop_s, 5.0);  // a liveness bound (the sender waits in 50 ms slices), not a timing goal
   EXPECT_FALSE(server.clientConnected());
   socket->CloseSocket();
+}
+
+TEST(IgtlServer, ListensOnThisMachineOnlyUnlessToldOtherwise) {
+  IgtlServerConfig cfg;
+  EXPECT_EQ(cfg.bind_address, "127.0.0.1");
+  cfg.port = 0;
+  IgtlServer server(cfg);
+  server.start();
+  // The kernel's table of listening sockets: the port is bound to 127.0.0.1 (0100007F), not 0.0.0.0.
+  std::ifstream tcp("/proc/net/tcp");
+  char port_hex[8];
+  std::snprintf(port_hex, sizeof port_hex, "%04X", server.port());
+  bool loopback = false, any = false;
+  for (std::string line; std::getline(tcp, line);) {
+    loopback |= line.find("0100007F:" + std::string(port_hex)) != std::string::npos;
+    any |= line.find("00000000:" + std::string(port_hex)) != std::string::npos;
+  }
+  EXPECT_TRUE(loopback);
+  EXPECT_FALSE(any);
+  server.stop();
+  IgtlServerConfig bad;
+  bad.bind_address = "localhost:1";
+  IgtlServer refused(bad);
+  try {
+    refused.start();
+    FAIL() << "a bad bind address was accepted";
+  } catch (const std::runtime_error& e) {
+    EXPECT_NE(std::string(e.what()).find("'localhost:1' is not an IPv4 address"), std::string::npos) << e.what();
+  }
 }
 
 TEST(IgtlServer, APortInUseIsAClearError) {

@@ -41,20 +41,24 @@ void closeFd(int& fd) {
   fd = -1;
 }
 
-// A non-blocking socket listening on every IPv4 address at `port` (0: an ephemeral one).
-int listenOn(int port) {
+// A non-blocking socket listening on the IPv4 `address` at `port` (0: an ephemeral one).
+int listenOn(const std::string& address, int port) {
+  in_addr addr{};
+  if (::inet_pton(AF_INET, address.c_str(), &addr) != 1)
+    throw std::runtime_error("OpenIGTLink server: '" + address + "' is not an IPv4 address (for example 127.0.0.1 or 0.0.0.0)");
   const int fd = ::socket(AF_INET, SOCK_STREAM | SOCK_NONBLOCK | SOCK_CLOEXEC, 0);
   if (fd < 0) throw std::runtime_error(std::string("OpenIGTLink server: socket: ") + std::strerror(errno));
   const int one = 1;
   ::setsockopt(fd, SOL_SOCKET, SO_REUSEADDR, &one, sizeof one);
   sockaddr_in a{};
   a.sin_family = AF_INET;
-  a.sin_addr.s_addr = htonl(INADDR_ANY);
+  a.sin_addr = addr;
   a.sin_port = htons(static_cast<std::uint16_t>(port));
   if (::bind(fd, reinterpret_cast<sockaddr*>(&a), sizeof a) != 0 || ::listen(fd, 8) != 0) {
     const std::string why = std::strerror(errno);
     ::close(fd);
-    throw std::runtime_error("OpenIGTLink server: cannot listen on port " + std::to_string(port) + " (" + why + ")");
+    throw std::runtime_error("OpenIGTLink server: cannot listen on port " + std::to_string(port) + " of " + address + " (" +
+                             why + ")");
   }
   return fd;
 }
@@ -78,7 +82,7 @@ IgtlServer::~IgtlServer() { stop(); }
 void IgtlServer::start() {
   if (running_) return;
   detail::initialiseIgtlOnce();
-  listen_fd_ = listenOn(cfg_.port);
+  listen_fd_ = listenOn(cfg_.bind_address, cfg_.port);
   wake_fd_ = ::eventfd(0, EFD_NONBLOCK | EFD_CLOEXEC);
   if (wake_fd_ < 0) {
     closeFd(listen_fd_);

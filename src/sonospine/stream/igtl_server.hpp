@@ -55,6 +55,9 @@ struct IgtlFrame {
 
 struct IgtlServerConfig {
   int port = 18944;              ///< 0: an ephemeral port (see port())
+  /// IPv4 address to listen on: this machine only by default; "0.0.0.0" for
+  /// every interface (3D Slicer on another computer).
+  std::string bind_address = "127.0.0.1";
   std::size_t queue_capacity = 4;   ///< frames waiting, for the publisher and for each client
   std::size_t max_clients = 8;
   double stall_timeout_s = 10.0;    ///< a client that takes no data this long while frames wait is closed
