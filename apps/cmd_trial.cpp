@@ -74,8 +74,8 @@ std::string duration(double s) {
 /// Progress over the runs still to do: a bar on a terminal, a line per finished run otherwise.
 class TrialProgress {
  public:
-  TrialProgress(int total, int already_done, int todo)
-      : tty_(isatty(STDERR_FILENO) != 0), total_(total), done_before_(already_done), todo_(todo),
+  TrialProgress(int total, int already_done, int to_run)
+      : tty_(isatty(STDERR_FILENO) != 0), total_(total), done_before_(already_done), to_run_(to_run),
         t0_(std::chrono::steady_clock::now()) {}
 
   void finished(const trial::RunResult& r) {
@@ -106,10 +106,10 @@ class TrialProgress {
   double elapsed() const { return std::chrono::duration<double>(std::chrono::steady_clock::now() - t0_).count(); }
   std::string left() const {
     if (finished_ == 0) return "time left unknown";
-    return "about " + duration(elapsed() / finished_ * (todo_ - finished_)) + " left";
+    return "about " + duration(elapsed() / finished_ * (to_run_ - finished_)) + " left";
   }
   bool tty_;
-  int total_, done_before_, todo_, finished_ = 0, running_ = 0;
+  int total_, done_before_, to_run_, finished_ = 0, running_ = 0;
   std::chrono::steady_clock::time_point t0_;
 };
 
@@ -157,11 +157,11 @@ std::vector<std::string> stateNames(const std::vector<trial::RunResult>& runs) {
 }
 
 /// The local backend; returns false when it was interrupted.
-bool runLocally(const trial::TrialPlan& plan, const std::vector<int>& todo, const std::filesystem::path& exe, int jobs,
+bool runLocally(const trial::TrialPlan& plan, const std::vector<int>& to_run, const std::filesystem::path& exe, int jobs,
                 int already_done) {
   std::vector<const trial::RunSpec*> specs;
-  for (const int i : todo) specs.push_back(&plan.runs[static_cast<std::size_t>(i)]);
-  TrialProgress progress(static_cast<int>(plan.runs.size()), already_done, static_cast<int>(todo.size()));
+  for (const int i : to_run) specs.push_back(&plan.runs[static_cast<std::size_t>(i)]);
+  TrialProgress progress(static_cast<int>(plan.runs.size()), already_done, static_cast<int>(to_run.size()));
   int running = 0;
   trial::PoolEvents events;
   events.on_start = [&](const trial::RunSpec&) { ++running; };
@@ -179,17 +179,17 @@ bool runLocally(const trial::TrialPlan& plan, const std::vector<int>& todo, cons
 }
 
 /// The Slurm backend: submit, then (unless no_wait) wait; returns false when interrupted while waiting.
-bool runOnSlurm(const trial::TrialPlan& plan, const std::vector<int>& todo, const std::filesystem::path& exe,
+bool runOnSlurm(const trial::TrialPlan& plan, const std::vector<int>& to_run, const std::filesystem::path& exe,
                 const TrialOptions& o, const std::filesystem::path& script, int already_done) {
   const std::string job = trial::submitArrayJob(script);
   {
     std::ofstream(plan.out_dir / "slurm" / "job_id") << job << "\n";
   }
-  std::printf("submitted Slurm array job %s (%zu tasks, at most %d at once)\n", job.c_str(), todo.size(), o.jobs);
+  std::printf("submitted Slurm array job %s (%zu tasks, at most %d at once)\n", job.c_str(), to_run.size(), o.jobs);
   std::fflush(stdout);
   if (o.no_wait) return true;
-  TrialProgress progress(static_cast<int>(plan.runs.size()), already_done, static_cast<int>(todo.size()));
-  std::vector<bool> reported(todo.size(), false);
+  TrialProgress progress(static_cast<int>(plan.runs.size()), already_done, static_cast<int>(to_run.size()));
+  std::vector<bool> reported(to_run.size(), false);
   int queue_failures = 0;
   while (true) {
     int in_queue = 0;
@@ -202,9 +202,9 @@ bool runOnSlurm(const trial::TrialPlan& plan, const std::vector<int>& todo, cons
       if (!StopSignals::requested() && ++queue_failures >= 5) throw;
       in_queue = 1;
     }
-    for (std::size_t k = 0; k < todo.size(); ++k) {
+    for (std::size_t k = 0; k < to_run.size(); ++k) {
       if (reported[k]) continue;
-      const trial::RunSpec& r = plan.runs[static_cast<std::size_t>(todo[k])];
+      const trial::RunSpec& r = plan.runs[static_cast<std::size_t>(to_run[k])];
       const trial::RunResult res = trial::collectRun(plan, r, plan.commandLine(r, exe));
       if (res.state == trial::RunState::Pending) continue;
       reported[k] = true;
@@ -244,25 +244,25 @@ int runTrial(const TrialOptions& o) {
     std::filesystem::copy_file(o.manifest, record, std::filesystem::copy_options::overwrite_existing);
 
   std::vector<trial::RunResult> results = trial::collectTrial(plan, exe);
-  std::vector<int> todo;
+  std::vector<int> to_run;
   for (std::size_t i = 0; i < results.size(); ++i)
-    if (results[i].state == trial::RunState::Pending) todo.push_back(static_cast<int>(i));
-  const int already_done = static_cast<int>(plan.runs.size() - todo.size());
+    if (results[i].state == trial::RunState::Pending) to_run.push_back(static_cast<int>(i));
+  const int already_done = static_cast<int>(plan.runs.size() - to_run.size());
   trial::writeRunList(plan.out_dir / "run_list.tsv", plan, stateNames(results), exe);
 
   std::filesystem::path script;
-  if (o.backend == "slurm" && !todo.empty() && !o.collect && !o.dry_run) refuseWhileJobRuns(plan.out_dir);
-  if (o.backend == "slurm" && !todo.empty() && !o.collect) {
+  if (o.backend == "slurm" && !to_run.empty() && !o.collect && !o.dry_run) refuseWhileJobRuns(plan.out_dir);
+  if (o.backend == "slurm" && !to_run.empty() && !o.collect) {
     std::filesystem::create_directories(plan.out_dir / "slurm");
     trial::SlurmScriptConfig cfg;
     cfg.jobs = o.jobs;
     cfg.working_dir = std::filesystem::current_path();
     script = plan.out_dir / "slurm" / "trial.sbatch";
-    std::ofstream(script) << trial::sbatchScript(plan, todo, exe, cfg);
+    std::ofstream(script) << trial::sbatchScript(plan, to_run, exe, cfg);
     std::filesystem::permissions(script, std::filesystem::perms::owner_exec, std::filesystem::perm_options::add);
   }
   std::printf("trial %s: %zu runs, %d finished before, %zu to run (%s backend, %d at a time)\n", o.manifest.c_str(),
-              plan.runs.size(), already_done, todo.size(), o.backend.c_str(), o.jobs);
+              plan.runs.size(), already_done, to_run.size(), o.backend.c_str(), o.jobs);
   if (o.dry_run) {
     std::printf("run list: %s\n", (plan.out_dir / "run_list.tsv").c_str());
     if (!script.empty()) std::printf("array script: %s\n", script.c_str());
@@ -271,10 +271,10 @@ int runTrial(const TrialOptions& o) {
   std::fflush(stdout);
 
   bool complete = true;
-  if (!o.collect && !todo.empty()) {
+  if (!o.collect && !to_run.empty()) {
     const StopSignals signals(kTrialStopMessage);
-    complete = o.backend == "slurm" ? runOnSlurm(plan, todo, exe, o, script, already_done)
-                                    : runLocally(plan, todo, exe, o.jobs, already_done);
+    complete = o.backend == "slurm" ? runOnSlurm(plan, to_run, exe, o, script, already_done)
+                                    : runLocally(plan, to_run, exe, o.jobs, already_done);
     if (o.no_wait && o.backend == "slurm") {
       std::printf("collect the results when the job has finished: sonospine trial %s --out %s --collect\n",
                   o.manifest.c_str(), o.out.c_str());

@@ -161,22 +161,22 @@ Child startRun(const TrialPlan& plan, const RunSpec& r, const std::filesystem::p
 
 }  // namespace
 
-PoolOutcome runLocalPool(const TrialPlan& plan, const std::vector<const RunSpec*>& todo, const std::filesystem::path& exe,
+PoolOutcome runLocalPool(const TrialPlan& plan, const std::vector<const RunSpec*>& to_run, const std::filesystem::path& exe,
                          const LocalPoolConfig& cfg, const PoolEvents& events, const volatile std::sig_atomic_t* stop) {
   if (cfg.jobs < 1) throw std::invalid_argument("runLocalPool: jobs must be at least 1");
   PoolOutcome outcome;
   std::vector<Child> running;
   std::size_t next = 0;
   try {
-    while (next < todo.size() || !running.empty()) {
+    while (next < to_run.size() || !running.empty()) {
       reapFinished(plan, running, outcome, events);  // first: a run that ended before a stop keeps its status
       if (stop && *stop) {
         stopChildren(running, cfg.stop_grace_s);
         outcome.interrupted = true;
         return outcome;
       }
-      while (running.size() < static_cast<std::size_t>(cfg.jobs) && next < todo.size()) {
-        const RunSpec& r = *todo[next++];
+      while (running.size() < static_cast<std::size_t>(cfg.jobs) && next < to_run.size()) {
+        const RunSpec& r = *to_run[next++];
         running.push_back(startRun(plan, r, exe, cfg));
         if (events.on_start) events.on_start(r);
       }

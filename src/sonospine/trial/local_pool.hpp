@@ -35,10 +35,10 @@ struct PoolOutcome {
   bool interrupted = false;
 };
 
-/// Runs `todo` (runs of `plan`) with `exe` as the sonospine binary. Returns
+/// Runs `to_run` (runs of `plan`) with `exe` as the sonospine binary. Returns
 /// early, with its children stopped, once `*stop` becomes non-zero (set by a
 /// signal handler). Throws std::runtime_error when a process cannot be started.
-PoolOutcome runLocalPool(const TrialPlan& plan, const std::vector<const RunSpec*>& todo, const std::filesystem::path& exe,
+PoolOutcome runLocalPool(const TrialPlan& plan, const std::vector<const RunSpec*>& to_run, const std::filesystem::path& exe,
                          const LocalPoolConfig& cfg, const PoolEvents& events, const volatile std::sig_atomic_t* stop);
 
 /// The running binary (/proc/self/exe).
