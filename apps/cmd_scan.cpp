@@ -329,7 +329,7 @@ class Progress {
     char line[120];
     std::snprintf(line, sizeof line, "%saborted at %.1f s during the %s: ", tty_ ? "\n" : "", st.stop.reason_t,
                   scan::phaseName(st.stop.reason_phase));
-    std::cerr << line << st.stop.reason << "; the probe is released and lifted\n";
+    std::cerr << line << st.stop.reason << "\n";  // what the robot did follows at the end (reportAbort)
   }
 
   void update(double frac, double t_sim, scan::Phase phase) {
