@@ -1,5 +1,7 @@
 #include "sonospine/scan/scan_output_dir.hpp"
 
+#include "sonospine/io/atomic_file.hpp"
+
 #include <fcntl.h>
 #include <sys/file.h>
 #include <unistd.h>
@@ -49,20 +51,7 @@ ScanOutputDir::~ScanOutputDir() {
 }
 
 void ScanOutputDir::writeSummary(const nlohmann::json& summary) const {
-  const std::filesystem::path target = dir_ / "summary.json";
-  const std::filesystem::path tmp = dir_ / ".summary.json.tmp";
-  {
-    std::ofstream f(tmp, std::ios::trunc);
-    f << summary.dump(2) << "\n";
-    f.close();
-    if (!f) {
-      std::filesystem::remove(tmp);
-      throw std::runtime_error(target.string() + ": write failed (disk full?)");
-    }
-  }
-  std::error_code ec;
-  std::filesystem::rename(tmp, target, ec);
-  if (ec) throw std::runtime_error(target.string() + ": cannot be replaced (" + ec.message() + ")");
+  io::writeFileAtomically(dir_ / "summary.json", summary.dump(2) + "\n");
 }
 
 }  // namespace sonospine::scan

@@ -1,6 +1,6 @@
 #include "sonospine/trial/population.hpp"
 
-#include "sonospine/trial/atomic_file.hpp"
+#include "sonospine/io/atomic_file.hpp"
 
 #include <cctype>
 #include <cmath>
@@ -248,8 +248,8 @@ void writePopulation(const Population& p, const std::filesystem::path& dir) {
   if (ec) throw std::runtime_error(dir.string() + ": cannot create folder (" + ec.message() + ")");
   // Unchanged files are left alone: a trial that plans again (resume, --collect)
   // does not touch the subject files its running scans read.
-  for (const Patient& pt : p.patients) writeFileIfChanged(dir / (pt.name + ".yaml"), pt.yaml);
-  writeFileIfChanged(dir / "population.json", populationJson(p).dump(2) + "\n");
+  for (const Patient& pt : p.patients) io::writeFileIfChanged(dir / (pt.name + ".yaml"), pt.yaml);
+  io::writeFileIfChanged(dir / "population.json", populationJson(p).dump(2) + "\n");
 }
 
 }  // namespace sonospine::trial

@@ -1,6 +1,6 @@
 #include "sonospine/trial/run_status.hpp"
 
-#include "sonospine/trial/atomic_file.hpp"
+#include "sonospine/io/atomic_file.hpp"
 
 #include <unistd.h>
 
@@ -13,7 +13,7 @@ namespace sonospine::trial {
 void writeRunStatus(const std::filesystem::path& run_dir, const RunStatus& s) {
   const nlohmann::json j = {{"exit_code", s.exit_code}, {"signal", s.signal}, {"wall_s", s.wall_s},
                             {"backend", s.backend},     {"host", s.host},     {"command", s.command}};
-  writeFileAtomically(run_dir / "status.json", j.dump(2, ' ', false, nlohmann::json::error_handler_t::replace) + "\n");
+  io::writeFileAtomically(run_dir / "status.json", j.dump(2, ' ', false, nlohmann::json::error_handler_t::replace) + "\n");
 }
 
 std::optional<RunStatus> readRunStatus(const std::filesystem::path& run_dir) {

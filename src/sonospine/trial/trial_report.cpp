@@ -1,6 +1,6 @@
 #include "sonospine/trial/trial_report.hpp"
 
-#include "sonospine/trial/atomic_file.hpp"
+#include "sonospine/io/atomic_file.hpp"
 
 #include <algorithm>
 #include <cmath>
@@ -348,7 +348,7 @@ std::string trialReportHtml(const nlohmann::json& trial_json, const std::vector<
 std::filesystem::path writeTrialReport(const std::filesystem::path& dir, const nlohmann::json& trial_json,
                                        const std::vector<RunResult>& runs) {
   const std::filesystem::path file = dir / "trial.html";
-  writeFileAtomically(file, trialReportHtml(trial_json, runs));
+  io::writeFileAtomically(file, trialReportHtml(trial_json, runs));
   return file;
 }
 
@@ -356,7 +356,7 @@ void writeTrialFiles(const TrialPlan& plan, const std::filesystem::path& manifes
   const nlohmann::json j = trialJson(plan, manifest, runs);
   writeTrialCsv(plan.out_dir / "trial.csv", runs);
   // Text from the runs (a log line) may hold invalid UTF-8: replaced, not fatal.
-  writeFileAtomically(plan.out_dir / "trial.json", j.dump(2, ' ', false, nlohmann::json::error_handler_t::replace) + "\n");
+  io::writeFileAtomically(plan.out_dir / "trial.json", j.dump(2, ' ', false, nlohmann::json::error_handler_t::replace) + "\n");
   writeTrialReport(plan.out_dir, j, runs);
 }
 

@@ -6,7 +6,7 @@
 #include <sstream>
 #include <stdexcept>
 
-#include "sonospine/trial/atomic_file.hpp"
+#include "sonospine/io/atomic_file.hpp"
 #include "sonospine/trial/run_status.hpp"
 
 namespace sonospine::trial {
@@ -334,7 +334,7 @@ void writeTrialCsv(const std::filesystem::path& file, const std::vector<RunResul
     for (std::size_t i = 0; i < cols.size(); ++i) out << (i ? "," : "") << csvField(j.at(cols[i]));
     out << "\n";
   }
-  writeFileAtomically(file, out.str());
+  io::writeFileAtomically(file, out.str());
 }
 
 nlohmann::json trialJson(const TrialPlan& plan, const std::filesystem::path& manifest, const std::vector<RunResult>& runs) {
