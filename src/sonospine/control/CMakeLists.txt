@@ -8,7 +8,7 @@ target_link_libraries(sonospine_control_qp PUBLIC Eigen3::Eigen PRIVATE sonospin
 
 # Outer loop, inverse-dynamics QP, actuation modes and the control step.
 add_library(sonospine_control outer_loop.cpp task_rows.cpp inverse_dynamics_qp.cpp actuation.cpp controller.cpp supervisor.cpp
-            contact_force_observer.cpp)
+            contact_force_observer.cpp breathing_estimator.cpp oscillation_monitor.cpp stiffness_dither.cpp)
 add_library(sonospine::control ALIAS sonospine_control)
 target_include_directories(sonospine_control PUBLIC ${PROJECT_SOURCE_DIR}/src)
 target_link_libraries(sonospine_control PUBLIC sonospine::qp sonospine::robot sonospine::math PRIVATE sonospine_warnings)

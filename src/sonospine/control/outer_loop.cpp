@@ -46,10 +46,41 @@ VirtualInput OuterLoop::compute(const OuterLoopInput& in) {
     const double lim = g.admittance_max_speed_m_per_s / std::max(g.admittance_i_m_per_s2_per_N, 1e-12);
     admittance_integral_ = std::clamp(admittance_integral_, -lim, lim);
   }
-  double vn_star = g.admittance_m_per_s_per_N * efa + g.admittance_i_m_per_s2_per_N * admittance_integral_;
+  double vn_star = g.admittance_m_per_s_per_N * efa + g.admittance_i_m_per_s2_per_N * admittance_integral_ + skinRate(in, vn) +
+                   r.normal_speed_m_per_s;
   vn_star = std::clamp(vn_star, -g.admittance_max_speed_m_per_s, g.admittance_max_speed_m_per_s);
   v.normal_acc = g.admittance_velocity_gain * (vn_star - vn);
   return v;
+}
+
+/// The skin's breathing speed into the body, predicted over the loop's lag:
+/// the skin position s = x_n - f / k (x_n the probe's travel along z_E,
+/// lagged like the force so both describe the same instant; f / k the
+/// indentation) feeds the breathing estimator. Zero out of contact or
+/// before k is known.
+double OuterLoop::skinRate(const OuterLoopInput& in, double vn) {
+  const auto& g = in.gains;
+  if (!in.in_contact || !(g.contact_stiffness_N_per_m > 0.0)) {
+    skin_started_ = false;
+    return 0.0;
+  }
+  if (!skin_started_) {
+    breathing_.reset();
+    probe_travel_m_ = probe_travel_lagged_m_ = 0.0;
+    skin_started_ = true;
+  } else if (g.contact_stiffness_N_per_m != skin_stiffness_N_per_m_) {
+    // A new stiffness estimate rescales the indentation; shift the travel so
+    // the skin position does not step (a step would ring in the estimator).
+    const double shift = in.measured_force_N * (1.0 / g.contact_stiffness_N_per_m - 1.0 / skin_stiffness_N_per_m_);
+    probe_travel_m_ += shift;
+    probe_travel_lagged_m_ += shift;
+  }
+  skin_stiffness_N_per_m_ = g.contact_stiffness_N_per_m;
+  probe_travel_m_ += vn * in.dt_s;
+  probe_travel_lagged_m_ += (1.0 - std::exp(-in.dt_s / std::max(g.force_lag_s, in.dt_s))) * (probe_travel_m_ - probe_travel_lagged_m_);
+  breathing_.update(in.dt_s, probe_travel_lagged_m_ - in.measured_force_N / g.contact_stiffness_N_per_m);
+  const double lag_s = g.force_lag_s + 1.0 / std::max(g.admittance_velocity_gain, 1e-9) + g.velocity_servo_lag_s;
+  return breathing_.velocityAhead(lag_s);
 }
 
 }  // namespace sonospine::control

@@ -2,7 +2,9 @@
 // Outer loop (eq. 7): PD posture, PD position, PD orientation with the SO(3)
 // error of eq. (8) (sign corrected, see math/so3.hpp), PI force with
 // anti-windup; in velocity mode an admittance along z_E instead of the force
-// task. The only state is the force integrators.
+// task, with the breathing motion fed forward. The state is the force
+// integrators and the breathing estimator.
+#include "sonospine/control/breathing_estimator.hpp"
 #include "sonospine/control/tasks.hpp"
 
 namespace sonospine::control {
@@ -20,13 +22,21 @@ struct OuterLoopInput {
 class OuterLoop {
  public:
   VirtualInput compute(const OuterLoopInput& in);
-  void reset() { force_integral_Ns_ = 0.0; admittance_integral_ = 0.0; vn_slow_ = 0.0; }
+  void reset() { *this = OuterLoop{}; }
   double forceIntegral() const { return force_integral_Ns_; }
+  const BreathingEstimator& breathing() const { return breathing_; }
 
  private:
   double force_integral_Ns_ = 0.0;    ///< integral of (f - f_d)
   double admittance_integral_ = 0.0;  ///< integral of (f_d - f), velocity mode
   double vn_slow_ = 0.0;              ///< low-passed normal speed (the skin's own motion)
+  /// Breathing feed-forward (velocity mode): the probe's travel along z_E,
+  /// its copy lagged like the force, and the breathing estimator.
+  bool skin_started_ = false;
+  double probe_travel_m_ = 0.0, probe_travel_lagged_m_ = 0.0;
+  double skin_stiffness_N_per_m_ = 0.0;  ///< the stiffness the skin position was last computed with
+  BreathingEstimator breathing_;
+  double skinRate(const OuterLoopInput& in, double vn);
 };
 
 }  // namespace sonospine::control

@@ -23,6 +23,7 @@ struct TaskReferences {
   Mat3 R = Mat3::Identity();
   Vec3 w = Vec3::Zero(), wd = Vec3::Zero();  ///< angular velocity and acceleration (I)
   double force_N = 0.0;
+  double normal_speed_m_per_s = 0.0;  ///< velocity mode: added to the admittance's speed along z_E (the stiffness dither)
 };
 
 /// Gains of eq. (7). Position and orientation gains are expressed in frame E
@@ -50,6 +51,14 @@ struct ImpedanceGains {
   double admittance_i_m_per_s2_per_N = 0.0;     ///< integral (0: the arm's position-holding servo leaves no steady error)
   double admittance_velocity_gain = 30.0;       ///< 1/s, normal velocity tracking
   double admittance_max_speed_m_per_s = 0.02;
+  /// Velocity mode, breathing feed-forward: the skin's position along z_E
+  /// is the probe's minus the indentation f / k; its periodic part
+  /// (control/breathing_estimator.hpp) is predicted over the loop's lag and
+  /// its speed added to the admittance's, so breathing is followed before it
+  /// shows as a force error. Off while contact_stiffness_N_per_m is 0.
+  double contact_stiffness_N_per_m = 0.0;
+  double force_lag_s = 0.047;          ///< the force the loop sees: sensor latency 10 ms, half a 100 Hz sample, 5 Hz low-pass
+  double velocity_servo_lag_s = 0.01;  ///< the arm's joint-velocity servo (250 Hz, 4 ms latency)
 };
 
 /// Output of the outer loop: the desired task derivatives v* of eq. (6).

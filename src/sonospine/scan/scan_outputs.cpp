@@ -53,7 +53,9 @@ nlohmann::json summaryJson(const ScanResult& r, const ScanMetadata& m) {
                 {"planned_length_m", f.planned_sweep_length_m},
                 {"planned_duration_s", f.planned_sweep_duration_s}};
   j["contact"] = {{"stiffness_N_per_mm", numberOrNull(f.contact_stiffness_N_per_mm, f.contact_stiffness_N_per_mm > 0)},
-                  {"admittance_m_per_s_per_N", numberOrNull(f.admittance_m_per_s_per_N, m.mode == "velocity")}};
+                  {"admittance_m_per_s_per_N", numberOrNull(f.admittance_m_per_s_per_N, m.mode == "velocity")},
+                  {"stiffness_method", f.stiffness_by_dither ? "dither" : (f.contact_stiffness_N_per_mm > 0 ? "ramp" : "none")},
+                  {"admittance_cuts", f.admittance_cuts}};
   j["frames"] = f.frames;
   return j;
 }

@@ -216,6 +216,7 @@ void SessionRun::sense() {
   sup_.expectForce(true);
   if (auto sample = io_.takeForceSample()) screenForceSample(*sample);
   s_.force.measured_N = s_.force.filtered_N - s_.force.tare_offset_N;
+  watchForceRinging();
 }
 
 /// The supervisor screens the sample; an accepted one is filtered, summed

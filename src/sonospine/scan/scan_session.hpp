@@ -44,7 +44,7 @@ struct ScanSessionConfig {
   double force_ramp_N_per_s = 5.0;         ///< force reference ramp after contact
   double settle_tolerance_N = 0.5;
   double settle_time_s = 0.5;              ///< within tolerance this long before sweeping
-  double settle_timeout_s = 4.0;
+  double settle_timeout_s = 8.0;
   std::optional<double> sweep_limit_s;     ///< shorten the sweep (tests); default the whole path
   double release_time_s = 1.0;             ///< force ramp down to 0 before lifting
   double retract_m = 0.05;
@@ -99,9 +99,28 @@ struct ScanSessionConfig {
   /// and on soft tissue: admittance = this / k, clamped to the range below
   /// (0: keep base_gains.admittance_m_per_s_per_N).
   double admittance_loop_gain_per_s = 8.0;
-  double admittance_min_m_per_s_per_N = 0.003;
+  double admittance_min_m_per_s_per_N = 0.0004;  // 8 1/s at 20 N/mm, the schema's stiffest
   double admittance_max_m_per_s_per_N = 0.015;
+  /// The admittance's integral gain as a multiple of its proportional gain
+  /// (the PI's zero, rad/s): removes the steady force error a constant
+  /// normal speed leaves (the back's slope, the QP's other tasks).
+  double admittance_integral_per_s = 1.5;
   double stiffness_min_span_N = 2.0;       ///< force range of the ramp needed for a stiffness estimate
+  /// Velocity mode: once the ramp is done, the stiffness is measured again by
+  /// a dither at a frequency breathing does not reach (control/stiffness_dither.hpp)
+  /// and the admittance rescheduled from it; the ramp's force-against-depth
+  /// fit takes the skin's breathing for indentation. Its low-pass is set to
+  /// force_filter_hz.
+  bool stiffness_dither = true;
+  control::StiffnessDitherConfig dither{};
+  /// Velocity mode: feed the breathing motion forward into the admittance
+  /// from the first stiffness estimate on (control::ImpedanceGains::contact_stiffness_N_per_m).
+  bool breathing_feedforward = true;
+  /// The feed-forward takes the tissue this much stiffer than measured: it
+  /// converges for any stiffness estimate above 1/2 of this times the true
+  /// one (an underestimate by more would make it amplify breathing), and an
+  /// overestimate only slows it.
+  double breathing_stiffness_margin = 1.5;
 };
 
 /// What the imaging pipeline reports for one frame.
@@ -152,7 +171,7 @@ struct SessionHooks {
 
 /// Who raised a safety event: one of the supervisor's watchdogs (its
 /// control::Fault says which, None for a ride-through notice), or the session.
-enum class EventKind { Supervisor, NoContact, ForceNotSettled, LiftWaitExceeded };
+enum class EventKind { Supervisor, NoContact, ForceNotSettled, LiftWaitExceeded, AdmittanceCut };
 /// Notice: a glitch the scan rode through; Warning: the scan went on in a
 /// degraded way; Fault: the scan stops (or, after the first, was stopping).
 enum class EventSeverity { Notice, Warning, Fault };
@@ -183,6 +202,8 @@ struct ScanFigures {
   double planned_sweep_duration_s = 0, planned_sweep_length_m = 0;
   bool sweep_completed = false;
   double contact_stiffness_N_per_mm = 0;  ///< measured during the force ramp (0: not measured)
+  bool stiffness_by_dither = false;       ///< velocity mode: the stiffness is the dither's, not the ramp's fit
+  int admittance_cuts = 0;                ///< velocity mode: gain cuts by the ringing monitor
   double admittance_m_per_s_per_N = 0;    ///< velocity mode: the admittance gain used in the sweep
   int frames = 0;
   int qp_failures = 0;

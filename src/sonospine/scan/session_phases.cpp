@@ -182,8 +182,9 @@ void SessionRun::settle() {
   } else {
     s_.settled_since = -1.0;
   }
-  const bool timed_out = s_.t - s_.phase_t0 > cfg_.settle_timeout_s;
-  if ((s_.settled_since >= 0 && s_.t - s_.settled_since >= cfg_.settle_time_s) || timed_out) {
+  const bool dithering = ditherStiffness();
+  const bool timed_out = s_.t - s_.phase_t0 > cfg_.settle_timeout_s + (dithering || s_.dither.finished() ? s_.dither.durationS() : 0.0);
+  if ((!dithering && s_.settled_since >= 0 && s_.t - s_.settled_since >= cfg_.settle_time_s) || timed_out) {
     if (timed_out) addEvent(EventKind::ForceNotSettled, EventSeverity::Warning, "force did not settle", "sweep anyway");
     s_.sweep_t0 = s_.t;
     s_.lateral.next_image_t = s_.t;
@@ -191,17 +192,91 @@ void SessionRun::settle() {
   }
 }
 
+/// Velocity mode, once the ramp has reached the reference: the dither runs
+/// (its speed in the reference), and its stiffness replaces the ramp's.
+/// True while it runs.
+bool SessionRun::ditherStiffness() {
+  if (torque_mode_ || !cfg_.stiffness_dither || s_.dither.finished()) return false;
+  if (!s_.dither.running()) {
+    if (s_.f_ref_N < s_.f_d_N || !sup_.forceTrusted()) return false;
+    s_.dither = control::StiffnessDither{ditherConfig()};
+    s_.dither.start(1e3 * result_.figures.contact_stiffness_N_per_mm);
+    s_.dither_t0 = s_.t;
+  }
+  s_.ref.normal_speed_m_per_s = s_.dither.velocity(s_.t - s_.dither_t0);
+  s_.dither.add(dt_, (s_.hold_p - s_.terms.p_E).dot(start_.normal_out), s_.force.measured_N);
+  if (!s_.dither.finished()) return true;
+  s_.ref.normal_speed_m_per_s = 0.0;
+  const double k_N_per_m = s_.dither.stiffnessNPerM();
+  if (k_N_per_m > 0.0) {
+    result_.figures.contact_stiffness_N_per_mm = 1e-3 * k_N_per_m;
+    result_.figures.stiffness_by_dither = true;
+    s_.oscillation = control::OscillationMonitor{s_.oscillation.config()};  // cuts made for the ramp's estimate no longer apply
+    setAdmittance(k_N_per_m);
+    result_.figures.admittance_m_per_s_per_N = s_.base_gains.admittance_m_per_s_per_N;
+  }
+  return false;
+}
+
+control::StiffnessDitherConfig SessionRun::ditherConfig() const {
+  control::StiffnessDitherConfig c = cfg_.dither;
+  c.force_lowpass_hz = cfg_.force_filter_hz;
+  return c;
+}
+
 /// Velocity mode: the admittance gain is scheduled by the tissue stiffness
 /// measured while the force ramps (slope of force against indentation).
 void SessionRun::measureStiffness() {
+  if (s_.dither.running() || s_.dither.finished()) return;  // the dither's measurement stands
   s_.stiffness.add((s_.hold_p - s_.terms.p_E).dot(start_.normal_out), s_.force.measured_N);
   const double k_N_per_m = s_.stiffness.slope(cfg_.stiffness_min_span_N);
   if (!(k_N_per_m > 0.0)) return;
   result_.figures.contact_stiffness_N_per_mm = 1e-3 * k_N_per_m;
   if (torque_mode_ || !(cfg_.admittance_loop_gain_per_s > 0.0)) return;
-  s_.base_gains.admittance_m_per_s_per_N = std::clamp(cfg_.admittance_loop_gain_per_s / k_N_per_m,
-                                                      cfg_.admittance_min_m_per_s_per_N, cfg_.admittance_max_m_per_s_per_N);
-  s_.gains.admittance_m_per_s_per_N = s_.base_gains.admittance_m_per_s_per_N;
+  setAdmittance(k_N_per_m);
+}
+
+/// The admittance from the stiffness (scheduled gain, times the share the
+/// ringing monitor has left), its integral, and the breathing feed-forward's
+/// stiffness (with its margin, over that share).
+void SessionRun::setAdmittance(double k_N_per_m) {
+  control::ImpedanceGains& g = s_.base_gains;
+  g.admittance_m_per_s_per_N = s_.oscillation.gainShare() *
+                               std::clamp(cfg_.admittance_loop_gain_per_s / k_N_per_m, cfg_.admittance_min_m_per_s_per_N,
+                                          cfg_.admittance_max_m_per_s_per_N);
+  g.admittance_i_m_per_s2_per_N = g.admittance_m_per_s_per_N * cfg_.admittance_integral_per_s;
+  // A cut backs off the feed-forward as well (a stiffer assumed tissue makes
+  // it weaker and more robust): either may be what rings.
+  if (cfg_.breathing_feedforward) {
+    g.contact_stiffness_N_per_m = cfg_.breathing_stiffness_margin * k_N_per_m / s_.oscillation.gainShare();
+  }
+  s_.gains.admittance_m_per_s_per_N = g.admittance_m_per_s_per_N;
+  s_.gains.admittance_i_m_per_s2_per_N = g.admittance_i_m_per_s2_per_N;
+  s_.gains.contact_stiffness_N_per_m = g.contact_stiffness_N_per_m;
+}
+
+/// Velocity mode, in contact: ringing force cuts the admittance (the stability
+/// bound of its adaptation, control/oscillation_monitor.hpp).
+void SessionRun::watchForceRinging() {
+  if (torque_mode_ || !s_.in_contact || s_.stop.aborting || !(s_.phase == Phase::Settle || s_.phase == Phase::Sweep)) return;
+  if (s_.dither.running()) return;  // the dither's own force is in the monitor's band
+  if (!s_.oscillation.update(dt_, s_.force.measured_N)) return;
+  const double k_N_per_m = 1e3 * result_.figures.contact_stiffness_N_per_mm;
+  const double before = s_.base_gains.admittance_m_per_s_per_N;
+  if (k_N_per_m > 0.0) {
+    setAdmittance(k_N_per_m);
+  } else {
+    s_.base_gains.admittance_m_per_s_per_N *= s_.oscillation.config().gain_factor;
+    s_.gains.admittance_m_per_s_per_N = s_.base_gains.admittance_m_per_s_per_N;
+  }
+  result_.figures.admittance_m_per_s_per_N = s_.base_gains.admittance_m_per_s_per_N;
+  ++result_.figures.admittance_cuts;
+  char cause[160];
+  std::snprintf(cause, sizeof cause, "force ringing (%.2f N rms above %.1f Hz)", s_.oscillation.lastCutRmsN(),
+                s_.oscillation.config().highpass_hz);
+  char action[160];
+  std::snprintf(action, sizeof action, "admittance %.2f -> %.2f mm/s/N", before * 1e3, s_.base_gains.admittance_m_per_s_per_N * 1e3);
+  addEvent(EventKind::AdmittanceCut, EventSeverity::Notice, cause, action);
 }
 
 void SessionRun::sweep() {
@@ -280,6 +355,7 @@ void SessionRun::release() {
     s_.gains.admittance_i_m_per_s2_per_N = 0.0;
     s_.gains.admittance_max_speed_m_per_s = safety.retract_max_speed_m_per_s;
     s_.gains.admittance_velocity_gain = safety.retract_velocity_gain_per_s;
+    s_.gains.contact_stiffness_N_per_m = 0.0;  // no skin feed-forward: only the force may move the probe
   } else {
     s_.f_ref_N = std::max(0.0, s_.f_d_N * (1.0 - (s_.t - s_.phase_t0) / cfg_.release_time_s));
   }

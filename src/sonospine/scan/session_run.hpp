@@ -56,6 +56,10 @@ class SessionRun {
   /// One image period of the sweep: the callback, the supervisor's screen, the spine line.
   void takeImage(const Eigen::Vector3d& midline, const Eigen::Vector3d& across);
   void measureStiffness();
+  void setAdmittance(double k_N_per_m);
+  bool ditherStiffness();
+  control::StiffnessDitherConfig ditherConfig() const;
+  void watchForceRinging();
   void liftAlongPlan();
   void superviseRetractForce();
   void exitWithoutQp();

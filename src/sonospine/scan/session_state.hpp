@@ -10,6 +10,8 @@
 #include <limits>
 #include <vector>
 
+#include "sonospine/control/oscillation_monitor.hpp"
+#include "sonospine/control/stiffness_dither.hpp"
 #include "sonospine/control/controller.hpp"
 #include "sonospine/control/supervisor.hpp"
 #include "sonospine/robot/robot_model.hpp"
@@ -138,6 +140,9 @@ struct SessionState {
   double applied_force_N = 0.0; ///< what the arm applies: the QP's contact force (torque mode)
   robot::VecN qd_hold = robot::VecN::Zero();  ///< velocity mode: the last sanitised command
   StiffnessFit stiffness;
+  control::OscillationMonitor oscillation;  ///< velocity mode: cuts the admittance when the force rings
+  control::StiffnessDither dither;          ///< velocity mode: the stiffness at contact, by lock-in
+  double dither_t0 = -1.0;                  ///< when the dither started (-1: not yet)
 
   ForceSensing force;
   LateralSteering lateral;

@@ -1,0 +1,87 @@
+// The breathing estimator against analytic motions: a breathing-like
+// periodic signal (fundamental and second harmonic) on a ramp, with noise.
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <numbers>
+#include <random>
+
+#include "sonospine/control/breathing_estimator.hpp"
+
+namespace sonospine::control {
+namespace {
+
+constexpr double kPi = std::numbers::pi;
+
+struct Motion {
+  double rate_hz, amp_m, second_m, ramp_m_per_s;
+  double position(double t) const {
+    const double w = 2 * kPi * rate_hz;
+    return ramp_m_per_s * t + amp_m * std::sin(w * t) + second_m * std::sin(2 * w * t + 0.7);
+  }
+  double periodicVelocity(double t) const {
+    const double w = 2 * kPi * rate_hz;
+    return amp_m * w * std::cos(w * t) + second_m * 2 * w * std::cos(2 * w * t + 0.7);
+  }
+};
+
+/// Runs the estimator for `duration_s` and returns the rms error of the
+/// predicted velocity (0.05 s ahead) over the last quarter, relative to the
+/// periodic velocity's rms.
+double relativeVelocityError(BreathingEstimator& est, const Motion& m, double duration_s, double noise_m = 0.0) {
+  const double dt = 0.002, ahead = 0.05;
+  std::mt19937 rng(3);
+  std::normal_distribution<double> noise(0.0, noise_m > 0 ? noise_m : 1e-12);
+  double err2 = 0, ref2 = 0;
+  for (double t = 0; t < duration_s; t += dt) {
+    est.update(dt, m.position(t) + (noise_m > 0 ? noise(rng) : 0.0));
+    if (t > 0.75 * duration_s) {
+      const double e = est.velocityAhead(ahead) - m.periodicVelocity(t + dt + ahead);
+      err2 += e * e;
+      ref2 += m.periodicVelocity(t + dt + ahead) * m.periodicVelocity(t + dt + ahead);
+    }
+  }
+  return std::sqrt(err2 / ref2);
+}
+
+TEST(BreathingEstimator, LocksOntoTheRateAcrossTheSchemaRange) {
+  for (double rate : {0.08, 0.15, 0.25, 0.4, 0.7}) {
+    BreathingEstimator est;
+    const Motion m{rate, 0.002, 0.0, 0.0};
+    const double err = relativeVelocityError(est, m, 30.0 / rate);
+    EXPECT_NEAR(est.rateHz(), rate, 0.01 * rate) << rate;
+    EXPECT_NEAR(est.amplitudeM(), 0.002, 1e-4) << rate;
+    EXPECT_LT(err, 0.05) << rate;
+  }
+}
+
+TEST(BreathingEstimator, SeparatesTheSecondHarmonicAndIgnoresTheRamp) {
+  BreathingEstimator est;
+  const Motion m{0.3, 0.003, 0.001, 0.002};  // 2 mm/s of drift: the back's shape under the sweep
+  const double err = relativeVelocityError(est, m, 100.0);
+  EXPECT_NEAR(est.rateHz(), 0.3, 0.003);
+  EXPECT_LT(err, 0.1);
+}
+
+TEST(BreathingEstimator, PredictsThroughSensorNoise) {
+  BreathingEstimator est;
+  const Motion m{0.25, 0.002, 0.0, 0.0};
+  const double err = relativeVelocityError(est, m, 120.0, 0.0003);  // 0.3 mm rms position noise
+  EXPECT_NEAR(est.rateHz(), 0.25, 0.01);
+  EXPECT_LT(err, 0.35);
+}
+
+TEST(BreathingEstimator, StaysQuietWithoutBreathingAndFadesIn) {
+  BreathingEstimator est;
+  EXPECT_EQ(est.velocityAhead(0.05), 0.0);
+  // A ramp only (1 mm/s, the back's shape under the sweep): once the
+  // high-pass has settled, no periodic motion is reported.
+  for (int i = 0; i < 15000; ++i) est.update(0.002, 0.01 + 0.001 * i * 0.002);
+  EXPECT_LT(std::abs(est.velocityAhead(0.05)), 0.05 * 0.001);
+  EXPECT_LT(est.amplitudeM(), 1e-4);
+  EXPECT_GE(est.rateHz(), est.config().min_rate_hz);
+  EXPECT_LE(est.rateHz(), est.config().max_rate_hz);
+}
+
+}  // namespace
+}  // namespace sonospine::control
