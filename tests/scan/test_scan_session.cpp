@@ -113,12 +113,13 @@ TEST(ScanSession, ShortVelocityModeScanWithImagesSteersOnTheSpine) {
   EXPECT_LT(f.lateral_rms_mm, 6.0);
   EXPECT_EQ(f.frames, 41);  // 10 fps over 4 s, both ends included
   EXPECT_EQ(s.frames, 41u);
-  // The admittance is scheduled by the stiffness measured during the force
-  // ramp: subject-1's tissue is 1.6 N/mm away from bone and stiffer over the
-  // processes (the start is over L5's, measured 3.3 N/mm here), and breathing
-  // moves the skin while it is measured: between 0.5 and 2.5 times 1.6 N/mm.
-  EXPECT_GT(f.contact_stiffness_N_per_mm, 0.8);
+  // The admittance is scheduled by the stiffness the dither measures after
+  // the force ramp: subject-1's tissue is 1.6 N/mm away from bone and stiffer
+  // over the processes (the start is over L5's): between 1 and 2.5 times 1.6 N/mm.
+  EXPECT_TRUE(f.stiffness_by_dither);
+  EXPECT_GT(f.contact_stiffness_N_per_mm, 1.6);
   EXPECT_LT(f.contact_stiffness_N_per_mm, 4.0);
+  EXPECT_EQ(f.admittance_cuts, 0);
   const scan::ScanSessionConfig defaults;
   EXPECT_DOUBLE_EQ(f.admittance_m_per_s_per_N,
                    std::clamp(defaults.admittance_loop_gain_per_s / (1e3 * f.contact_stiffness_N_per_mm),
