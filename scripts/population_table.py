@@ -8,7 +8,7 @@ import sys
 
 BEGIN, END = "<!-- population:begin -->", "<!-- population:end -->"
 TRIALS = [("torque-control", "torque, no images"), ("velocity-control", "velocity, no images"),
-          ("torque-images", "torque, images")]
+          ("torque-images", "torque, images"), ("velocity-images", "velocity, images")]
 
 
 def fmt(v, digits=2):

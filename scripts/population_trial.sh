@@ -1,8 +1,8 @@
 #!/usr/bin/env bash
 # Population experiment (docs/experiments.md, block "population"): one random
 # population (sonospine population, docs/subjects.md "Populations") scanned
-# as three trials with sonospine trial: torque and velocity mode without
-# images (control only), and torque mode with images (detector steering,
+# as four trials with sonospine trial: torque and velocity mode without
+# images (control only), and both modes with images (detector steering,
 # reconstruction, Cobb measurement). scripts/population_table.py writes the
 # table from the trials' trial.json.
 # Usage: scripts/population_trial.sh [OUT_DIR] [N] [SEED]  (default out/population 30 17).
@@ -16,7 +16,8 @@ bin=${SONOSPINE_BIN:-build/release/apps/sonospine}
 [[ -x $bin ]] || { cmake --preset release && cmake --build --preset release --target sonospine -j2; }
 mkdir -p "$out"
 out=$(cd "$out" && pwd)
-trials=("torque-control|torque|[--no-images]" "velocity-control|velocity|[--no-images]" "torque-images|torque|[]")
+trials=("torque-control|torque|[--no-images]" "velocity-control|velocity|[--no-images]" "torque-images|torque|[]"
+        "velocity-images|velocity|[]")
 for t in "${trials[@]}"; do
   IFS='|' read -r name mode args <<< "$t"
   printf 'subjects: [{population: {n: %d, seed: %d}}]\nmodes: [%s]\nscan_args: %s\n' "$n" "$seed" "$mode" "$args" \

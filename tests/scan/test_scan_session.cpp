@@ -39,7 +39,8 @@ scan::ImageCallback truthDetector(const sim::Anatomy& anatomy, std::function<boo
 }
 
 ShortScan runShortScan(const std::string& subject, control::ActuationMode mode, double sweep_s, bool images,
-                       const std::function<scan::ImageCallback(const sim::Anatomy&)>& detector = {}) {
+                       const std::function<scan::ImageCallback(const sim::Anatomy&)>& detector = {},
+                       const scan::SessionHooks& hooks = {}) {
   auto anatomy = std::make_shared<const sim::Anatomy>(sim::builtinSubject(subject));
   sim::TwinConfig tc;
   tc.seed = 7;
@@ -74,7 +75,7 @@ ShortScan runShortScan(const std::string& subject, control::ActuationMode mode, 
     });
     out.frames = imaging.finish().frames;
   } else {
-    out.result = session.run();
+    out.result = session.run(hooks);
   }
   return out;
 }
@@ -126,6 +127,35 @@ TEST(ScanSession, ShortVelocityModeScanWithImagesSteersOnTheSpine) {
                               defaults.admittance_min_m_per_s_per_N, defaults.admittance_max_m_per_s_per_N));
   // The sensor figures (filtered FT300) agree with the truth to within its noise.
   EXPECT_NEAR(f.sensor_rms_error_N, f.force_rms_error_N, 0.5);
+}
+
+TEST(ScanSession, AStopDuringTheStiffnessDitherEndsTheDitherMotion) {
+  // Velocity mode: an operator stop while the dither moves the probe. From
+  // then on only the force may move it: no dither speed in the reference,
+  // and the probe never goes further into the body than where it was.
+  bool stop = false;
+  double stop_depth = 0.0, deepest_after = -1e9;
+  int periods_after = 0, dither_speed_after = 0;
+  scan::SessionHooks hooks;
+  hooks.stop_requested = [&](double) { return stop; };
+  hooks.on_step = [&](const scan::SessionState& st) {
+    const double depth = st.terms.p_E.dot(st.terms.R_E.col(2));  // along z_E, into the body
+    if (!stop && st.dither.running() && st.t - st.dither_t0 > 0.5) {
+      stop = true;
+      stop_depth = depth;
+      return;
+    }
+    if (!stop) return;
+    ++periods_after;
+    if (st.ref.normal_speed_m_per_s != 0.0) ++dither_speed_after;
+    deepest_after = std::max(deepest_after, depth);
+  };
+  const ShortScan s = runShortScan("phantom", control::ActuationMode::Velocity, 2.0, false, {}, hooks);
+  ASSERT_TRUE(stop);
+  EXPECT_TRUE(s.result.figures.aborted);
+  EXPECT_GT(periods_after, 100);
+  EXPECT_EQ(dither_speed_after, 0);
+  EXPECT_LT(deepest_after - stop_depth, 0.05e-3);  // the dither's 0.3 mm would show
 }
 
 TEST(ScanSession, DetectionsSteerTheProbeOntoTheSpinousLineAndHoldItOverGaps) {

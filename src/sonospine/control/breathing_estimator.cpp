@@ -65,7 +65,7 @@ double BreathingEstimator::rateHz() const { return w_ / kTwoPi; }
 
 double BreathingEstimator::highpassRate() const { return kTwoPi * cfg_.highpass_hz; }
 
-/// The high-pass at w: H(jw) = -w^2 / (w^2 - wh^2 - j sqrt2 wh w), i.e. a
+/// The high-pass at w: H(jw) = w^2 / (w^2 - wh^2 - j sqrt2 wh w), i.e. a
 /// gain below 1 and a phase lead.
 BreathingEstimator::Response BreathingEstimator::highpassAt(double w) const {
   const double wh = highpassRate();

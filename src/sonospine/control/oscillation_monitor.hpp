@@ -6,7 +6,8 @@
 // the force rings at a few hertz. The monitor sees that ringing in the
 // measured force (a second-order high-pass above the breathing band, its
 // rms over a short window) and asks for the gain to be cut; the gain only
-// ever goes down, so the adaptation cannot itself destabilise the loop.
+// goes down (until a new stiffness measurement replaces the one the cuts were
+// made for), so the adaptation cannot itself destabilise the loop.
 namespace sonospine::control {
 
 struct OscillationMonitorConfig {

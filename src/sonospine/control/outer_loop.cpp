@@ -47,7 +47,7 @@ VirtualInput OuterLoop::compute(const OuterLoopInput& in) {
     admittance_integral_ = std::clamp(admittance_integral_, -lim, lim);
   }
   double vn_star = g.admittance_m_per_s_per_N * efa + g.admittance_i_m_per_s2_per_N * admittance_integral_ + skinRate(in, vn) +
-                   r.normal_speed_m_per_s;
+                   (in.in_contact ? r.normal_speed_m_per_s : 0.0);
   vn_star = std::clamp(vn_star, -g.admittance_max_speed_m_per_s, g.admittance_max_speed_m_per_s);
   v.normal_acc = g.admittance_velocity_gain * (vn_star - vn);
   return v;

@@ -65,7 +65,10 @@ void StiffnessDither::add(double dt_s, double probe_travel_m, double force_N) {
     // The sums scale alike, so the ratio needs no normalisation; for the
     // travel's amplitude, a sum is amplitude x (samples x mean window 1/2) / 2.
     const double scale = 0.25 * T / dt_s;
-    k_N_per_m_ = (x_amp / scale >= cfg_.min_travel_amplitude_m) ? f_amp / x_amp : 0.0;
+    const double k = f_amp / x_amp;
+    const bool plausible = x_amp / scale >= cfg_.min_travel_amplitude_m && k >= cfg_.min_stiffness_N_per_m &&
+                           k <= cfg_.max_stiffness_N_per_m;
+    k_N_per_m_ = plausible ? k : 0.0;
   }
 }
 

@@ -24,6 +24,9 @@ struct StiffnessDitherConfig {
   double highpass_hz = 1.5;           ///< removes breathing and the ramp, identically on both signals
   double force_lowpass_hz = 5.0;      ///< the force reading's own low-pass (scan::ScanSessionConfig::force_filter_hz)
   double min_travel_amplitude_m = 0.03e-3;  ///< a smaller measured motion gives no estimate
+  /// Estimates outside this range are rejected (the subject schema's 0.2 .. 20 N/mm, widened 2x).
+  double min_stiffness_N_per_m = 100.0;
+  double max_stiffness_N_per_m = 40000.0;
 };
 
 class StiffnessDither {
@@ -38,7 +41,7 @@ class StiffnessDither {
   double velocity(double elapsed_s) const;
   /// One control period: the probe's travel along z_E and the force the loop sees.
   void add(double dt_s, double probe_travel_m, double force_N);
-  /// N/m, once finished (0: no estimate: too little motion measured).
+  /// N/m, once finished (0: no estimate: too little motion measured, or out of range).
   double stiffnessNPerM() const { return k_N_per_m_; }
   double amplitudeM() const { return amplitude_m_; }
   /// Total time of a dither (settling and lock-in), s.

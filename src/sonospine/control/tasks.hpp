@@ -48,7 +48,7 @@ struct ImpedanceGains {
   double force_integral_limit_N = 10.0;  ///< anti-windup: |ki * integral| <= this
   // Velocity mode: admittance along z_E, force error -> normal velocity.
   double admittance_m_per_s_per_N = 0.004;      ///< proportional (loop gain = this x tissue stiffness, 1/s)
-  double admittance_i_m_per_s2_per_N = 0.0;     ///< integral (0: the arm's position-holding servo leaves no steady error)
+  double admittance_i_m_per_s2_per_N = 0.0;     ///< integral (the scan sets it from the proportional gain: ScanSessionConfig::admittance_integral_per_s)
   double admittance_velocity_gain = 30.0;       ///< 1/s, normal velocity tracking
   double admittance_max_speed_m_per_s = 0.02;
   /// Velocity mode, breathing feed-forward: the skin's position along z_E

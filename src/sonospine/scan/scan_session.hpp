@@ -94,12 +94,12 @@ struct ScanSessionConfig {
   double max_lateral_correction_m = 0.015;
   control::ImpedanceGains base_gains{};    ///< posture and force gains; position/orientation from the schedule
   /// Velocity mode: the admittance gain is scheduled by the tissue stiffness k
-  /// measured while the force ramps up after contact (slope of force against
-  /// indentation), so the force loop has the same bandwidth on a stiff phantom
+  /// (first the ramp's fit of force against indentation, then the dither's
+  /// measurement), so the force loop has the same bandwidth on a stiff phantom
   /// and on soft tissue: admittance = this / k, clamped to the range below
   /// (0: keep base_gains.admittance_m_per_s_per_N).
   double admittance_loop_gain_per_s = 8.0;
-  double admittance_min_m_per_s_per_N = 0.0004;  // 8 1/s at 20 N/mm, the schema's stiffest
+  double admittance_min_m_per_s_per_N = 0.0004;  ///< 8 1/s at 20 N/mm, the schema's stiffest
   double admittance_max_m_per_s_per_N = 0.015;
   /// The admittance's integral gain as a multiple of its proportional gain
   /// (the PI's zero, rad/s): removes the steady force error a constant
@@ -201,7 +201,7 @@ struct ScanFigures {
   double sweep_duration_s = 0, sweep_length_m = 0, simulated_s = 0;
   double planned_sweep_duration_s = 0, planned_sweep_length_m = 0;
   bool sweep_completed = false;
-  double contact_stiffness_N_per_mm = 0;  ///< measured during the force ramp (0: not measured)
+  double contact_stiffness_N_per_mm = 0;  ///< by the dither, else the force ramp's fit (0: not measured)
   bool stiffness_by_dither = false;       ///< velocity mode: the stiffness is the dither's, not the ramp's fit
   int admittance_cuts = 0;                ///< velocity mode: gain cuts by the ringing monitor
   double admittance_m_per_s_per_N = 0;    ///< velocity mode: the admittance gain used in the sweep

@@ -183,9 +183,14 @@ void SessionRun::settle() {
     s_.settled_since = -1.0;
   }
   const bool dithering = ditherStiffness();
-  const bool timed_out = s_.t - s_.phase_t0 > cfg_.settle_timeout_s + (dithering || s_.dither.finished() ? s_.dither.durationS() : 0.0);
+  // The dither gets its whole time, however late it started.
+  const double allowed_s = s_.dither_t0 < 0.0 ? cfg_.settle_timeout_s
+                                              : std::max(cfg_.settle_timeout_s, s_.dither_t0 - s_.phase_t0 + s_.dither.durationS());
+  const bool timed_out = s_.t - s_.phase_t0 > allowed_s;
   if ((!dithering && s_.settled_since >= 0 && s_.t - s_.settled_since >= cfg_.settle_time_s) || timed_out) {
     if (timed_out) addEvent(EventKind::ForceNotSettled, EventSeverity::Warning, "force did not settle", "sweep anyway");
+    if (s_.dither.running()) s_.dither = control::StiffnessDither{ditherConfig()};  // not finished: the ramp's estimate stands
+    s_.ref.normal_speed_m_per_s = 0.0;
     s_.sweep_t0 = s_.t;
     s_.lateral.next_image_t = s_.t;
     enter(Phase::Sweep);
@@ -207,6 +212,7 @@ bool SessionRun::ditherStiffness() {
   s_.dither.add(dt_, (s_.hold_p - s_.terms.p_E).dot(start_.normal_out), s_.force.measured_N);
   if (!s_.dither.finished()) return true;
   s_.ref.normal_speed_m_per_s = 0.0;
+  s_.settled_since = -1.0;  // the gains change now: hold settled under them before the sweep
   const double k_N_per_m = s_.dither.stiffnessNPerM();
   if (k_N_per_m > 0.0) {
     result_.figures.contact_stiffness_N_per_mm = 1e-3 * k_N_per_m;
@@ -224,15 +230,16 @@ control::StiffnessDitherConfig SessionRun::ditherConfig() const {
   return c;
 }
 
-/// Velocity mode: the admittance gain is scheduled by the tissue stiffness
-/// measured while the force ramps (slope of force against indentation).
+/// The tissue stiffness measured while the force ramps (slope of force
+/// against indentation); velocity mode schedules the admittance by it until
+/// the dither's measurement replaces it.
 void SessionRun::measureStiffness() {
   if (s_.dither.running() || s_.dither.finished()) return;  // the dither's measurement stands
   s_.stiffness.add((s_.hold_p - s_.terms.p_E).dot(start_.normal_out), s_.force.measured_N);
   const double k_N_per_m = s_.stiffness.slope(cfg_.stiffness_min_span_N);
   if (!(k_N_per_m > 0.0)) return;
   result_.figures.contact_stiffness_N_per_mm = 1e-3 * k_N_per_m;
-  if (torque_mode_ || !(cfg_.admittance_loop_gain_per_s > 0.0)) return;
+  if (torque_mode_) return;
   setAdmittance(k_N_per_m);
 }
 
@@ -241,9 +248,11 @@ void SessionRun::measureStiffness() {
 /// stiffness (with its margin, over that share).
 void SessionRun::setAdmittance(double k_N_per_m) {
   control::ImpedanceGains& g = s_.base_gains;
-  g.admittance_m_per_s_per_N = s_.oscillation.gainShare() *
-                               std::clamp(cfg_.admittance_loop_gain_per_s / k_N_per_m, cfg_.admittance_min_m_per_s_per_N,
-                                          cfg_.admittance_max_m_per_s_per_N);
+  const double scheduled = cfg_.admittance_loop_gain_per_s > 0.0
+                               ? std::clamp(cfg_.admittance_loop_gain_per_s / k_N_per_m, cfg_.admittance_min_m_per_s_per_N,
+                                            cfg_.admittance_max_m_per_s_per_N)
+                               : cfg_.base_gains.admittance_m_per_s_per_N;
+  g.admittance_m_per_s_per_N = s_.oscillation.gainShare() * scheduled;
   g.admittance_i_m_per_s2_per_N = g.admittance_m_per_s_per_N * cfg_.admittance_integral_per_s;
   // A cut backs off the feed-forward as well (a stiffer assumed tissue makes
   // it weaker and more robust): either may be what rings.
@@ -364,6 +373,7 @@ void SessionRun::release() {
   s_.ref.R = s_.hold_R;
   s_.ref.w.setZero();
   s_.ref.force_N = s_.f_ref_N;
+  s_.ref.normal_speed_m_per_s = 0.0;  // no dither: only the force may move the probe
   // The abort lifts once the ramp is done and the probe is off (the patient
   // pushes it off a floating arm), or the F/T cannot tell.
   const control::RetractPlan& plan = s_.stop.plan;
