@@ -16,7 +16,7 @@ void BreathingEstimator::reset() {
   started_ = false;
   elapsed_s_ = 0.0;
   w_ = kTwoPi * cfg_.initial_rate_hz;
-  hp_l1_ = hp_l2_ = 0.0;
+  highpass_ = HighPass2{};
   fundamental_ = harmonic_ = Sogi{};
 }
 
@@ -34,18 +34,9 @@ double BreathingEstimator::Sogi::velocityAhead(double w, double ahead_s) const {
 }
 
 void BreathingEstimator::update(double dt_s, double position_m) {
-  if (!started_) {
-    hp_l1_ = position_m;  // no step into the filters
-    started_ = true;
-  }
+  started_ = true;
   elapsed_s_ += dt_s;
-  // Butterworth high-pass x - l1, with l1 tracking ramps without error (the
-  // back's shape under a constant-speed sweep is a slow ramp).
-  const double wh = highpassRate();
-  const double err = position_m - hp_l1_;
-  hp_l2_ += dt_s * wh * wh * err;
-  hp_l1_ += dt_s * (hp_l2_ + std::numbers::sqrt2 * wh * err);
-  const double x = position_m - hp_l1_;
+  const double x = highpass_.step(dt_s, highpassRate(), position_m);  // not the back's shape (a slow ramp)
 
   const double k = cfg_.sogi_gain;
   fundamental_.step(dt_s, w_, k, x - harmonic_.v);

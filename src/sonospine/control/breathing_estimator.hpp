@@ -13,6 +13,8 @@
 // adapts the rate from the fundamental's error and quadrature signal. At the
 // tracked rate a SOGI's in-phase output has no phase lag, so the prediction
 // needs no look-ahead other than the loop's own delay.
+#include "sonospine/control/high_pass.hpp"
+
 namespace sonospine::control {
 
 struct BreathingEstimatorConfig {
@@ -55,7 +57,7 @@ class BreathingEstimator {
   bool started_ = false;
   double elapsed_s_ = 0.0;
   double w_ = 0.0;                   ///< tracked rate, rad/s
-  double hp_l1_ = 0.0, hp_l2_ = 0.0; ///< high-pass states (the low-passed motion and its rate)
+  HighPass2 highpass_;
   Sogi fundamental_, harmonic_;
 };
 

@@ -8,16 +8,7 @@ namespace sonospine::control {
 void OscillationMonitor::reset() { *this = OscillationMonitor{cfg_}; }
 
 bool OscillationMonitor::update(double dt_s, double force_N) {
-  if (!started_) {
-    l1_ = force_N;
-    started_ = true;
-  }
-  // Butterworth high-pass force - l1 (l1 follows steps and ramps of the reference).
-  const double wh = 2.0 * std::numbers::pi * cfg_.highpass_hz;
-  const double err = force_N - l1_;
-  l2_ += dt_s * wh * wh * err;
-  l1_ += dt_s * (l2_ + std::numbers::sqrt2 * wh * err);
-  const double ringing = force_N - l1_;
+  const double ringing = highpass_.step(dt_s, 2.0 * std::numbers::pi * cfg_.highpass_hz, force_N);  // not the ramps and steps of the reference
   mean_square_ += (1.0 - std::exp(-dt_s / cfg_.window_s)) * (ringing * ringing - mean_square_);
   since_cut_s_ += dt_s;
   if (ringingRmsN() <= cfg_.rms_limit_N || since_cut_s_ < cfg_.holdoff_s) return false;

@@ -8,6 +8,8 @@
 // rms over a short window) and asks for the gain to be cut; the gain only
 // goes down (until a new stiffness measurement replaces the one the cuts were
 // made for), so the adaptation cannot itself destabilise the loop.
+#include "sonospine/control/high_pass.hpp"
+
 namespace sonospine::control {
 
 struct OscillationMonitorConfig {
@@ -36,8 +38,7 @@ class OscillationMonitor {
 
  private:
   OscillationMonitorConfig cfg_;
-  bool started_ = false;
-  double l1_ = 0.0, l2_ = 0.0;  ///< low-pass states (the high-pass is the input minus l1)
+  HighPass2 highpass_;
   double mean_square_ = 0.0;
   double since_cut_s_ = 0.0;
   double share_ = 1.0;

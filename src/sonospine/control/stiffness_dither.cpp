@@ -26,17 +26,6 @@ double StiffnessDither::velocity(double elapsed_s) const {
   return amplitude_m_ * w * std::cos(w * elapsed_s);
 }
 
-double StiffnessDither::HighPass::step(double dt, double w, double x) {
-  if (!started) {
-    l1 = x;
-    started = true;
-  }
-  const double err = x - l1;
-  l2 += dt * w * w * err;
-  l1 += dt * (l2 + std::numbers::sqrt2 * w * err);
-  return x - l1;
-}
-
 void StiffnessDither::add(double dt_s, double probe_travel_m, double force_N) {
   if (!running_) return;
   elapsed_s_ += dt_s;

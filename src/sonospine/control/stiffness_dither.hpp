@@ -12,6 +12,8 @@
 // sensor's latency shifts the phase only, and |F| / |X| ignores the phase.
 // The tissue's damping c adds to the magnitude: |k + j w c| (1.03 k at 4 Hz
 // for the twin's c = 0.01 s k at 3 Hz: 1.02 k).
+#include "sonospine/control/high_pass.hpp"
+
 namespace sonospine::control {
 
 struct StiffnessDitherConfig {
@@ -48,17 +50,12 @@ class StiffnessDither {
   double durationS() const;
 
  private:
-  struct HighPass {  ///< second-order Butterworth, input minus a type-2 low-pass
-    bool started = false;
-    double l1 = 0.0, l2 = 0.0;
-    double step(double dt, double w, double x);
-  };
   StiffnessDitherConfig cfg_;
   bool running_ = false, finished_ = false;
   double elapsed_s_ = 0.0, amplitude_m_ = 0.0, k_N_per_m_ = 0.0;
   double travel_lowpass_m_ = 0.0;
   bool travel_started_ = false;
-  HighPass hp_travel_, hp_force_;
+  HighPass2 hp_travel_, hp_force_;
   double xs_ = 0, xc_ = 0, fs_ = 0, fc_ = 0;  ///< lock-in sums
 };
 
