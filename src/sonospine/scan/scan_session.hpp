@@ -83,6 +83,10 @@ struct ScanSessionConfig {
   /// lateral reference follows with time constant lateral_filter_s.
   SpineLineTrackerConfig spine_line{};
   double lateral_filter_s = 0.3;           ///< time constant of the lateral correction
+  /// ... and its largest speed: a sideways jump over the sloped back (the
+  /// first detections of a sweep) moves the skin along the probe axis too,
+  /// and in velocity mode that shows as force error (1.5 N on the phantom at 13 mm/s).
+  double lateral_max_speed_m_per_s = 0.004;
   /// Integral of the lateral tracking error added to the reference (time
   /// constant, clamp; a clamp of 0 turns it off): the slope of the skin under
   /// the force pushes the probe sideways.

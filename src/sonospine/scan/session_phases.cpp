@@ -312,7 +312,9 @@ void SessionRun::steerLaterally(const Vector3d& midline, const Vector3d& across)
   LateralSteering& l = s_.lateral;
   if (const std::optional<double> goal = spine_line_.offsetAt(midline, across)) {
     const double bounded = std::clamp(*goal, -cfg_.max_lateral_correction_m, cfg_.max_lateral_correction_m);
-    l.correction_m += (1.0 - std::exp(-dt_ / cfg_.lateral_filter_s)) * (bounded - l.correction_m);
+    const double step = (1.0 - std::exp(-dt_ / cfg_.lateral_filter_s)) * (bounded - l.correction_m);
+    const double max_step = cfg_.lateral_max_speed_m_per_s * dt_;
+    l.correction_m += std::clamp(step, -max_step, max_step);
   }
   l.integral_m = std::clamp(
       l.integral_m + dt_ / cfg_.lateral_integral_s * (l.correction_m - (s_.terms.p_E - midline).dot(across)),
