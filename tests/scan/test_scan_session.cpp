@@ -64,7 +64,9 @@ ShortScan runShortScan(const std::string& subject, control::ActuationMode mode, 
   scan::ScanSession session(twin.robotModel(), io, planner, schedule, cfg);
   ShortScan out;
   if (detector) {
-    out.result = session.run(detector(*anatomy));
+    scan::SessionHooks with_detector = hooks;
+    with_detector.on_image = detector(*anatomy);
+    out.result = session.run(with_detector);
   } else if (images) {
     const auto dir = std::filesystem::path(::testing::TempDir()) / ("scan_" + subject);
     scan::ScanImagingConfig ic;
@@ -156,6 +158,30 @@ TEST(ScanSession, AStopDuringTheStiffnessDitherEndsTheDitherMotion) {
   EXPECT_GT(periods_after, 100);
   EXPECT_EQ(dither_speed_after, 0);
   EXPECT_LT(deepest_after - stop_depth, 0.05e-3);  // the dither's 0.3 mm would show
+}
+
+TEST(ScanSession, TheLateralCorrectionMovesNoFasterThanItsLimit) {
+  // subject-6: its spinous line lies off the surface midline, so the first
+  // detections ask for a sideways jump; the correction ramps at its limit.
+  const double limit = scan::ScanSessionConfig{}.lateral_max_speed_m_per_s;
+  double last = 0.0, last_t = -1.0, fastest = 0.0, travelled = 0.0;
+  scan::SessionHooks hooks;
+  hooks.on_step = [&](const scan::SessionState& st) {
+    if (last_t >= 0.0 && st.t > last_t) {
+      const double speed = std::abs(st.lateral.correction_m - last) / (st.t - last_t);
+      fastest = std::max(fastest, speed);
+      travelled += std::abs(st.lateral.correction_m - last);
+    }
+    last = st.lateral.correction_m;
+    last_t = st.t;
+  };
+  const ShortScan s = runShortScan("subject-6", control::ActuationMode::Torque, 4.0, false,
+                                   [](const sim::Anatomy& a) { return truthDetector(a, [](double) { return true; }); },
+                                   hooks);
+  EXPECT_FALSE(s.result.figures.aborted);
+  EXPECT_GT(travelled, 1e-3);               // it did move ...
+  EXPECT_LE(fastest, limit * (1.0 + 1e-6));  // ... never faster than the limit
+  EXPECT_GT(fastest, 0.9 * limit);           // and the first jump was held to it
 }
 
 TEST(ScanSession, DetectionsSteerTheProbeOntoTheSpinousLineAndHoldItOverGaps) {

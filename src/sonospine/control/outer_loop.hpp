@@ -24,7 +24,6 @@ class OuterLoop {
   VirtualInput compute(const OuterLoopInput& in);
   void reset() { *this = OuterLoop{}; }
   double forceIntegral() const { return force_integral_Ns_; }
-  const BreathingEstimator& breathing() const { return breathing_; }
 
  private:
   double force_integral_Ns_ = 0.0;    ///< integral of (f - f_d)

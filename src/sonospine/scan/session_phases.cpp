@@ -219,7 +219,6 @@ bool SessionRun::ditherStiffness() {
     result_.figures.stiffness_by_dither = true;
     s_.oscillation = control::OscillationMonitor{s_.oscillation.config()};  // cuts made for the ramp's estimate no longer apply
     setAdmittance(k_N_per_m);
-    result_.figures.admittance_m_per_s_per_N = s_.base_gains.admittance_m_per_s_per_N;
   }
   return false;
 }
@@ -262,6 +261,7 @@ void SessionRun::setAdmittance(double k_N_per_m) {
   s_.gains.admittance_m_per_s_per_N = g.admittance_m_per_s_per_N;
   s_.gains.admittance_i_m_per_s2_per_N = g.admittance_i_m_per_s2_per_N;
   s_.gains.contact_stiffness_N_per_m = g.contact_stiffness_N_per_m;
+  result_.figures.admittance_m_per_s_per_N = g.admittance_m_per_s_per_N;
 }
 
 /// Velocity mode, in contact: ringing force cuts the admittance (the stability
