@@ -83,5 +83,72 @@ TEST(BreathingEstimator, StaysQuietWithoutBreathingAndFadesIn) {
   EXPECT_LE(est.rateHz(), est.config().max_rate_hz);
 }
 
+/// Breathing as the twin makes it, (1 - cos) / 2 of an amplitude, on a ramp.
+struct Breath {
+  double rate_hz, amp_m;
+  double position(double t) const { return 0.001 * t + amp_m * 0.5 * (1.0 - std::cos(2 * kPi * rate_hz * t)); }
+  double velocity(double t) const { return amp_m * kPi * rate_hz * std::sin(2 * kPi * rate_hz * t); }
+};
+
+TEST(BreathingEstimator, AcquiresTheRateFromThePeriodWithinAFewBreaths) {
+  // The estimator starts at 0.25 Hz; the rate is measured, not waited for:
+  // two agreeing periods seed it (after 3 to 4.5 breaths, the high-pass
+  // settling), and from 8 breaths on the prediction is within 10 %.
+  for (double rate : {0.1, 0.25, 0.4, 0.7}) {
+    BreathingEstimator est;
+    const Breath b{rate, 0.005};
+    const double dt = 0.002, ahead = 0.09, from = 8.0 / rate, to = 10.0 / rate;
+    double err2 = 0, ref2 = 0;
+    bool acquired_by_5 = false;
+    for (double t = 0; t < to; t += dt) {
+      est.update(dt, b.position(t));
+      if (t < from) {
+        if (t < 5.0 / rate) acquired_by_5 = est.acquired();
+        continue;
+      }
+      const double e = est.velocityAhead(ahead) - b.velocity(t + dt + ahead);
+      err2 += e * e;
+      ref2 += b.velocity(t + dt + ahead) * b.velocity(t + dt + ahead);
+    }
+    EXPECT_TRUE(acquired_by_5) << rate;
+    EXPECT_NEAR(est.rateHz(), rate, 0.03 * rate) << rate;
+    EXPECT_LT(std::sqrt(err2 / ref2), 0.1) << rate;
+  }
+}
+
+TEST(BreathingEstimator, ReseedsWhenTheBreathingRateJumps) {
+  // 40 s at 0.2 Hz, then the patient breathes twice as fast: the measured
+  // periods re-seed the rate within 4 breaths of the new rate.
+  BreathingEstimator est;
+  const double dt = 0.002;
+  double t = 0, phase = 0;
+  for (; t < 40.0; t += dt) {
+    phase += 2 * kPi * 0.2 * dt;
+    est.update(dt, 0.004 * 0.5 * (1 - std::cos(phase)));
+  }
+  EXPECT_NEAR(est.rateHz(), 0.2, 0.006);
+  for (; t < 40.0 + 4.0 / 0.4; t += dt) {
+    phase += 2 * kPi * 0.4 * dt;
+    est.update(dt, 0.004 * 0.5 * (1 - std::cos(phase)));
+  }
+  EXPECT_NEAR(est.rateHz(), 0.4, 0.02);
+}
+
+TEST(BreathingEstimator, ShapesEachHarmonicOnItsOwn) {
+  BreathingEstimator est;
+  const Motion m{0.3, 0.003, 0.001, 0.0};
+  for (double t = 0; t < 60.0; t += 0.002) est.update(0.002, m.position(t));
+  using S = BreathingEstimator::Shaping;
+  const double first = est.velocityAhead(S{0.05, 1.0}, S{0.05, 0.0}), second = est.velocityAhead(S{0.05, 0.0}, S{0.05, 1.0});
+  EXPECT_NEAR(est.velocityAhead(0.05), first + second, 1e-12);
+  EXPECT_NEAR(est.velocityAhead(S{0.05, 2.0}, S{0.05, 0.5}), 2.0 * first + 0.5 * second, 1e-12);
+  // Predicting the fundamental a quarter period further turns it by 90 deg:
+  // its value there is minus the derivative's direction now, i.e. the two
+  // together trace a circle of the fundamental's speed amplitude.
+  const double quarter = 0.25 / est.rateHz();
+  const double later = est.velocityAhead(S{0.05 + quarter, 1.0}, S{0.0, 0.0});
+  EXPECT_NEAR(std::hypot(first, later), 0.003 * 2 * kPi * 0.3, 0.05 * 0.003 * 2 * kPi * 0.3);
+}
+
 }  // namespace
 }  // namespace sonospine::control
