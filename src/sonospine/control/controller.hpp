@@ -52,6 +52,7 @@ class Controller {
 
   const robot::RobotTerms& terms() const { return terms_; }
   const InverseDynamicsQp& qp() const { return idqp_; }
+  const OuterLoop& outerLoop() const { return outer_; }
   const ControllerConfig& config() const { return cfg_; }
 
  private:

@@ -2,6 +2,8 @@
 
 #include <algorithm>
 #include <cmath>
+#include <complex>
+#include <numbers>
 
 #include "sonospine/math/so3.hpp"
 
@@ -42,15 +44,31 @@ VirtualInput OuterLoop::compute(const OuterLoopInput& in) {
   // Admittance (velocity mode): normal velocity from the force error.
   const double efa = r.force_N - in.measured_force_N;
   if (in.in_contact) {
-    admittance_integral_ += efa * in.dt_s;
-    const double lim = g.admittance_max_speed_m_per_s / std::max(g.admittance_i_m_per_s2_per_N, 1e-12);
-    admittance_integral_ = std::clamp(admittance_integral_, -lim, lim);
+    // Integrated as a speed, so a new integral gain does not step it.
+    admittance_integral_m_per_s_ += g.admittance_i_m_per_s2_per_N * efa * in.dt_s;
+    admittance_integral_m_per_s_ = std::clamp(admittance_integral_m_per_s_, -g.admittance_max_speed_m_per_s, g.admittance_max_speed_m_per_s);
   }
-  double vn_star = g.admittance_m_per_s_per_N * efa + g.admittance_i_m_per_s2_per_N * admittance_integral_ + skinRate(in, vn) +
+  double vn_star = g.admittance_m_per_s_per_N * efa + admittance_integral_m_per_s_ + skinRate(in, vn) +
                    (in.in_contact ? r.normal_speed_m_per_s : 0.0);
   vn_star = std::clamp(vn_star, -g.admittance_max_speed_m_per_s, g.admittance_max_speed_m_per_s);
-  v.normal_acc = g.admittance_velocity_gain * (vn_star - vn);
+  // Tracking of v_n*: its error's integral (a normal position error) makes
+  // up for the part of the commanded acceleration the QP gives to the other
+  // tasks (posture damping takes about 5 % of the breathing speed).
+  if (in.in_contact) {
+    normal_track_error_m_ += (vn_star - vn) * in.dt_s;
+    normal_track_error_m_ = std::clamp(normal_track_error_m_, -g.admittance_position_error_limit_m, g.admittance_position_error_limit_m);
+  } else {
+    normal_track_error_m_ = 0.0;
+  }
+  v.normal_acc = g.admittance_velocity_gain * (vn_star - vn) + g.admittance_position_gain_per_s2 * normal_track_error_m_;
   return v;
+}
+
+BreathingEstimator::Shaping throughNormalTracking(const ImpedanceGains& g, double w) {
+  const std::complex<double> s(0.0, w);
+  const double kv = g.admittance_velocity_gain, kx = g.admittance_position_gain_per_s2;
+  const std::complex<double> T = (kv * s + kx) / (s * s + kv * s + kx) * std::exp(-s * g.velocity_servo_lag_s);
+  return {g.force_lag_s - std::arg(T) / w, 1.0 / std::abs(T)};
 }
 
 /// The skin's breathing speed into the body, predicted over the loop's lag:
@@ -79,8 +97,8 @@ double OuterLoop::skinRate(const OuterLoopInput& in, double vn) {
   probe_travel_m_ += vn * in.dt_s;
   probe_travel_lagged_m_ += (1.0 - std::exp(-in.dt_s / std::max(g.force_lag_s, in.dt_s))) * (probe_travel_m_ - probe_travel_lagged_m_);
   breathing_.update(in.dt_s, probe_travel_lagged_m_ - in.measured_force_N / g.contact_stiffness_N_per_m);
-  const double lag_s = g.force_lag_s + 1.0 / std::max(g.admittance_velocity_gain, 1e-9) + g.velocity_servo_lag_s;
-  return breathing_.velocityAhead(lag_s);
+  const double w = 2.0 * std::numbers::pi * breathing_.rateHz();
+  return breathing_.velocityAhead(throughNormalTracking(g, w), throughNormalTracking(g, 2.0 * w));
 }
 
 }  // namespace sonospine::control
