@@ -44,11 +44,13 @@ struct ScanSessionConfig {
   double force_ramp_N_per_s = 5.0;         ///< force reference ramp after contact
   double settle_tolerance_N = 0.5;
   double settle_time_s = 0.5;              ///< within tolerance this long before sweeping
-  double settle_timeout_s = 8.0;
+  double settle_breaths = 1.0;             ///< velocity mode: and this many breaths (the breathing estimator's rate)
+  double settle_timeout_s = 20.0;
   std::optional<double> sweep_limit_s;     ///< shorten the sweep (tests); default the whole path
   double release_time_s = 1.0;             ///< force ramp down to 0 before lifting
   double retract_m = 0.05;
   double retract_time_s = 1.5;
+  double retract_start_speed_m_per_s = 0.01;  ///< the lift starts this much faster than the probe moves out (then a quintic to rest)
   /// Velocity mode, the QP-free exit after a retract_force fault: on top of
   /// the min-jerk lift (which starts from rest) the probe leaves faster the
   /// harder the patient pushes, this fast per newton of contact force, up to

@@ -42,14 +42,15 @@ const char* phaseName(Phase p) {
 }
 
 control::TaskReferences PoseMove::at(double t, double force_N) const {
-  const math::MinJerk m = math::minJerk((t - t0) / T);
-  const double ds = m.ds / T;
+  const double u = (t - t0) / T, distance = (p1 - p0).norm();
+  const double sigma = distance > 0.0 ? std::clamp(initial_speed_m_per_s * T / distance, 0.0, 1.0) : 0.0;
+  const math::MinJerk m = math::minJerkFrom(u, sigma), turn = math::minJerk(u);
   const Vector3d w_body = math::logSO3(R0.transpose() * R1);
   control::TaskReferences r;
   r.p = p0 + m.s * (p1 - p0);
-  r.pd = ds * (p1 - p0);
-  r.R = R0 * math::expSO3(m.s * w_body);
-  r.w = ds * (R0 * w_body);
+  r.pd = m.ds / T * (p1 - p0);
+  r.R = R0 * math::expSO3(turn.s * w_body);
+  r.w = turn.ds / T * (R0 * w_body);
   r.force_N = force_N;
   return r;
 }
@@ -187,7 +188,7 @@ void SessionRun::settle() {
   const double allowed_s = s_.dither_t0 < 0.0 ? cfg_.settle_timeout_s
                                               : std::max(cfg_.settle_timeout_s, s_.dither_t0 - s_.phase_t0 + s_.dither.durationS());
   const bool timed_out = s_.t - s_.phase_t0 > allowed_s;
-  if ((!dithering && s_.settled_since >= 0 && s_.t - s_.settled_since >= cfg_.settle_time_s) || timed_out) {
+  if ((!dithering && s_.settled_since >= 0 && s_.t - s_.settled_since >= settleHoldS()) || timed_out) {
     if (timed_out) addEvent(EventKind::ForceNotSettled, EventSeverity::Warning, "force did not settle", "sweep anyway");
     if (s_.dither.running()) s_.dither = control::StiffnessDither{ditherConfig()};  // not finished: the ramp's estimate stands
     s_.ref.normal_speed_m_per_s = 0.0;
@@ -195,6 +196,16 @@ void SessionRun::settle() {
     s_.lateral.next_image_t = s_.t;
     enter(Phase::Sweep);
   }
+}
+
+/// How long the force must hold within tolerance before the sweep: in
+/// velocity mode at least a whole breath (the breathing feed-forward has
+/// converged when the force is steady over one; a pause in the breathing
+/// must not pass for that).
+double SessionRun::settleHoldS() const {
+  if (torque_mode_ || !cfg_.breathing_feedforward) return cfg_.settle_time_s;
+  const double breath_s = 1.0 / contact_ctl_.outerLoop().breathing().rateHz();
+  return std::max(cfg_.settle_time_s, cfg_.settle_breaths * breath_s);
 }
 
 /// Velocity mode, once the ramp has reached the reference: the dither runs
@@ -244,7 +255,7 @@ void SessionRun::measureStiffness() {
 
 /// The admittance from the stiffness (scheduled gain, times the share the
 /// ringing monitor has left), its integral, and the breathing feed-forward's
-/// stiffness (with its margin, over that share).
+/// stiffness (with its margin).
 void SessionRun::setAdmittance(double k_N_per_m) {
   control::ImpedanceGains& g = s_.base_gains;
   const double scheduled = cfg_.admittance_loop_gain_per_s > 0.0
@@ -253,11 +264,9 @@ void SessionRun::setAdmittance(double k_N_per_m) {
                                : cfg_.base_gains.admittance_m_per_s_per_N;
   g.admittance_m_per_s_per_N = s_.oscillation.gainShare() * scheduled;
   g.admittance_i_m_per_s2_per_N = g.admittance_m_per_s_per_N * cfg_.admittance_integral_per_s;
-  // A cut backs off the feed-forward as well (a stiffer assumed tissue makes
-  // it weaker and more robust): either may be what rings.
-  if (cfg_.breathing_feedforward) {
-    g.contact_stiffness_N_per_m = cfg_.breathing_stiffness_margin * k_N_per_m / s_.oscillation.gainShare();
-  }
+  // The feed-forward is not cut: on a breathing back a weaker one leaves
+  // a breathing force error far above the ringing it would remove.
+  if (cfg_.breathing_feedforward) g.contact_stiffness_N_per_m = cfg_.breathing_stiffness_margin * k_N_per_m;
   s_.gains.admittance_m_per_s_per_N = g.admittance_m_per_s_per_N;
   s_.gains.admittance_i_m_per_s2_per_N = g.admittance_i_m_per_s2_per_N;
   s_.gains.contact_stiffness_N_per_m = g.contact_stiffness_N_per_m;
@@ -392,8 +401,11 @@ void SessionRun::release() {
     s_.stop.plan.p0 = s_.terms.p_E;
     s_.stop.lift_planned = true;
   }
+  // The lift leaves faster than the probe already moves out: a breathing
+  // back rising under a probe that starts from rest would press into it.
+  const double outward_m_per_s = std::max(0.0, -s_.terms.R_E.col(2).dot(s_.terms.twist.head<3>()));
   s_.move = PoseMove{s_.terms.p_E, s_.terms.p_E - s_.terms.R_E.col(2) * cfg_.retract_m, s_.terms.R_E, s_.terms.R_E, s_.t,
-                     cfg_.retract_time_s};
+                     cfg_.retract_time_s, outward_m_per_s + cfg_.retract_start_speed_m_per_s};
   enter(Phase::Retract);
 }
 

@@ -45,6 +45,7 @@ class SessionRun {
   void tare();
   void descend();
   void settle();
+  double settleHoldS() const;
   void sweep();
   void release();
   void retract();

@@ -26,6 +26,7 @@ struct PoseMove {
   Eigen::Vector3d p0 = Eigen::Vector3d::Zero(), p1 = Eigen::Vector3d::Zero();
   Eigen::Matrix3d R0 = Eigen::Matrix3d::Identity(), R1 = Eigen::Matrix3d::Identity();
   double t0 = 0, T = 1;
+  double initial_speed_m_per_s = 0.0;  ///< along p1 - p0 (the retract leaves at the probe's speed; the rotation starts at rest)
   control::TaskReferences at(double t, double force_N) const;
   bool done(double t) const { return t >= t0 + T; }
 };
