@@ -48,6 +48,7 @@ TEST(SpineLineTracker, RecoversAStraightLineAndFollowsItOverAGap) {
 TEST(SpineLineTracker, LeastSquaresOverTheWindowOnly) {
   SpineLineTrackerConfig cfg;
   cfg.window_m = 0.010;
+  cfg.curve_window_m = 0.0;  // a straight line only
   SpineLineTracker t(kAlong, kAcross, cfg);
   t.add(at(0.000, 0.050));  // outside the window once the others arrive: dropped
   t.add(at(0.012, 0.000));
@@ -90,6 +91,7 @@ TEST(SpineLineTracker, ADetectionSteppingBackKeepsTheWindowByDistance) {
   // previous one along the body; the window is measured from the farthest.
   SpineLineTrackerConfig cfg;
   cfg.window_m = 0.010;
+  cfg.curve_window_m = 0.0;
   SpineLineTracker t(kAlong, kAcross, cfg);
   t.add(at(0.000, 0.020));
   t.add(at(0.012, 0.000));
@@ -99,4 +101,55 @@ TEST(SpineLineTracker, ADetectionSteppingBackKeepsTheWindowByDistance) {
   EXPECT_NEAR(*t.offsetAt(at(0.025, 0.0), kAcross), 0.0, 1e-12);
   t.add(at(0.019, 0.002));  // behind the farthest: the line is still followed from 20 mm
   EXPECT_EQ(t.size(), 4);
+}
+
+namespace {
+/// Detections on a circular arc of radius r whose apex is at v = 40 mm (the
+/// line of a severe curve, slope under 0.5 where it is used), clustered like
+/// spinous processes: 8 mm of detections every 25 mm.
+double arc(double r, double v) { return r - std::sqrt(r * r - (v - 0.040) * (v - 0.040)); }
+SpineLineTracker arcTracker(double r, double v_last, const SpineLineTrackerConfig& cfg = {}) {
+  SpineLineTracker t(kAlong, kAcross, cfg);
+  for (double v = 0.0; v <= v_last + 1e-9; v += 0.0005) {
+    if (std::fmod(v, 0.025) > 0.008) continue;
+    t.add(at(v, arc(r, v)));
+  }
+  return t;
+}
+/// A straight line seen through detections scattered by about 1 mm.
+SpineLineTracker noisyLine(const SpineLineTrackerConfig& cfg = {}) {
+  SpineLineTracker t(kAlong, kAcross, cfg);
+  for (int i = 0; i <= 200; ++i) {
+    const double v = 0.0005 * i;
+    if (std::fmod(v, 0.025) > 0.008) continue;
+    t.add(at(v, 0.003 + 0.1 * v + 0.001 * std::sin(7.3 * i)));
+  }
+  return t;
+}
+}  // namespace
+
+TEST(SpineLineTracker, FollowsTheBendOfASevereCurveOverAGap) {
+  // Radius 150 mm; the last detections end at v = 83 mm, the probe is 20 mm
+  // past them: a straight line through the last 40 mm misses by over 1 mm,
+  // the bent one by a fraction of that.
+  const double r = 0.150, v_last = 0.083, v = v_last + 0.020;
+  SpineLineTrackerConfig straight;
+  straight.curve_window_m = 0.0;
+  const double err_straight = std::abs(*arcTracker(r, v_last, straight).offsetAt(at(v, 0.0), kAcross) - arc(r, v));
+  const double err_bent = std::abs(*arcTracker(r, v_last).offsetAt(at(v, 0.0), kAcross) - arc(r, v));
+  EXPECT_GT(err_straight, 0.001);
+  EXPECT_LT(err_bent, 0.3 * err_straight);
+}
+
+TEST(SpineLineTracker, AStraightLineStaysStraightAndScatterBendsItLittle) {
+  // Exactly straight detections: exactly the line, bend or not.
+  SpineLineTracker exact(kAlong, kAcross);
+  for (int i = 0; i <= 200; ++i) exact.add(at(0.0005 * i, 0.003 + 0.1 * 0.0005 * i));
+  EXPECT_NEAR(*exact.offsetAt(at(0.115, 0.0), kAcross), 0.003 + 0.1 * 0.115, 1e-9);
+  // Scattered detections: the prior keeps the bend small, so 20 mm past the
+  // last detection the bent line is within 0.5 mm of the straight one.
+  SpineLineTrackerConfig straight;
+  straight.curve_window_m = 0.0;
+  const Vector3d probe = at(0.120, 0.0);
+  EXPECT_NEAR(*noisyLine().offsetAt(probe, kAcross), *noisyLine(straight).offsetAt(probe, kAcross), 0.0005);
 }

@@ -13,7 +13,6 @@ constexpr double kTwoPi = 2.0 * std::numbers::pi;
 BreathingEstimator::BreathingEstimator(const BreathingEstimatorConfig& config) : cfg_(config) { reset(); }
 
 void BreathingEstimator::reset() {
-  started_ = false;
   elapsed_s_ = 0.0;
   w_ = kTwoPi * cfg_.initial_rate_hz;
   peak_m_ = 0.0;
@@ -39,7 +38,6 @@ double BreathingEstimator::Sogi::velocityAhead(double w, double ahead_s) const {
 }
 
 void BreathingEstimator::update(double dt_s, double position_m) {
-  started_ = true;
   elapsed_s_ += dt_s;
   const double x = highpass_.step(dt_s, highpassRate(), position_m);  // not the back's shape (a slow ramp)
 

@@ -17,10 +17,11 @@
 // The rate is acquired, not guessed: two successive periods between rising
 // zero crossings of the high-passed motion (with a hysteresis of 0.3 of its
 // recent peak) that agree within 20 % seed the FLL, and the prediction fades
-// in from then on. The crossings keep being timed; a measurement that
-// disagrees with the FLL's rate by more than a quarter re-seeds it (an FLL
-// started far off can lock onto a beat or drift away while the amplitude is
-// small). A seed restarts the two SOGIs: their states belong to the old rate.
+// in from then on. The crossings keep being timed: a later measurement pulls
+// the rate half-way to it, and one that disagrees with the FLL's rate by more
+// than a quarter re-seeds it (an FLL started far off can lock onto a beat or
+// drift away while the amplitude is small). A seed restarts the two SOGIs:
+// their states belong to the old rate.
 #include "sonospine/control/high_pass.hpp"
 
 namespace sonospine::control {
@@ -30,7 +31,7 @@ struct BreathingEstimatorConfig {
   double min_rate_hz = 0.05;        ///< the subject schema's range
   double max_rate_hz = 1.0;
   double sogi_gain = 0.8;           ///< SOGI damping k: bandwidth k x rate around each harmonic
-  double fll_gain = 0.15;            ///< normalised FLL gain (rate adaptation speed, 1/cycle)
+  double fll_gain = 0.15;           ///< normalised FLL gain (rate adaptation speed, 1/cycle)
   double highpass_hz = 0.075;       ///< high-pass cut-off (fixed, so it cannot chase the rate; its phase and gain at the rate are compensated)
   double hysteresis = 0.3;          ///< zero-crossing hysteresis, times the recent peak of the high-passed motion
   double peak_decay_cycles = 1.5;   ///< the peak it is relative to decays by e over this many breaths
@@ -78,7 +79,6 @@ class BreathingEstimator {
   void seed(double w);
   void adaptRate(double dt_s, double error, double a2);
   BreathingEstimatorConfig cfg_;
-  bool started_ = false;
   double elapsed_s_ = 0.0;
   double w_ = 0.0;                   ///< tracked rate, rad/s
   double peak_m_ = 0.0;              ///< recent peak of |high-passed motion| (decays over the slowest period)
