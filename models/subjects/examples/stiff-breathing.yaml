@@ -1,5 +1,5 @@
 # A stiff back (3 N/mm) with deep fast breathing (10 mm at 0.4 Hz): about 30 N
-# peak to peak of breathing force at a fixed probe; velocity mode still aborts on it.
+# peak to peak of breathing force at a fixed probe (the velocity-mode breathing feed-forward must cancel 95 % of it).
 name: stiff-breathing
 height_m: 1.70
 bmi: 21

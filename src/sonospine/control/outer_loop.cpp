@@ -53,8 +53,10 @@ VirtualInput OuterLoop::compute(const OuterLoopInput& in) {
   vn_star = std::clamp(vn_star, -g.admittance_max_speed_m_per_s, g.admittance_max_speed_m_per_s);
   // Tracking of v_n*: its error's integral (a normal position error) makes
   // up for the part of the commanded acceleration the QP gives to the other
-  // tasks (posture damping takes about 5 % of the breathing speed).
-  if (in.in_contact) {
+  // tasks (posture damping takes about 5 % of the breathing speed). It serves
+  // the breathing feed-forward, so it runs while that does: without
+  // breathing it would only cost gain margin.
+  if (in.in_contact && breathing_.acquired()) {
     normal_track_error_m_ += (vn_star - vn) * in.dt_s;
     normal_track_error_m_ = std::clamp(normal_track_error_m_, -g.admittance_position_error_limit_m, g.admittance_position_error_limit_m);
   } else {

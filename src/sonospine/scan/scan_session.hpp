@@ -44,8 +44,11 @@ struct ScanSessionConfig {
   double force_ramp_N_per_s = 5.0;         ///< force reference ramp after contact
   double settle_tolerance_N = 0.5;
   double settle_time_s = 0.5;              ///< within tolerance this long before sweeping
-  double settle_breaths = 1.0;             ///< velocity mode: and this many breaths (the breathing estimator's rate)
+  double settle_breaths = 0.5;             ///< velocity mode: and within settle_breath_tolerance_N for this many breaths
+  double settle_breath_tolerance_N = 0.8;  ///< (under the 1 N the velocity mode holds; an unconverged breathing feed-forward leaves several N)
   double settle_timeout_s = 20.0;
+  double settle_timeout_breaths = 7.0;     ///< velocity mode: the timeout is at least this many breaths ...
+  double settle_timeout_max_s = 60.0;      ///< ... and at most this long
   std::optional<double> sweep_limit_s;     ///< shorten the sweep (tests); default the whole path
   double release_time_s = 1.0;             ///< force ramp down to 0 before lifting
   double retract_m = 0.05;

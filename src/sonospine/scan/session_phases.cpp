@@ -178,17 +178,24 @@ void SessionRun::settle() {
   s_.ref.pd.setZero();
   s_.ref.force_N = s_.f_ref_N;
   const double f_meas = s_.force.measured_N;
-  if (s_.f_ref_N >= s_.f_d_N && std::abs(f_meas - s_.f_d_N) < cfg_.settle_tolerance_N) {
-    if (s_.settled_since < 0) s_.settled_since = s_.t;
-  } else {
-    s_.settled_since = -1.0;
-  }
+  const bool at_reference = s_.f_ref_N >= s_.f_d_N;
+  const auto holdWithin = [&](double tolerance_N, double& since) {
+    if (at_reference && std::abs(f_meas - s_.f_d_N) < tolerance_N) {
+      if (since < 0) since = s_.t;
+    } else {
+      since = -1.0;
+    }
+  };
+  holdWithin(cfg_.settle_tolerance_N, s_.settled_since);
+  holdWithin(cfg_.settle_breath_tolerance_N, s_.breath_settled_since);
   const bool dithering = ditherStiffness();
   // The dither gets its whole time, however late it started.
-  const double allowed_s = s_.dither_t0 < 0.0 ? cfg_.settle_timeout_s
-                                              : std::max(cfg_.settle_timeout_s, s_.dither_t0 - s_.phase_t0 + s_.dither.durationS());
+  const double allowed_s = s_.dither_t0 < 0.0 ? settleTimeoutS()
+                                              : std::max(settleTimeoutS(), s_.dither_t0 - s_.phase_t0 + s_.dither.durationS());
   const bool timed_out = s_.t - s_.phase_t0 > allowed_s;
-  if ((!dithering && s_.settled_since >= 0 && s_.t - s_.settled_since >= settleHoldS()) || timed_out) {
+  const bool held = s_.settled_since >= 0 && s_.t - s_.settled_since >= cfg_.settle_time_s &&
+                    s_.breath_settled_since >= 0 && s_.t - s_.breath_settled_since >= settleHoldS();
+  if ((!dithering && held) || timed_out) {
     if (timed_out) addEvent(EventKind::ForceNotSettled, EventSeverity::Warning, "force did not settle", "sweep anyway");
     if (s_.dither.running()) s_.dither = control::StiffnessDither{ditherConfig()};  // not finished: the ramp's estimate stands
     s_.ref.normal_speed_m_per_s = 0.0;
@@ -198,14 +205,22 @@ void SessionRun::settle() {
   }
 }
 
-/// How long the force must hold within tolerance before the sweep: in
-/// velocity mode at least a whole breath (the breathing feed-forward has
-/// converged when the force is steady over one; a pause in the breathing
-/// must not pass for that).
+/// How long the force must hold within settle_breath_tolerance_N before the
+/// sweep: in velocity mode half a breath (any half breath holds an extreme of
+/// the error an unconverged breathing feed-forward leaves), else settle_time_s.
 double SessionRun::settleHoldS() const {
   if (torque_mode_ || !cfg_.breathing_feedforward) return cfg_.settle_time_s;
   const double breath_s = 1.0 / contact_ctl_.outerLoop().breathing().rateHz();
   return std::max(cfg_.settle_time_s, cfg_.settle_breaths * breath_s);
+}
+
+/// How long the settle may wait: in velocity mode long enough for the
+/// breathing estimator to measure slow breathing (two agreeing periods after
+/// the high-pass settles, then a steady breath), at most settle_timeout_max_s.
+double SessionRun::settleTimeoutS() const {
+  if (torque_mode_ || !cfg_.breathing_feedforward) return cfg_.settle_timeout_s;
+  const double breath_s = 1.0 / contact_ctl_.outerLoop().breathing().rateHz();
+  return std::clamp(cfg_.settle_timeout_breaths * breath_s, cfg_.settle_timeout_s, cfg_.settle_timeout_max_s);
 }
 
 /// Velocity mode, once the ramp has reached the reference: the dither runs
@@ -223,7 +238,7 @@ bool SessionRun::ditherStiffness() {
   s_.dither.add(dt_, (s_.hold_p - s_.terms.p_E).dot(start_.normal_out), s_.force.measured_N);
   if (!s_.dither.finished()) return true;
   s_.ref.normal_speed_m_per_s = 0.0;
-  s_.settled_since = -1.0;  // the gains change now: hold settled under them before the sweep
+  s_.settled_since = s_.breath_settled_since = -1.0;  // the gains change now: hold settled under them before the sweep
   const double k_N_per_m = s_.dither.stiffnessNPerM();
   if (k_N_per_m > 0.0) {
     result_.figures.contact_stiffness_N_per_mm = 1e-3 * k_N_per_m;

@@ -46,6 +46,7 @@ class SessionRun {
   void descend();
   void settle();
   double settleHoldS() const;
+  double settleTimeoutS() const;
   void sweep();
   void release();
   void retract();

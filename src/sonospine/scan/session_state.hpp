@@ -137,7 +137,8 @@ struct SessionState {
   double f_ref_N = 0.0;         ///< the force reference of this period
   double watch_ref_N = 0.0;     ///< the force the watchdogs judge against
   double ramp_from_N = 0.0;     ///< the force at contact, where the ramp starts
-  double settled_since = -1.0;
+  double settled_since = -1.0;         ///< within settle_tolerance_N since
+  double breath_settled_since = -1.0;  ///< within settle_breath_tolerance_N since
   double applied_force_N = 0.0; ///< what the arm applies: the QP's contact force (torque mode)
   robot::VecN qd_hold = robot::VecN::Zero();  ///< velocity mode: the last sanitised command
   StiffnessFit stiffness;
