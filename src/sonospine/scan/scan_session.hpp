@@ -50,7 +50,8 @@ struct ScanSessionConfig {
   double settle_timeout_breaths = 7.0;     ///< velocity mode: the timeout is at least this many breaths ...
   double settle_timeout_max_s = 60.0;      ///< ... and at most this long
   std::optional<double> sweep_limit_s;     ///< shorten the sweep (tests); default the whole path
-  double release_time_s = 1.0;             ///< force ramp down to 0 before lifting
+  double release_time_s = 1.0;             ///< force ramp down to 0 before lifting (at least)
+  double release_speed_margin = 1.5;       ///< velocity mode: the ramp takes this times the indentation over the admittance's top speed
   double retract_m = 0.05;
   double retract_time_s = 1.5;
   double retract_start_speed_m_per_s = 0.01;  ///< the lift starts this much faster than the probe moves out (then a quintic to rest)

@@ -378,6 +378,16 @@ void SessionRun::takeImage(const Vector3d& midline, const Vector3d& across) {
   }
 }
 
+/// The force ramps down no faster than velocity mode can withdraw the
+/// indentation (f_d / k at the admittance's top speed, with a margin): on a
+/// soft back at 15 N that is 27 mm, which 1 s would leave 5 N behind.
+double SessionRun::releaseTimeS() const {
+  const double k_N_per_m = 1e3 * result_.figures.contact_stiffness_N_per_mm;
+  if (torque_mode_ || !(k_N_per_m > 0.0)) return cfg_.release_time_s;
+  const double withdraw_s = s_.f_d_N / k_N_per_m / s_.base_gains.admittance_max_speed_m_per_s;
+  return std::max(cfg_.release_time_s, cfg_.release_speed_margin * withdraw_s);
+}
+
 void SessionRun::release() {
   if (s_.stop.aborting) {
     // Open-loop force ramp: the reference only decreases, no feedback
@@ -392,7 +402,7 @@ void SessionRun::release() {
     s_.gains.admittance_velocity_gain = safety.retract_velocity_gain_per_s;
     s_.gains.contact_stiffness_N_per_m = 0.0;  // no skin feed-forward: only the force may move the probe
   } else {
-    s_.f_ref_N = std::max(0.0, s_.f_d_N * (1.0 - (s_.t - s_.phase_t0) / cfg_.release_time_s));
+    s_.f_ref_N = std::max(0.0, s_.f_d_N * (1.0 - (s_.t - s_.phase_t0) / releaseTimeS()));
   }
   s_.ref.p = s_.hold_p;
   s_.ref.pd.setZero();
@@ -407,7 +417,7 @@ void SessionRun::release() {
                         ? s_.t >= plan.liftStart() &&
                               (!sup_.forceTrusted() || sup_.lastForce() < cfg_.contact_threshold_N ||
                                s_.t >= plan.liftStart() + cfg_.safety.retract_float_max_s)
-                        : s_.t - s_.phase_t0 >= cfg_.release_time_s;
+                        : s_.t - s_.phase_t0 >= releaseTimeS();
   if (!lift) return;
   s_.in_contact = false;
   free_ctl_.reset(s_.robot);

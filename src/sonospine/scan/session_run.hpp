@@ -47,6 +47,7 @@ class SessionRun {
   void settle();
   double settleHoldS() const;
   double settleTimeoutS() const;
+  double releaseTimeS() const;
   void sweep();
   void release();
   void retract();
