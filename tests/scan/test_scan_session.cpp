@@ -41,7 +41,9 @@ scan::ImageCallback truthDetector(const sim::Anatomy& anatomy, std::function<boo
 ShortScan runShortScan(const std::string& subject, control::ActuationMode mode, double sweep_s, bool images,
                        const std::function<scan::ImageCallback(const sim::Anatomy&)>& detector = {},
                        const scan::SessionHooks& hooks = {}) {
-  auto anatomy = std::make_shared<const sim::Anatomy>(sim::builtinSubject(subject));
+  // A built-in subject by name, or a subject file (path ending in .yaml).
+  const bool file = subject.size() > 5 && subject.ends_with(".yaml");
+  auto anatomy = std::make_shared<const sim::Anatomy>(file ? sim::loadSubject(subject) : sim::builtinSubject(subject));
   sim::TwinConfig tc;
   tc.seed = 7;
   tc.mode = mode == control::ActuationMode::Torque ? sim::ActuationMode::Torque : sim::ActuationMode::Velocity;
@@ -129,6 +131,37 @@ TEST(ScanSession, ShortVelocityModeScanWithImagesSteersOnTheSpine) {
                               defaults.admittance_min_m_per_s_per_N, defaults.admittance_max_m_per_s_per_N));
   // The sensor figures (filtered FT300) agree with the truth to within its noise.
   EXPECT_NEAR(f.sensor_rms_error_N, f.force_rms_error_N, 0.5);
+}
+
+TEST(ScanSession, TheReleaseRampsNoFasterThanTheAdmittanceCanWithdraw) {
+  // heavy-lumbar (0.55 N/mm away from bone, 15 N) in velocity mode: the
+  // release takes max(1 s, 1.5 f / (k v_max)) with k as the dither measured
+  // it (over L5's process here; from between L5 and S1, where the full scan
+  // starts, the release takes 1.5 s), and the force follows the ramp down
+  // without a fault.
+  const ShortScan s = runShortScan(std::string(SONOSPINE_SOURCE_DIR) + "/models/subjects/examples/heavy-lumbar.yaml",
+                                   control::ActuationMode::Velocity, 2.0, false);
+  const scan::ScanFigures& f = s.result.figures;
+  EXPECT_FALSE(f.aborted);
+  double release_start = -1.0, release_end = -1.0, worst_over_N = 0.0;
+  for (const auto& r : s.result.log) {
+    if (r.phase == scan::Phase::Release) {
+      if (release_start < 0) release_start = r.t;
+      worst_over_N = std::max(worst_over_N, r.force_true_N - r.force_ref_N);
+    }
+    if (r.phase == scan::Phase::Retract && release_end < 0) release_end = r.t;
+  }
+  const scan::ScanSessionConfig defaults;
+  const control::ImpedanceGains gains;
+  double f_d = 0.0;  // the sweep's reference (the subject's default force)
+  for (const auto& r : s.result.log)
+    if (r.phase == scan::Phase::Sweep) f_d = std::max(f_d, r.force_ref_N);
+  const double withdraw_s = f_d / (1e3 * f.contact_stiffness_N_per_mm) / gains.admittance_max_speed_m_per_s;
+  ASSERT_GE(release_start, 0.0);
+  ASSERT_GT(release_end, release_start);
+  EXPECT_GT(withdraw_s, 0.3);
+  EXPECT_NEAR(release_end - release_start, std::max(defaults.release_time_s, defaults.release_speed_margin * withdraw_s), 0.02);
+  EXPECT_LT(worst_over_N, 5.0);
 }
 
 TEST(ScanSession, AStopDuringTheStiffnessDitherEndsTheDitherMotion) {
