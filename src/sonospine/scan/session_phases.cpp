@@ -6,9 +6,10 @@
 //            --(too few F/T samples: a force_stream fault)-----> retract (aborted)
 //   descend  --(contact_samples over the threshold)------------> settle
 //            --(no contact 15 mm below the planned skin)-------> retract (aborted)
-//   settle   --(force within tolerance settle_time_s, or timeout)> sweep
+//   settle   --(force within tolerance settle_time_s, velocity mode
+//              also half a breath; or the timeout)--------------> sweep
 //   sweep    --(sweep time reached)----------------------------> release
-//   release  --(release_time_s; after a fault: ramp done, probe off)> retract
+//   release  --(releaseTimeS(); after a fault: ramp done, probe off)> retract
 //   retract  --(lift done)-------------------------------------> done
 //            --(the force rises: retract_force)----------------> QP-free exit, then done
 //            --(velocity mode, no joint state for 3 s)---------> done (aborted)
@@ -210,17 +211,18 @@ void SessionRun::settle() {
 /// the error an unconverged breathing feed-forward leaves), else settle_time_s.
 double SessionRun::settleHoldS() const {
   if (torque_mode_ || !cfg_.breathing_feedforward) return cfg_.settle_time_s;
-  const double breath_s = 1.0 / contact_ctl_.outerLoop().breathing().rateHz();
-  return std::max(cfg_.settle_time_s, cfg_.settle_breaths * breath_s);
+  return std::max(cfg_.settle_time_s, cfg_.settle_breaths * breathS());
 }
+
+/// The breathing period the feed-forward tracks (its first guess until measured).
+double SessionRun::breathS() const { return 1.0 / contact_ctl_.outerLoop().breathing().rateHz(); }
 
 /// How long the settle may wait: in velocity mode long enough for the
 /// breathing estimator to measure slow breathing (two agreeing periods after
 /// the high-pass settles, then a steady breath), at most settle_timeout_max_s.
 double SessionRun::settleTimeoutS() const {
   if (torque_mode_ || !cfg_.breathing_feedforward) return cfg_.settle_timeout_s;
-  const double breath_s = 1.0 / contact_ctl_.outerLoop().breathing().rateHz();
-  return std::clamp(cfg_.settle_timeout_breaths * breath_s, cfg_.settle_timeout_s, cfg_.settle_timeout_max_s);
+  return std::clamp(cfg_.settle_timeout_breaths * breathS(), cfg_.settle_timeout_s, cfg_.settle_timeout_max_s);
 }
 
 /// Velocity mode, once the ramp has reached the reference: the dither runs

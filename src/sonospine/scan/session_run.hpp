@@ -46,6 +46,7 @@ class SessionRun {
   void descend();
   void settle();
   double settleHoldS() const;
+  double breathS() const;
   double settleTimeoutS() const;
   double releaseTimeS() const;
   void sweep();
