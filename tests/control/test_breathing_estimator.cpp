@@ -150,5 +150,21 @@ TEST(BreathingEstimator, ShapesEachHarmonicOnItsOwn) {
   EXPECT_NEAR(std::hypot(first, later), 0.003 * 2 * kPi * 0.3, 0.05 * 0.003 * 2 * kPi * 0.3);
 }
 
+TEST(BreathingEstimator, MotionBelowItsMinimumAmplitudeIsLeftToTheFeedback) {
+  // 0.1 mm of periodic motion (a stiff phantom's surface under the sweep, a
+  // shallow breath): no period is timed, nothing is fed forward.
+  BreathingEstimator est;
+  const Breath small{0.3, 2 * 0.0001};
+  for (double t = 0; t < 60.0; t += 0.002) est.update(0.002, small.position(t));
+  EXPECT_FALSE(est.acquired());
+  EXPECT_EQ(est.velocityAhead(0.05), 0.0);
+  // Three times the minimum is acquired.
+  BreathingEstimator seen;
+  const Breath enough{0.3, 2 * 3 * seen.config().min_amplitude_m};
+  for (double t = 0; t < 60.0; t += 0.002) seen.update(0.002, enough.position(t));
+  EXPECT_TRUE(seen.acquired());
+  EXPECT_NEAR(seen.rateHz(), 0.3, 0.01);
+}
+
 }  // namespace
 }  // namespace sonospine::control

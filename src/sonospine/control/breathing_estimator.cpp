@@ -59,7 +59,7 @@ void BreathingEstimator::timeCrossings(double dt_s, double x) {
   peak_m_ = std::max(std::abs(x), peak_m_ * std::exp(-dt_s * rateHz() / cfg_.peak_decay_cycles));
   const double h = cfg_.hysteresis * peak_m_;
   if (x < -h) below_ = true;
-  if (!below_ || x <= h || h <= 0.0) return;
+  if (!below_ || x <= h || !(peak_m_ >= cfg_.min_amplitude_m)) return;
   below_ = false;
   if (last_rise_s_ >= 0.0) {
     const double period_s = elapsed_s_ - last_rise_s_;

@@ -16,7 +16,8 @@
 //
 // The rate is acquired, not guessed: two successive periods between rising
 // zero crossings of the high-passed motion (with a hysteresis of 0.3 of its
-// recent peak) that agree within 20 % seed the FLL, and the prediction fades
+// recent peak, timed while that peak is at least min_amplitude_m) that agree
+// within 20 % seed the FLL, and the prediction fades
 // in from then on. The crossings keep being timed: a later measurement pulls
 // the rate half-way to it, and one that disagrees with the FLL's rate by more
 // than a quarter re-seeds it (an FLL started far off can lock onto a beat or
@@ -34,6 +35,7 @@ struct BreathingEstimatorConfig {
   double fll_gain = 0.15;           ///< normalised FLL gain (rate adaptation speed, 1/cycle)
   double highpass_hz = 0.075;       ///< high-pass cut-off (fixed, so it cannot chase the rate; its phase and gain at the rate are compensated)
   double hysteresis = 0.3;          ///< zero-crossing hysteresis, times the recent peak of the high-passed motion
+  double min_amplitude_m = 0.0003;  ///< periods are timed only while that peak is at least this (smaller motion is left to the feedback)
   double peak_decay_cycles = 1.5;   ///< the peak it is relative to decays by e over this many breaths
   double period_agreement = 0.2;    ///< two successive periods this close (relative) are a measurement
   double period_blend = 0.5;        ///< each later measurement within tolerance moves the rate this part of the way to it
