@@ -55,8 +55,9 @@ VirtualInput OuterLoop::compute(const OuterLoopInput& in) {
   // up for the part of the commanded acceleration the QP gives to the other
   // tasks (posture damping takes about 5 % of the breathing speed). It serves
   // the breathing feed-forward, so it runs while that does: without
-  // breathing it would only cost gain margin.
-  if (in.in_contact && breathing_.acquired()) {
+  // breathing it would only cost gain margin (nor after a fault, when the
+  // feed-forward is off and only the force may move the probe).
+  if (in.in_contact && g.contact_stiffness_N_per_m > 0.0 && breathing_.acquired()) {
     normal_track_error_m_ += (vn_star - vn) * in.dt_s;
     normal_track_error_m_ = std::clamp(normal_track_error_m_, -g.admittance_position_error_limit_m, g.admittance_position_error_limit_m);
   } else {
