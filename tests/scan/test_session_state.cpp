@@ -165,3 +165,23 @@ TEST(LogCsvWriter, RowsReachTheFileEveryFlushPeriodAndMatchTheBatchWriter) {
   sb << b.rdbuf();
   EXPECT_EQ(sa.str(), sb.str());
 }
+
+TEST(PoseMove, TheRetractLeavesAtItsStartSpeedAndArrivesAtRest) {
+  // 50 mm up in 1.5 s starting at 20 mm/s: the reference starts at that
+  // speed along the move, ends at rest on the target, and never goes back.
+  scan::PoseMove move{Eigen::Vector3d(0.1, 0.2, 0.0), Eigen::Vector3d(0.1, 0.2, 0.05), Eigen::Matrix3d::Identity(),
+                      Eigen::Matrix3d::Identity(), 2.0, 1.5, 0.02};
+  EXPECT_NEAR(move.at(2.0, 0.0).pd.z(), 0.02, 1e-12);
+  EXPECT_NEAR(move.at(2.0, 0.0).pd.head<2>().norm(), 0.0, 1e-12);
+  EXPECT_NEAR((move.at(3.5, 0.0).p - move.p1).norm(), 0.0, 1e-12);
+  EXPECT_NEAR(move.at(3.5, 0.0).pd.norm(), 0.0, 1e-12);
+  double last = 0.0;
+  for (double t = 2.0; t <= 3.5; t += 0.01) {
+    EXPECT_GE(move.at(t, 0.0).p.z(), last - 1e-15);
+    last = move.at(t, 0.0).p.z();
+  }
+  // Without a start speed it is the minimum-jerk move from rest.
+  move.initial_speed_m_per_s = 0.0;
+  EXPECT_NEAR(move.at(2.0, 0.0).pd.norm(), 0.0, 1e-15);
+  EXPECT_NEAR(move.at(2.75, 0.0).p.z(), 0.025, 1e-12);
+}

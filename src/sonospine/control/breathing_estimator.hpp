@@ -17,8 +17,8 @@
 // The rate is acquired, not guessed: two successive periods between rising
 // zero crossings of the high-passed motion (with a hysteresis of 0.3 of its
 // recent peak, timed while that peak is at least min_amplitude_m) that agree
-// within 20 % seed the FLL, and the prediction fades
-// in from then on. The crossings keep being timed: a later measurement pulls
+// within 20 % seed the FLL, and the prediction fades in from then on. The
+// crossings keep being timed: a later measurement pulls
 // the rate half-way to it, and one that disagrees with the FLL's rate by more
 // than a quarter re-seeds it (an FLL started far off can lock onto a beat or
 // drift away while the amplitude is small). A seed restarts the two SOGIs:
@@ -83,7 +83,7 @@ class BreathingEstimator {
   BreathingEstimatorConfig cfg_;
   double elapsed_s_ = 0.0;
   double w_ = 0.0;                   ///< tracked rate, rad/s
-  double peak_m_ = 0.0;              ///< recent peak of |high-passed motion| (decays over the slowest period)
+  double peak_m_ = 0.0;              ///< recent peak of |high-passed motion| (decays over peak_decay_cycles breaths)
   bool below_ = false;               ///< the motion has gone below -hysteresis since the last rising crossing
   double last_rise_s_ = -1.0;        ///< time of the last rising crossing
   double last_period_s_ = 0.0;       ///< the last period measured in range (0: none)

@@ -51,7 +51,7 @@ struct ImpedanceGains {
   double admittance_i_m_per_s2_per_N = 0.0;     ///< integral (the scan sets it from the proportional gain: ScanSessionConfig::admittance_integral_per_s)
   double admittance_velocity_gain = 30.0;       ///< 1/s, normal velocity tracking
   double admittance_position_gain_per_s2 = 100.0;  ///< on the integral of the tracking error (zeta 1.5 with the 30 1/s), while breathing is fed forward
-  double admittance_position_error_limit_m = 0.001;
+  double admittance_position_error_limit_m = 0.001;  ///< clamp of that integral (a normal position error)
   double admittance_max_speed_m_per_s = 0.02;
   /// Velocity mode, breathing feed-forward: the skin's position along z_E
   /// is the probe's minus the indentation f / k; its periodic part

@@ -68,12 +68,9 @@ void SpineLineTracker::fit() {
 void SpineLineTracker::fitBend() {
   bend_ = 0.0;
   if (!(config_.curve_window_m > 0.0) || points_.size() < 3) return;
-  double n = 0, sv = 0;
-  for (const Point& p : points_) {
-    n += 1;
-    sv += p.v;
-  }
-  const double vm = sv / n;
+  double sv = 0;
+  for (const Point& p : points_) sv += p.v;
+  const double vm = sv / static_cast<double>(points_.size());
   Eigen::Matrix3d A = Eigen::Matrix3d::Zero();
   Eigen::Vector3d b = Eigen::Vector3d::Zero();
   for (const Point& p : points_) {

@@ -7,7 +7,8 @@
 // coupling). A severe curve bends the line enough that a straight one leaves
 // it by millimetres over a gap (1.35 mm 20 mm ahead on a 150 mm radius), so
 // the line also carries a bend u'' from a quadratic through the detections of
-// the longer curve_window_m, held to a prior (ridge) where they do not show one. In the body's frame, not relative to the path: the path follows
+// the longer curve_window_m, held to a prior (ridge) where they do not show
+// one. In the body's frame, not relative to the path: the path follows
 // the back's surface midline, which scoliosis and the rib hump move several
 // millimetres off the spine, and the probe's lateral axis turns with it.
 #include <Eigen/Core>
