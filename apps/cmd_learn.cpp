@@ -1,5 +1,5 @@
 // sonospine learn: variable impedance from demonstrations (DIR/demo_*.csv) ->
-// impedance JSON (GMM, BIC, gain schedule) and a plot-ready CSV of the learned
+// impedance JSON (GMMs, how K was chosen, gain schedule) and a plot-ready CSV of the learned
 // bands next to it. docs/impedance.md describes the method and the files.
 #include <Eigen/Eigenvalues>
 #include <cmath>
@@ -67,15 +67,25 @@ void addLearnCommand(CLI::App& app, CommandContext& ctx) {
     int restarts = 5;
     std::string damping = "automatic";
     std::string bic_samples = "auto";
+    std::string select = "held-out";
+    std::string models = "per-stiffness";
   };
   auto opts = std::make_shared<Opts>();
   CLI::App* cmd = app.add_subcommand("learn", "Learn the variable impedance (GMM/GMR) from demonstrations DIR/demo_*.csv");
   cmd->add_option("dir", opts->dir, "Folder with the demonstrations demo_*.csv")->required()->check(inputFolder());
   cmd->add_option("--out", opts->out, "Impedance JSON to write; impedance_bands.csv goes next to it")->required();
-  cmd->add_option("--k", opts->k, "Number of GMM components, or auto (BIC over 1..kmax)")
+  cmd->add_option("--k", opts->k, "Number of GMM components, or auto (chosen over 1..kmax, see --select)")
       ->capture_default_str()
       ->check(CLI::Validator(checkK, "auto|N"));
-  cmd->add_option("--kmax", opts->k_max, "Largest K tried by BIC")->capture_default_str()->check(CLI::Range(1, 64));
+  cmd->add_option("--select", opts->select,
+                  "How K is chosen when --k is auto: held-out (leave one demonstration out) or bic")
+      ->capture_default_str()
+      ->check(CLI::IsMember({"held-out", "bic"}));
+  cmd->add_option("--models", opts->models,
+                  "per-stiffness (a position and an orientation mixture) or joint (one mixture, as the paper)")
+      ->capture_default_str()
+      ->check(CLI::IsMember({"per-stiffness", "joint"}));
+  cmd->add_option("--kmax", opts->k_max, "Largest K tried")->capture_default_str()->check(CLI::Range(1, 64));
   cmd->add_option("--seed", opts->seed, "Seed of the k-means++ starts")->capture_default_str()->check(wholeNumber());
   cmd->add_option("--restarts", opts->restarts, "EM runs per K")->capture_default_str()->check(CLI::Range(1, 1000));
   cmd->add_option("--damping", opts->damping, "automatic, critical or velocity")
@@ -101,6 +111,8 @@ void addLearnCommand(CLI::App& app, CommandContext& ctx) {
       lfd::LearnOptions lo;
       lo.k = opts->k == "auto" ? 0 : std::stoi(opts->k);
       lo.k_max = opts->k_max;
+      lo.layout = opts->models == "joint" ? lfd::ModelLayout::Joint : lfd::ModelLayout::PerStiffness;
+      lo.criterion = opts->select == "bic" ? lfd::ComponentCriterion::Bic : lfd::ComponentCriterion::HeldOut;
       lo.gmm.restarts = opts->restarts;
       lo.schedule.damping = lfd::dampingModeFromString(opts->damping);
       const double n_all = static_cast<double>(demos.size()) * demos.front().samples();
@@ -114,11 +126,29 @@ void addLearnCommand(CLI::App& app, CommandContext& ctx) {
 
       const auto& s = r.schedule;
       std::printf("learn: %zu demonstrations x %d samples from %s\n", demos.size(), demos.front().samples(), opts->dir.c_str());
-      std::printf("BIC with n_eff = %.1f of %.0f samples (autocorrelation time %.1f samples):\n", r.bic_samples, n_all,
+      std::printf("BIC counts n_eff = %.1f of %.0f samples (autocorrelation time %.1f samples)\n", r.bic_samples, n_all,
                   r.effective.tau_samples);
-      for (const auto& [k, b] : s.bic()) std::printf("  K = %d  BIC %.1f%s\n", k, b, k == s.k() ? "  <- chosen" : "");
-      std::printf("chosen K = %d (EM %d iterations, average log-likelihood %.3f)\n", s.k(), r.report.iterations,
-                  r.report.average_log_likelihood);
+      for (size_t m = 0; m < s.models().size(); ++m) {
+        const lfd::GroupModel& model = s.models()[m];
+        const lfd::ModelFit& fit = r.fits[m];
+        std::string groups;
+        for (const auto& g : model.groups) groups += (groups.empty() ? "" : ", ") + g;
+        std::printf("model of d, %s:\n", groups.c_str());
+        const bool by_bic = model.choice.criterion == "bic";
+        const int K = model.gmm.components();
+        for (const auto& [k, b] : model.choice.bic) {
+          std::printf("  K = %d  BIC %9.1f", k, b);
+          if (fit.held_out) std::printf("  held-out %8.3f +- %.3f", fit.held_out->score.at(k), fit.held_out->standard_error.at(k));
+          std::printf("%s\n", k != K ? "" : by_bic ? "  <- chosen (lowest BIC)" : fit.held_out ? "  <- chosen (highest held-out)" : "");
+        }
+        if (fit.held_out)
+          std::printf("  (held-out: mean log-likelihood per sample of each demonstration under the model of the others,"
+                      " +- its paired standard error to the chosen K)\n");
+        else if (lo.k == 0 && lo.criterion == lfd::ComponentCriterion::HeldOut)
+          std::printf("  one demonstration: nothing to hold out, K chosen by BIC\n");
+        std::printf("  K = %d (EM %d iterations, average log-likelihood %.3f)\n", K, fit.report.iterations,
+                    fit.report.average_log_likelihood);
+      }
       std::printf("position K_P (1/s^2): %s (range %g..%g), damping %s\n",
                   gainRange(s.kpPosition(), s.progress()).c_str(), lo.schedule.position.kp_min,
                   lo.schedule.position.kp_max, lfd::toString(s.dampingPosition()));

@@ -122,3 +122,35 @@ TEST(Gmr, RejectsBadDimensions) {
   const Gmr ok(g, {0}, {1, 2});
   EXPECT_THROW(ok.predict(Eigen::MatrixXd::Zero(4, 2)), GmmError);
 }
+
+TEST(Gmr, ConditionalLogDensityIsTheJointMinusTheMarginal) {
+  // log p(y | x) = log p(x, y) - log p(x), both from Gmm itself (the marginal
+  // of a mixture over x is the mixture of the components' x blocks).
+  const Gmm joint = randomMixture(3, 5, 11);
+  const std::vector<int> in{0, 2}, out{1, 3, 4};
+  Eigen::MatrixXd mu_x(2, 3);
+  std::vector<Eigen::MatrixXd> cov_x;
+  for (int k = 0; k < 3; ++k) {
+    Eigen::MatrixXd c(2, 2);
+    for (int a = 0; a < 2; ++a) {
+      mu_x(a, k) = joint.means()(in[a], k);
+      for (int b = 0; b < 2; ++b) c(a, b) = joint.covariances()[k](in[a], in[b]);
+    }
+    cov_x.push_back(c);
+  }
+  const Gmm marginal(joint.priors(), mu_x, cov_x);
+  std::mt19937 g(5);
+  std::normal_distribution<double> nd(0.0, 2.0);
+  Eigen::MatrixXd Z(40, 5);
+  for (int i = 0; i < Z.rows(); ++i)
+    for (int j = 0; j < 5; ++j) Z(i, j) = nd(g);
+  Eigen::MatrixXd X(40, 2), Y(40, 3);
+  for (int i = 0; i < 40; ++i) {
+    for (int a = 0; a < 2; ++a) X(i, a) = Z(i, in[a]);
+    for (int a = 0; a < 3; ++a) Y(i, a) = Z(i, out[a]);
+  }
+  const Eigen::VectorXd want = joint.logDensities(Z) - marginal.logDensities(X);
+  const Eigen::VectorXd got = Gmr(joint, in, out).conditionalLogDensities(X, Y);
+  for (int i = 0; i < 40; ++i) EXPECT_NEAR(got[i], want[i], 1e-9 * std::max(1.0, std::abs(want[i]))) << i;
+  EXPECT_THROW(Gmr(joint, in, out).conditionalLogDensities(X, X), GmmError);
+}

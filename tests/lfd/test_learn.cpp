@@ -1,5 +1,7 @@
 #include <gtest/gtest.h>
 
+#include <Eigen/Eigenvalues>
+#include <cmath>
 #include <filesystem>
 #include <fstream>
 #include <nlohmann/json.hpp>
@@ -37,12 +39,26 @@ TEST(Learn, StiffnessIsLowerWhereDemonstrationsVaryMore) {
   const LearnResult r = learnImpedance(demos, {}, rng);
   const ImpedanceSchedule& s = r.schedule;
 
-  // K by BIC over 1..8, with n_eff from the autocorrelation of the deviations.
-  ASSERT_EQ(s.bic().size(), 8u);
-  for (const auto& [k, b] : s.bic()) EXPECT_GE(b, s.bic().at(s.k())) << k;
+  // Two models (position, orientation), K of each by held-out demonstrations
+  // over 1..8; BIC with n_eff from the autocorrelation recorded for every K.
+  ASSERT_EQ(s.models().size(), 2u);
+  ASSERT_EQ(r.fits.size(), 2u);
+  for (size_t m = 0; m < 2; ++m) {
+    const GroupModel& model = s.models()[m];
+    ASSERT_TRUE(r.fits[m].held_out.has_value());
+    EXPECT_EQ(model.choice.criterion, "held_out");
+    EXPECT_EQ(model.choice.bic.size(), 8u);
+    const auto& score = r.fits[m].held_out->score;
+    ASSERT_EQ(score.size(), 8u);
+    for (const auto& [k, v] : score) EXPECT_LE(v, score.at(model.gmm.components())) << k;
+  }
+  EXPECT_EQ(s.models()[0].groups, (std::vector<std::string>{"p_u", "p_u_dot"}));
+  EXPECT_EQ(s.models()[1].groups, (std::vector<std::string>{"w_E", "r"}));
+  EXPECT_EQ(s.models()[0].gmm.dimension(), 5);
+  EXPECT_EQ(s.models()[1].gmm.dimension(), 7);
   EXPECT_GT(r.effective.tau_samples, 2.0);
   EXPECT_LT(r.bic_samples, 1000.0);
-  EXPECT_GT(s.k(), 1);
+  EXPECT_GT(s.models()[1].gmm.components(), 1);
 
   // The spread between demonstrations peaks at d = 0.5 (synthetic_demos.hpp):
   // the learned covariance is larger there and the stiffness lower.
@@ -71,7 +87,9 @@ TEST(Learn, StiffnessIsLowerWhereDemonstrationsVaryMore) {
   s.save(dir / "impedance.json");
   writeBandsCsv(dir / "impedance_bands.csv", s);
   const ImpedanceSchedule back = ImpedanceSchedule::load(dir / "impedance.json");
-  EXPECT_EQ(back.k(), s.k());
+  ASSERT_EQ(back.models().size(), 2u);
+  EXPECT_EQ(back.models()[1].gmm.components(), s.models()[1].gmm.components());
+  EXPECT_EQ(back.models()[0].choice.held_out_score, s.models()[0].choice.held_out_score);
   EXPECT_EQ(back.at(0.37).kp_position, s.at(0.37).kp_position);
   std::ifstream csv(dir / "impedance_bands.csv");
   std::string line;
@@ -95,9 +113,64 @@ TEST(Learn, FixedNumberOfComponents) {
   opt.gmm.restarts = 2;
   std::mt19937_64 rng(1);
   const LearnResult r = learnImpedance(demos, opt, rng);
-  EXPECT_EQ(r.schedule.k(), 4);
-  ASSERT_EQ(r.schedule.bic().size(), 1u);
-  EXPECT_TRUE(r.schedule.bic().count(4));
+  for (const GroupModel& m : r.schedule.models()) {
+    EXPECT_EQ(m.gmm.components(), 4);
+    EXPECT_EQ(m.choice.criterion, "given");
+    ASSERT_EQ(m.choice.bic.size(), 1u);
+    EXPECT_TRUE(m.choice.bic.count(4));
+  }
+  opt.layout = ModelLayout::Joint;
+  const LearnResult joint = learnImpedance(demos, opt, rng);
+  ASSERT_EQ(joint.schedule.models().size(), 1u);
+  EXPECT_EQ(joint.schedule.models()[0].gmm.dimension(), kJointDim);
   EXPECT_THROW(learnImpedance({}, opt, rng), std::invalid_argument);
   EXPECT_THROW(writeBandsCsv("unused.csv", ImpedanceSchedule::constant()), std::invalid_argument);
+}
+
+namespace {
+double mean(const std::vector<double>& v, size_t a, size_t b) {
+  double s = 0;
+  for (size_t i = a; i < b; ++i) s += v[i];
+  return s / static_cast<double>(b - a);
+}
+double correlation(const std::vector<double>& x, const std::vector<double>& y) {
+  const double mx = mean(x, 0, x.size()), my = mean(y, 0, y.size());
+  double sxy = 0, sxx = 0, syy = 0;
+  for (size_t i = 0; i < x.size(); ++i) {
+    sxy += (x[i] - mx) * (y[i] - my);
+    sxx += (x[i] - mx) * (x[i] - mx);
+    syy += (y[i] - my) * (y[i] - my);
+  }
+  return sxy / std::sqrt(sxx * syy);
+}
+}  // namespace
+
+TEST(Learn, DefaultPositionStiffnessFollowsASixFoldStepInTheLateralSpread) {
+  // Demonstrations whose lateral spread is six times larger over the second
+  // half of the sweep than over the first, orientation spread constant
+  // (synthetic_demos.hpp). With the default options (K by held-out
+  // demonstrations, one model per stiffness) the position stiffness over the
+  // first 40 % is more than twice that over the last 40 %, the learned
+  // compliance follows the true variance along the sweep, and every gain stays
+  // within the documented bounds.
+  const ScheduleOptions bounds;
+  for (unsigned seed : {1u, 2u, 3u, 4u}) {
+    SCOPED_TRACE(seed);
+    std::mt19937_64 rng(seed);
+    const ImpedanceSchedule s = learnImpedance(lfdtest::stepSpreadDemos(5, seed), {}, rng).schedule;
+    std::vector<double> kp, compliance, variance;
+    for (Eigen::Index i = 0; i < s.progress().size(); ++i) {
+      const double d = s.progress()[i];
+      kp.push_back(s.kpPosition()[static_cast<size_t>(i)](0, 0));
+      compliance.push_back(1.0 / kp.back());
+      variance.push_back(std::pow(lfdtest::stepSpread(d), 2));
+      const auto e = Eigen::SelfAdjointEigenSolver<Eigen::Matrix2d>(s.kpPosition()[static_cast<size_t>(i)]).eigenvalues();
+      EXPECT_GE(e.minCoeff(), bounds.position.kp_min - 1e-9);
+      EXPECT_LE(e.maxCoeff(), bounds.position.kp_max + 1e-9);
+    }
+    const size_t P = kp.size(), a = P * 4 / 10;
+    EXPECT_GT(mean(kp, 0, a), 2.0 * mean(kp, P - a, P));
+    EXPECT_GT(correlation(compliance, variance), 0.7);
+    EXPECT_GT(s.models()[0].gmm.components(), 1);
+  }
 }

@@ -67,16 +67,35 @@ TEST(LearnCommand, WritesImpedanceAndBands) {
   writeDemos(dir / "demos");
   const CommandResult r = learn({(dir / "demos").string(), "--out", (dir / "out" / "impedance.json").string(), "--seed", "3"}, dir);
   ASSERT_EQ(r.code, 0) << r.err;
-  EXPECT_NE(r.out.find("chosen K = "), std::string::npos) << r.out;
-  EXPECT_NE(r.out.find("position K_P"), std::string::npos) << r.out;
+  // Per model: the criterion's values for every K, the chosen K, and the stiffness range.
+  for (const char* text : {"model of d, p_u, p_u_dot:", "model of d, w_E, r:", "  K = 8  BIC", "held-out",
+                           "<- chosen (highest held-out)", "position K_P (1/s^2): min ", "orientation K_P (1/s^2): min "})
+    EXPECT_NE(r.out.find(text), std::string::npos) << text << "\n" << r.out;
   EXPECT_TRUE(fs::exists(dir / "out" / "impedance_bands.csv"));
   const ImpedanceSchedule s = ImpedanceSchedule::load(dir / "out" / "impedance.json");
-  EXPECT_EQ(s.bic().size(), 8u);
+  ASSERT_EQ(s.models().size(), 2u);
+  for (const GroupModel& m : s.models()) {
+    EXPECT_EQ(m.choice.criterion, "held_out");
+    EXPECT_EQ(m.choice.bic.size(), 8u);
+    EXPECT_EQ(m.choice.held_out_score.size(), 8u);
+  }
   EXPECT_LT(s.at(0.5).kp_orientation.trace(), s.at(0.15).kp_orientation.trace());
+
+  const CommandResult bic = learn({(dir / "demos").string(), "--out", (dir / "out" / "bic.json").string(), "--select", "bic",
+                                   "--models", "joint"}, dir);
+  ASSERT_EQ(bic.code, 0) << bic.err;
+  const ImpedanceSchedule sb = ImpedanceSchedule::load(dir / "out" / "bic.json");
+  ASSERT_EQ(sb.models().size(), 1u);
+  EXPECT_EQ(sb.models()[0].choice.criterion, "bic");
+  EXPECT_TRUE(sb.models()[0].choice.held_out_score.empty());
+  EXPECT_NE(bic.out.find("<- chosen (lowest BIC)"), std::string::npos) << bic.out;
 
   const CommandResult fixed = learn({(dir / "demos").string(), "--out", (dir / "out" / "k3.json").string(), "--k", "3"}, dir);
   ASSERT_EQ(fixed.code, 0) << fixed.err;
-  EXPECT_EQ(ImpedanceSchedule::load(dir / "out" / "k3.json").k(), 3);
+  for (const GroupModel& m : ImpedanceSchedule::load(dir / "out" / "k3.json").models()) {
+    EXPECT_EQ(m.gmm.components(), 3);
+    EXPECT_EQ(m.choice.criterion, "given");
+  }
   fs::remove_all(dir);
 }
 

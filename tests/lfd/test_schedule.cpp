@@ -157,9 +157,11 @@ TEST(Schedule, FromGmmIsSofterWhereTheModelSpreadsAndRoundTripsThroughJson) {
   const Gmm g = threeStageModel();
   ScheduleOptions opt;
   opt.damping = DampingMode::Critical;
-  const ImpedanceSchedule s = ImpedanceSchedule::fromGmm(g, opt, {{1, -10.0}, {3, -20.0}}, 42.0);
+  const ImpedanceSchedule s = ImpedanceSchedule::fromGmm(g, opt, {"bic", {{1, -10.0}, {3, -20.0}}, 42.0, {}});
   EXPECT_FALSE(s.isConstant());
-  EXPECT_EQ(s.k(), 3);
+  ASSERT_EQ(s.models().size(), 1u);
+  EXPECT_EQ(s.models()[0].gmm.components(), 3);
+  EXPECT_EQ(s.models()[0].groups, (std::vector<std::string>{"p_u", "p_u_dot", "w_E", "r"}));
   ASSERT_EQ(s.progress().size(), opt.grid_points);
   ASSERT_EQ(s.outputs().size(), 4u);
   const ImpedanceGains ends = s.at(0.1), mid = s.at(0.5);
@@ -178,12 +180,16 @@ TEST(Schedule, FromGmmIsSofterWhereTheModelSpreadsAndRoundTripsThroughJson) {
   const std::string file = tempFile("roundtrip.json");
   s.save(file);
   const ImpedanceSchedule back = ImpedanceSchedule::load(file);
-  EXPECT_EQ(back.k(), 3);
-  EXPECT_EQ(back.bic(), s.bic());
-  EXPECT_DOUBLE_EQ(back.bicSamples(), 42.0);
+  ASSERT_EQ(back.models().size(), 1u);
+  const GroupModel& m = back.models()[0];
+  EXPECT_EQ(m.gmm.components(), 3);
+  EXPECT_EQ(m.groups, s.models()[0].groups);
+  EXPECT_EQ(m.choice.criterion, "bic");
+  EXPECT_EQ(m.choice.bic, s.models()[0].choice.bic);
+  EXPECT_DOUBLE_EQ(m.choice.bic_samples, 42.0);
   EXPECT_EQ(back.progress(), s.progress());
-  EXPECT_EQ(back.gmm()->means(), g.means());
-  EXPECT_EQ(back.gmm()->covariances()[1], g.covariances()[1]);
+  EXPECT_EQ(m.gmm.means(), g.means());
+  EXPECT_EQ(m.gmm.covariances()[1], g.covariances()[1]);
   for (size_t i = 0; i < s.kpPosition().size(); ++i) {
     EXPECT_EQ(back.kpPosition()[i], s.kpPosition()[i]);
     EXPECT_EQ(back.kdOrientation()[i], s.kdOrientation()[i]);
@@ -192,10 +198,26 @@ TEST(Schedule, FromGmmIsSofterWhereTheModelSpreadsAndRoundTripsThroughJson) {
   EXPECT_EQ(back.outputs()[2].cov[7], s.outputs()[2].cov[7]);
   for (double q : {0.0, 0.123, 0.5, 0.77, 1.0}) EXPECT_EQ(back.at(q).kp_orientation, s.at(q).kp_orientation);
   const json j = s.toJson();
-  for (const char* key : {"k", "bic", "gmm", "schedule"}) EXPECT_TRUE(j.contains(key)) << key;
+  for (const char* key : {"models", "schedule"}) EXPECT_TRUE(j.contains(key)) << key;
   for (const char* key : {"progress", "kp_position", "kd_position", "kp_orientation", "kd_orientation", "mean", "cov"})
     EXPECT_TRUE(j["schedule"].contains(key)) << key;
-  EXPECT_TRUE(j["bic"].contains("3"));
+  for (const char* key : {"groups", "dimensions", "k", "selection", "bic", "priors", "means", "covariances"})
+    EXPECT_TRUE(j["models"][0].contains(key)) << key;
+  EXPECT_TRUE(j["models"][0]["bic"].contains("3"));
+
+  // A file of the earlier layout (one joint model as top-level k, bic, gmm) still loads.
+  json legacy = j;
+  const json& m0 = j["models"][0];
+  legacy.erase("models");
+  legacy["k"] = m0["k"];
+  legacy["bic"] = m0["bic"];
+  legacy["bic_samples"] = m0["bic_samples"];
+  legacy["gmm"] = {{"priors", m0["priors"]}, {"means", m0["means"]}, {"covariances", m0["covariances"]}};
+  const ImpedanceSchedule old = ImpedanceSchedule::fromJson(legacy);
+  ASSERT_EQ(old.models().size(), 1u);
+  EXPECT_EQ(old.models()[0].gmm.means(), g.means());
+  EXPECT_EQ(old.models()[0].choice.criterion, "bic");  // more than one K in its BIC table
+  EXPECT_EQ(old.at(0.3).kp_position, s.at(0.3).kp_position);
   std::filesystem::remove(file);
 }
 
@@ -213,7 +235,7 @@ TEST(Schedule, QueriesInterpolateAndClamp) {
 TEST(Schedule, ConstantScheduleHasFixedGainsAndRoundTrips) {
   const ImpedanceSchedule c = ImpedanceSchedule::constant(400.0, 200.0);
   EXPECT_TRUE(c.isConstant());
-  EXPECT_EQ(c.k(), 0);
+  EXPECT_TRUE(c.models().empty());
   for (double d : {0.0, 0.3, 1.0}) {
     const ImpedanceGains g = c.at(d);
     EXPECT_EQ(g.kp_position, 400.0 * Eigen::Matrix2d::Identity());
@@ -234,10 +256,30 @@ TEST(Schedule, MalformedJsonNamesTheKey) {
   auto err = [](const json& j) { return fileError([&] { ImpedanceSchedule::fromJson(j, "imp.json"); }); };
 
   json j = good;
-  j.erase("gmm");
+  j["models"][0].erase("priors");
   std::string e = err(j);
-  EXPECT_NE(e.find("imp.json: key 'gmm'"), std::string::npos) << e;
+  EXPECT_NE(e.find("imp.json: key 'models[0].priors'"), std::string::npos) << e;
   EXPECT_NE(e.find("missing"), std::string::npos) << e;
+
+  j = good;
+  j.erase("models");  // then the earlier layout's top-level gmm is expected
+  e = err(j);
+  EXPECT_NE(e.find("imp.json: key 'gmm'"), std::string::npos) << e;
+
+  j = good;
+  j["models"][0]["groups"] = {"p_u", "p_u_dot", "w_E"};
+  e = err(j);
+  EXPECT_NE(e.find("key 'models': expected an array of output group names"), std::string::npos) << e;
+
+  j = good;
+  j["models"][0]["groups"][3] = "p_u";
+  e = err(j);
+  EXPECT_NE(e.find("key 'models[0].groups'"), std::string::npos) << e;
+  EXPECT_NE(e.find("got 'p_u'"), std::string::npos) << e;
+
+  j = good;
+  j["models"][0]["selection"] = "guess";
+  EXPECT_NE(err(j).find("models[0].selection"), std::string::npos);
 
   j = good;
   j["schedule"]["kp_position"][3] = "stiff";
@@ -260,16 +302,16 @@ TEST(Schedule, MalformedJsonNamesTheKey) {
   EXPECT_NE(err(j).find("schedule.progress[4]"), std::string::npos);
 
   j = good;
-  j["k"] = 2;
-  EXPECT_NE(err(j).find("gmm.priors"), std::string::npos);
+  j["models"][0]["k"] = 2;
+  EXPECT_NE(err(j).find("models[0].priors"), std::string::npos);
 
   j = good;
-  j["bic"] = json::object({{"x", 1.0}});
-  EXPECT_NE(err(j).find("bic.x"), std::string::npos);
+  j["models"][0]["bic"] = json::object({{"x", 1.0}});
+  EXPECT_NE(err(j).find("models[0].bic.x"), std::string::npos);
 
   j = good;
-  j["gmm"]["covariances"][1][0][0] = -1.0;
-  EXPECT_NE(err(j).find("gmm.covariances[1]"), std::string::npos);
+  j["models"][0]["covariances"][1][0][0] = -1.0;
+  EXPECT_NE(err(j).find("models[0].covariances[1]"), std::string::npos);
 
   j = good;
   j["schedule"]["mean"].erase("r");

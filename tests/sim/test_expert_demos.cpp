@@ -61,7 +61,7 @@ TEST(ExpertDemos, VariabilityIsLargerOverBumpsAndSmallerOverThickFat) {
   const auto& w = a.vertebrae()[static_cast<std::size_t>(sim::levelIndex("T9"))];
   const double on_bump = sim::expertVariability(a, v.skin_above_tip.y(), cfg);
   const double between = sim::expertVariability(a, 0.5 * (v.skin_above_tip.y() + w.skin_above_tip.y()), cfg);
-  EXPECT_GT(on_bump, 1.5 * between);
+  EXPECT_GT(on_bump, 1.3 * between);  // (1 + bump_gain) / (1 + bump_gain * 0.46) for bumps 25 mm apart
   sim::Subject thick = thin;
   thick.fat_thickness_mm = thin.fat_thickness_mm * 1.3;
   EXPECT_LT(sim::expertVariability(sim::Anatomy(thick), v.skin_above_tip.y(), cfg), on_bump);
@@ -71,4 +71,27 @@ TEST(ExpertDemos, VariabilityIsLargerOverBumpsAndSmallerOverThickFat) {
   for (int i = 0; i < 200; ++i) spread = std::max(spread, lateralSpread(demos, i));
   EXPECT_GT(spread, 1e-3);
   EXPECT_LT(spread, 2e-2);  // includes the pace variation along the curved spine
+}
+
+TEST(ExpertDemos, LateralSpreadIsLargerOverTheLumbarSpineAndLargestAtTheJunction) {
+  const sim::Anatomy a(sim::builtinSubject("subject-1"));
+  const sim::ExpertDemoConfig cfg;
+  auto tipY = [&](const char* level) { return a.vertebrae()[static_cast<std::size_t>(sim::levelIndex(level))].skin_above_tip.y(); };
+  EXPECT_NEAR(sim::expertRegionalLateralSpread(a, tipY("T6"), cfg), 1.0, 1e-3);
+  EXPECT_NEAR(sim::expertRegionalLateralSpread(a, tipY("L4"), cfg), cfg.lumbar_lateral_gain, 0.05);
+  const double junction = sim::expertRegionalLateralSpread(a, 0.5 * (tipY("T12") + tipY("L1")), cfg);
+  EXPECT_NEAR(junction, cfg.junction_lateral_gain, 1e-9);
+  // Measured over many demonstrations, in progress: the spread around the
+  // junction is larger than over the mid-thoracic spine.
+  const auto demos = sim::expertDemonstrations(a, 60, 9);
+  const double y0 = a.sweepStartSkin().y(), y1 = a.sweepEndSkin().y();
+  auto spreadAt = [&](double y) {
+    const int i = static_cast<int>(std::lround(200.0 * (y - y0) / (y1 - y0)));
+    if (i < 3 || i > 196) ADD_FAILURE() << "height " << y << " outside the sweep";
+    if (i < 3 || i > 196) return 0.0;
+    double s = 0;
+    for (int j = i - 3; j <= i + 3; ++j) s += lateralSpread(demos, j);
+    return s / 7.0;
+  };
+  EXPECT_GT(spreadAt(0.5 * (tipY("T12") + tipY("L1"))), 1.5 * spreadAt(0.5 * (tipY("T6") + tipY("T7"))));
 }

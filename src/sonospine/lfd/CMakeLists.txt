@@ -4,6 +4,7 @@ add_library(sonospine_lfd
   orientation.cpp
   gmm.cpp
   gmr.cpp
+  model_selection.cpp
   impedance_schedule.cpp
   learn.cpp)
 add_library(sonospine::lfd ALIAS sonospine_lfd)

@@ -57,6 +57,12 @@ Gmr::Gmr(const Gmm& gmm, std::vector<int> input, std::vector<int> output) : in_(
     c.gain = llt.solve(Soi.transpose()).transpose();
     c.cond_cov = Soo - c.gain * Soi.transpose();
     c.cond_cov = 0.5 * (c.cond_cov + c.cond_cov.transpose()).eval();
+    const Eigen::LLT<Eigen::MatrixXd> llt_cond(c.cond_cov);
+    if (llt_cond.info() != Eigen::Success)
+      throw GmmError("GMR: conditional covariance of component " + std::to_string(k) + " is not positive definite");
+    c.L_cond_inv = Eigen::MatrixXd::Identity(O, O);
+    llt_cond.matrixL().solveInPlace(c.L_cond_inv);
+    c.log_norm_cond = -0.5 * O * kLog2Pi + c.L_cond_inv.diagonal().array().log().sum();
     c.log_weight = std::log(gmm.priors()[k]) - 0.5 * I * kLog2Pi - L.diagonal().array().log().sum();
     cond_cov_flat_.col(k) = Eigen::Map<const Eigen::VectorXd>(c.cond_cov.data(), O * O);
     comps_.push_back(std::move(c));
@@ -69,17 +75,7 @@ GmrPrediction Gmr::predict(const Eigen::MatrixXd& X) const {
     throw GmmError("GMR: queries have " + std::to_string(X.cols()) + " columns, expected " + std::to_string(I));
   const Eigen::Index Q = X.rows();
   GmrPrediction p;
-
-  // Responsibilities, by log-sum-exp over the components.
-  Eigen::MatrixXd logw(Q, K);
-  for (int k = 0; k < K; ++k) {
-    const Component& c = comps_[k];
-    const Eigen::MatrixXd Z = c.L_in_inv * (X.rowwise() - c.mu_in.transpose()).transpose();  // I x Q
-    logw.col(k) = (c.log_weight - 0.5 * Z.colwise().squaredNorm().array()).matrix().transpose();
-  }
-  const Eigen::VectorXd m = logw.rowwise().maxCoeff();
-  Eigen::MatrixXd eta = (logw.colwise() - m).array().exp().matrix();
-  eta.array().colwise() /= eta.rowwise().sum().array();
+  const Eigen::MatrixXd eta = logResponsibilities(X).array().exp().matrix();
   p.responsibility = eta;
 
   // Conditional means of each component (O x Q, one column per query) and their mixture.
@@ -104,6 +100,37 @@ GmrPrediction Gmr::predict(const Eigen::MatrixXd& X) const {
     C.noalias() += Dq * Dq.transpose();
   }
   return p;
+}
+
+Eigen::MatrixXd Gmr::logResponsibilities(const Eigen::MatrixXd& X) const {
+  const int K = static_cast<int>(comps_.size());
+  Eigen::MatrixXd logw(X.rows(), K);
+  for (int k = 0; k < K; ++k) {
+    const Component& c = comps_[k];
+    const Eigen::MatrixXd Z = c.L_in_inv * (X.rowwise() - c.mu_in.transpose()).transpose();  // I x Q
+    logw.col(k) = (c.log_weight - 0.5 * Z.colwise().squaredNorm().array()).matrix().transpose();
+  }
+  // Normalise by log-sum-exp over the components.
+  const Eigen::VectorXd m = logw.rowwise().maxCoeff();
+  const Eigen::VectorXd lse = m.array() + (logw.colwise() - m).array().exp().rowwise().sum().log();
+  return logw.colwise() - lse;
+}
+
+Eigen::VectorXd Gmr::conditionalLogDensities(const Eigen::MatrixXd& X, const Eigen::MatrixXd& Y) const {
+  const int I = inputs(), O = outputs(), K = static_cast<int>(comps_.size());
+  if (X.cols() != I || Y.cols() != O || X.rows() != Y.rows())
+    throw GmmError("GMR: conditional density needs Q x " + std::to_string(I) + " inputs and Q x " + std::to_string(O) +
+                   " outputs, got " + std::to_string(X.rows()) + " x " + std::to_string(X.cols()) + " and " +
+                   std::to_string(Y.rows()) + " x " + std::to_string(Y.cols()));
+  Eigen::MatrixXd logp = logResponsibilities(X);  // Q x K, then + log N(y | mu_k|x, Sigma_k|x)
+  const Eigen::MatrixXd Xt = X.transpose(), Yt = Y.transpose();
+  for (int k = 0; k < K; ++k) {
+    const Component& c = comps_[k];
+    const Eigen::MatrixXd r = Yt - ((c.gain * (Xt.colwise() - c.mu_in)).colwise() + c.mu_out);  // O x Q
+    logp.col(k).array() += c.log_norm_cond - 0.5 * (c.L_cond_inv * r).colwise().squaredNorm().transpose().array();
+  }
+  const Eigen::VectorXd m = logp.rowwise().maxCoeff();
+  return m.array() + (logp.colwise() - m).array().exp().rowwise().sum().log();
 }
 
 void Gmr::predict(const Eigen::VectorXd& x, Eigen::VectorXd& mean, Eigen::MatrixXd& cov) const {

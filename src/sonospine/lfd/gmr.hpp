@@ -42,6 +42,10 @@ class Gmr {
   GmrPrediction predict(const Eigen::MatrixXd& X) const;
   /// One query; same numbers as the batched form.
   void predict(const Eigen::VectorXd& x, Eigen::VectorXd& mean, Eigen::MatrixXd& cov) const;
+  /// log p(y_q | x_q) of the conditional mixture
+  ///   p(y | x) = sum_k eta_k(x) N(y | mu_k|x, Sigma_k|x)
+  /// for the rows of X (Q x inputs()) and Y (Q x outputs()), by log-sum-exp.
+  Eigen::VectorXd conditionalLogDensities(const Eigen::MatrixXd& X, const Eigen::MatrixXd& Y) const;
 
  private:
   struct Component {
@@ -51,7 +55,10 @@ class Gmr {
     Eigen::MatrixXd L_in_inv;  // I x I, inverse Cholesky factor of Sigma^II
     Eigen::MatrixXd gain;      // O x I, Sigma^OI (Sigma^II)^-1
     Eigen::MatrixXd cond_cov;  // O x O, Sigma_k|d
+    Eigen::MatrixXd L_cond_inv;  // O x O, inverse Cholesky factor of Sigma_k|d
+    double log_norm_cond;        // log of N(.|., Sigma_k|d)'s normalising constant
   };
+  Eigen::MatrixXd logResponsibilities(const Eigen::MatrixXd& X) const;  // Q x K, log eta_k(x_q)
   std::vector<int> in_, out_;
   std::vector<Component> comps_;
   Eigen::MatrixXd cond_cov_flat_;  // (O*O) x K

@@ -6,6 +6,7 @@
 #include <Eigen/Eigenvalues>
 #include <algorithm>
 #include <cmath>
+#include <numeric>
 #include <cstdio>
 #include <fstream>
 #include <nlohmann/json.hpp>
@@ -164,34 +165,60 @@ Eigen::MatrixXd dampingFromStiffness(const Eigen::MatrixXd& kp, double zeta) {
 
 // ---------------------------------------------------------------------------
 
-ImpedanceSchedule ImpedanceSchedule::fromGmm(const Gmm& joint, const ScheduleOptions& opt, std::map<int, double> bic,
-                                             double bic_samples) {
-  if (joint.dimension() != kJointDim)
-    throw std::invalid_argument("ImpedanceSchedule: the GMM has " + std::to_string(joint.dimension()) +
-                                " dimensions, expected " + std::to_string(kJointDim) + " (d, p_u, p_u', w_E, r)");
+std::vector<int> jointColumns(const std::vector<std::string>& groups) {
+  std::vector<int> cols{0};
+  for (const OutputGroup& g : kOutputGroups) {
+    const auto n = std::count(groups.begin(), groups.end(), g.name);
+    if (n > 1) throw std::invalid_argument("impedance model: output group '" + std::string(g.name) + "' listed twice");
+    for (int a = 0; n == 1 && a < g.size; ++a) cols.push_back(g.first + a);
+  }
+  for (const std::string& name : groups)
+    if (std::none_of(kOutputGroups.begin(), kOutputGroups.end(), [&](const OutputGroup& g) { return g.name == name; }))
+      throw std::invalid_argument("impedance model: unknown output group '" + name + "' (expected p_u, p_u_dot, w_E or r)");
+  return cols;
+}
+
+ImpedanceSchedule ImpedanceSchedule::fromGmm(const Gmm& joint, const ScheduleOptions& opt, ComponentChoice choice) {
+  std::vector<std::string> all;
+  for (const OutputGroup& g : kOutputGroups) all.emplace_back(g.name);
+  return fromModels({GroupModel{all, joint, std::move(choice)}}, opt);
+}
+
+ImpedanceSchedule ImpedanceSchedule::fromModels(std::vector<GroupModel> models, const ScheduleOptions& opt) {
   if (opt.grid_points < 2) throw std::invalid_argument("ImpedanceSchedule: grid_points must be at least 2");
   ImpedanceSchedule s;
-  s.gmm_ = joint;
-  s.bic_ = std::move(bic);
-  s.bic_samples_ = bic_samples;
   const int P = opt.grid_points;
   s.progress_ = Eigen::VectorXd::LinSpaced(P, 0.0, 1.0);
 
-  std::vector<int> out_dims;
-  for (int j = 1; j < kJointDim; ++j) out_dims.push_back(j);
-  const Gmr gmr(joint, {0}, out_dims);
-  const GmrPrediction pred = gmr.predict(s.progress_);
-  for (const auto& grp : kOutputGroups) {
-    OutputBand band;
-    band.name = std::string(grp.name);
-    const int a = grp.first - 1;  // offset among the outputs
-    band.mean = pred.mean.middleCols(a, grp.size);
-    for (int q = 0; q < P; ++q) {
-      const Eigen::MatrixXd C = pred.covAt(q);
-      band.cov.push_back(C.block(a, a, grp.size, grp.size));
+  // GMR of each model; its groups' bands from the blocks of the prediction.
+  std::map<std::string, OutputBand> bands;
+  for (const GroupModel& m : models) {
+    const std::vector<int> cols = jointColumns(m.groups);
+    if (m.gmm.dimension() != static_cast<int>(cols.size()))
+      throw std::invalid_argument("ImpedanceSchedule: a model of the groups it lists has " + std::to_string(cols.size()) +
+                                  " dimensions (d first), its GMM has " + std::to_string(m.gmm.dimension()));
+    std::vector<int> out_dims(cols.size() - 1);
+    std::iota(out_dims.begin(), out_dims.end(), 1);
+    const GmrPrediction pred = Gmr(m.gmm, {0}, out_dims).predict(s.progress_);
+    int a = 0;  // offset among the model's outputs
+    for (const OutputGroup& grp : kOutputGroups) {
+      if (std::find(m.groups.begin(), m.groups.end(), grp.name) == m.groups.end()) continue;
+      OutputBand band;
+      band.name = std::string(grp.name);
+      band.mean = pred.mean.middleCols(a, grp.size);
+      for (int q = 0; q < P; ++q) band.cov.push_back(pred.covAt(q).block(a, a, grp.size, grp.size));
+      if (!bands.emplace(band.name, std::move(band)).second)
+        throw std::invalid_argument("ImpedanceSchedule: output group '" + std::string(grp.name) + "' is in two models");
+      a += grp.size;
     }
-    s.outputs_.push_back(std::move(band));
   }
+  for (const OutputGroup& grp : kOutputGroups) {
+    const auto it = bands.find(std::string(grp.name));
+    if (it == bands.end())
+      throw std::invalid_argument("ImpedanceSchedule: no model for output group '" + std::string(grp.name) + "'");
+    s.outputs_.push_back(std::move(it->second));
+  }
+  s.models_ = std::move(models);
 
   auto group = [&](std::string_view name) -> const OutputBand& {
     for (const auto& b : s.outputs_)
@@ -347,25 +374,35 @@ struct Reader {
 json ImpedanceSchedule::toJson() const {
   json j;
   j["type"] = isConstant() ? "constant" : "gmr";
-  if (gmm_) {
-    j["k"] = gmm_->components();
-    json b = json::object();
-    for (const auto& [k, v] : bic_) b[std::to_string(k)] = v;
-    j["bic"] = b;
-    j["bic_samples"] = bic_samples_;
-    json g;
-    json dims = json::array();
-    for (auto n : kJointNames) dims.push_back(std::string(n));
-    g["dimensions"] = dims;
-    g["priors"] = vectorJson(gmm_->priors());
-    json means = json::array(), covs = json::array();
-    for (int k = 0; k < gmm_->components(); ++k) {
-      means.push_back(vectorJson(gmm_->means().col(k)));
-      covs.push_back(matrixJson(gmm_->covariances()[k]));
+  auto perK = [](const std::map<int, double>& m) {
+    json o = json::object();
+    for (const auto& [k, v] : m) o[std::to_string(k)] = v;
+    return o;
+  };
+  if (!models_.empty()) {
+    json list = json::array();
+    for (const GroupModel& m : models_) {
+      json g;
+      g["groups"] = m.groups;
+      json dims = json::array();
+      for (int c : jointColumns(m.groups)) dims.push_back(std::string(kJointNames[static_cast<size_t>(c)]));
+      g["dimensions"] = dims;
+      g["k"] = m.gmm.components();
+      g["selection"] = m.choice.criterion;
+      g["bic"] = perK(m.choice.bic);
+      g["bic_samples"] = m.choice.bic_samples;
+      if (!m.choice.held_out_score.empty()) g["held_out_score"] = perK(m.choice.held_out_score);
+      g["priors"] = vectorJson(m.gmm.priors());
+      json means = json::array(), covs = json::array();
+      for (int k = 0; k < m.gmm.components(); ++k) {
+        means.push_back(vectorJson(m.gmm.means().col(k)));
+        covs.push_back(matrixJson(m.gmm.covariances()[k]));
+      }
+      g["means"] = means;
+      g["covariances"] = covs;
+      list.push_back(std::move(g));
     }
-    g["means"] = means;
-    g["covariances"] = covs;
-    j["gmm"] = g;
+    j["models"] = list;
   }
   json s;
   s["progress"] = vectorJson(progress_);
@@ -467,41 +504,93 @@ ImpedanceSchedule ImpedanceSchedule::fromJson(const json& j, const std::string& 
   }
   if (type == "constant") return s;
 
-  // Learned schedule: the model and the learned output distribution.
-  const json& kj = rd.member(j, "", "k", "the number of GMM components");
-  if (!kj.is_number_integer() || kj.get<long>() < 1) rd.fail("k", "a positive integer", kj);
-  const int K = kj.get<int>();
-  const json& bj = rd.member(j, "", "bic", "an object \"K\" -> BIC");
-  if (!bj.is_object()) rd.fail("bic", "an object \"K\" -> BIC", bj);
-  for (const auto& [key, val] : bj.items()) {
-    int kk = 0;
-    try {
-      size_t used = 0;
-      kk = std::stoi(key, &used);
-      if (used != key.size()) kk = 0;
-    } catch (const std::exception&) {
-      kk = 0;
+  // Learned schedule: the models and the learned output distribution.
+  // A per-K table: object "K" -> number, K a positive integer.
+  auto perK = [&](const json& o, const std::string& key, const char* what) {
+    if (!o.is_object()) rd.fail(key, std::string("an object \"K\" -> ") + what, o);
+    std::map<int, double> m;
+    for (const auto& [name, val] : o.items()) {
+      int kk = 0;
+      try {
+        size_t used = 0;
+        kk = std::stoi(name, &used);
+        if (used != name.size()) kk = 0;
+      } catch (const std::exception&) {
+        kk = 0;
+      }
+      if (kk < 1) rd.fail(key + "." + name, "a key that is a positive integer K");
+      m[kk] = rd.number(val, key + "." + name);
     }
-    if (kk < 1) rd.fail("bic." + key, "a key that is a positive integer K");
-    s.bic_[kk] = rd.number(val, "bic." + key);
-  }
-  if (!s.bic_.empty() && !s.bic_.count(K)) rd.fail("bic", "an entry for the chosen k = " + std::to_string(K));
-  if (j.contains("bic_samples")) s.bic_samples_ = rd.number(j["bic_samples"], "bic_samples");
-
-  const json& gj = rd.member(j, "", "gmm", "an object {priors, means, covariances}");
-  const Eigen::VectorXd priors = rd.vector(rd.member(gj, "gmm", "priors", "an array of K numbers"), "gmm.priors", K);
-  const json& mj = rd.array(rd.member(gj, "gmm", "means", "an array of K means"), "gmm.means", K, "means");
-  const json& cj = rd.array(rd.member(gj, "gmm", "covariances", "an array of K covariances"), "gmm.covariances", K, "covariances");
-  Eigen::MatrixXd means(kJointDim, K);
-  std::vector<Eigen::MatrixXd> covs;
-  for (int k = 0; k < K; ++k) {
-    means.col(k) = rd.vector(mj[static_cast<size_t>(k)], "gmm.means[" + std::to_string(k) + "]", kJointDim);
-    covs.push_back(rd.spd(cj[static_cast<size_t>(k)], "gmm.covariances[" + std::to_string(k) + "]", kJointDim));
-  }
-  try {
-    s.gmm_.emplace(priors, means, covs);
-  } catch (const GmmError& e) {
-    rd.fail("gmm", std::string("a valid mixture (") + e.what() + ")");
+    return m;
+  };
+  // One model: k, selection, bic, bic_samples, held_out_score in `top` (key
+  // prefix `at`), priors, means, covariances in `mix` (prefix `mix_at`).
+  auto readModel = [&](const json& top, const std::string& at, const json& mix, const std::string& mix_at,
+                       std::vector<std::string> groups) {
+    auto key = [](const std::string& parent, const char* name) { return parent.empty() ? std::string(name) : parent + "." + name; };
+    const json& kj = rd.member(top, at, "k", "the number of GMM components");
+    if (!kj.is_number_integer() || kj.get<long>() < 1) rd.fail(key(at, "k"), "a positive integer", kj);
+    const int K = kj.get<int>();
+    ComponentChoice c;
+    c.bic = perK(rd.member(top, at, "bic", "an object \"K\" -> BIC"), key(at, "bic"), "BIC");
+    if (!c.bic.empty() && !c.bic.count(K)) rd.fail(key(at, "bic"), "an entry for the chosen k = " + std::to_string(K));
+    if (top.contains("bic_samples")) c.bic_samples = rd.number(top["bic_samples"], key(at, "bic_samples"));
+    if (top.contains("held_out_score")) c.held_out_score = perK(top["held_out_score"], key(at, "held_out_score"), "score");
+    c.criterion = c.bic.size() > 1 ? "bic" : "given";  // files written before "selection" existed
+    if (top.contains("selection")) {
+      const json& v = top["selection"];
+      if (!v.is_string() || (v != "held_out" && v != "bic" && v != "given"))
+        rd.fail(key(at, "selection"), "\"held_out\", \"bic\" or \"given\"", v);
+      c.criterion = v.get<std::string>();
+    }
+    const long D = static_cast<long>(jointColumns(groups).size());
+    const Eigen::VectorXd priors = rd.vector(rd.member(mix, mix_at, "priors", "an array of K numbers"), key(mix_at, "priors"), K);
+    const json& mj = rd.array(rd.member(mix, mix_at, "means", "an array of K means"), key(mix_at, "means"), K, "means");
+    const json& cj =
+        rd.array(rd.member(mix, mix_at, "covariances", "an array of K covariances"), key(mix_at, "covariances"), K, "covariances");
+    Eigen::MatrixXd means(D, K);
+    std::vector<Eigen::MatrixXd> covs;
+    for (int k = 0; k < K; ++k) {
+      const std::string ks = "[" + std::to_string(k) + "]";
+      means.col(k) = rd.vector(mj[static_cast<size_t>(k)], key(mix_at, "means") + ks, D);
+      covs.push_back(rd.spd(cj[static_cast<size_t>(k)], key(mix_at, "covariances") + ks, D));
+    }
+    try {
+      return GroupModel{std::move(groups), Gmm(priors, means, covs), std::move(c)};
+    } catch (const GmmError& e) {
+      rd.fail(mix_at.empty() ? "(top level)" : mix_at, std::string("a valid mixture (") + e.what() + ")");
+    }
+  };
+  const char* kGroupsExpected = "an array of output group names (p_u, p_u_dot, w_E, r), each in exactly one model";
+  if (j.contains("models")) {
+    const json& list = j["models"];
+    if (!list.is_array() || list.empty() || list.size() > kOutputGroups.size()) rd.fail("models", "an array of 1 to 4 models", list);
+    std::vector<std::vector<std::string>> groups_of(list.size());
+    size_t seen = 0;
+    for (size_t i = 0; i < list.size(); ++i) {
+      const std::string at = "models[" + std::to_string(i) + "]";
+      const json& gj = rd.member(list[i], at, "groups", kGroupsExpected);
+      if (!gj.is_array() || gj.empty()) rd.fail(at + ".groups", kGroupsExpected, gj);
+      for (const json& g : gj) {
+        if (!g.is_string()) rd.fail(at + ".groups", kGroupsExpected, g);
+        const std::string name = g.get<std::string>();
+        bool again = false;
+        for (const auto& earlier : groups_of) again = again || std::find(earlier.begin(), earlier.end(), name) != earlier.end();
+        if (again || std::none_of(kOutputGroups.begin(), kOutputGroups.end(), [&](const OutputGroup& o) { return o.name == name; }))
+          rd.fail(at + ".groups", std::string(kGroupsExpected) + ", got '" + io::printable(name, 40) + "'");
+        groups_of[i].push_back(name);
+        ++seen;
+      }
+    }
+    if (seen != kOutputGroups.size()) rd.fail("models", std::string(kGroupsExpected) + " (a group has no model)");
+    for (size_t i = 0; i < list.size(); ++i) {
+      const std::string at = "models[" + std::to_string(i) + "]";
+      s.models_.push_back(readModel(list[i], at, list[i], at, std::move(groups_of[i])));
+    }
+  } else {  // one joint model, as files before per-group models
+    std::vector<std::string> all;
+    for (const OutputGroup& g : kOutputGroups) all.emplace_back(g.name);
+    s.models_.push_back(readModel(j, "", rd.member(j, "", "gmm", "an object {priors, means, covariances}"), "gmm", all));
   }
 
   const json& mean = rd.member(sch, "schedule", "mean", "an object with the GMR mean of each output");

@@ -124,13 +124,36 @@ struct OutputBand {
   std::vector<Eigen::MatrixXd> cov;  ///< P of n x n
 };
 
+/// How the number of components of a learned mixture was chosen (kept in its file).
+struct ComponentChoice {
+  std::string criterion = "given";       ///< "held_out" (model_selection.hpp), "bic" or "given"
+  std::map<int, double> bic;             ///< K -> BIC for every K tried (may be empty)
+  double bic_samples = 0.0;              ///< n_eff used by BIC
+  std::map<int, double> held_out_score;  ///< K -> mean held-out log-likelihood per sample (may be empty)
+};
+
+/// One learned mixture of a schedule: a GMM over the progress d and the
+/// dimensions of some output groups. `learn` fits one for position (p_u, p_u')
+/// and one for orientation (w_E, r); the paper's single joint model covers all four.
+struct GroupModel {
+  std::vector<std::string> groups;  ///< names from kOutputGroups, in that order
+  Gmm gmm;                          ///< dimensions: d, then each group's columns (joint layout order)
+  ComponentChoice choice;
+};
+
+/// Joint-layout columns (demonstration.hpp) of a model over `groups`: 0 (d), then
+/// each group's columns in kOutputGroups order. Throws std::invalid_argument for
+/// an unknown or repeated group name.
+std::vector<int> jointColumns(const std::vector<std::string>& groups);
+
 class ImpedanceSchedule {
  public:
-  /// Gains from a GMM of the joint samples [d, p_u, p_u', w_E, r] (demonstration.hpp's
-  /// layout, 11 dimensions): GMR at `grid_points` progress values, then the mapping.
-  /// `bic` lists the BIC of every K tried (may be empty), `bic_samples` the n_eff used.
-  static ImpedanceSchedule fromGmm(const Gmm& joint, const ScheduleOptions& options = {},
-                                   std::map<int, double> bic = {}, double bic_samples = 0.0);
+  /// Gains from GMMs of the joint samples [d, p_u, p_u', w_E, r] (demonstration.hpp's
+  /// layout): GMR of each model at `grid_points` progress values, then the mapping.
+  /// Every output group must be in exactly one model. Throws std::invalid_argument.
+  static ImpedanceSchedule fromModels(std::vector<GroupModel> models, const ScheduleOptions& options = {});
+  /// One joint model over all 11 dimensions (the paper's form).
+  static ImpedanceSchedule fromGmm(const Gmm& joint, const ScheduleOptions& options = {}, ComponentChoice choice = {});
   /// Fixed gains for comparison scans (critically damped).
   static ImpedanceSchedule constant(const Eigen::Matrix2d& kp_position, const Eigen::Matrix3d& kp_orientation);
   static ImpedanceSchedule constant(double kp_position = 400.0, double kp_orientation = 200.0);
@@ -138,12 +161,9 @@ class ImpedanceSchedule {
   /// Gains at progress d (clamped to [0, 1]), linearly interpolated.
   ImpedanceGains at(double progress) const;
 
-  bool isConstant() const { return !gmm_.has_value(); }
-  /// Number of GMM components (0 for a constant schedule).
-  int k() const { return gmm_ ? gmm_->components() : 0; }
-  const std::optional<Gmm>& gmm() const { return gmm_; }
-  const std::map<int, double>& bic() const { return bic_; }
-  double bicSamples() const { return bic_samples_; }
+  bool isConstant() const { return models_.empty(); }
+  /// The learned mixtures (empty for a constant schedule).
+  const std::vector<GroupModel>& models() const { return models_; }
   /// The damping actually used for each group: critical or velocity.
   DampingMode dampingPosition() const { return damping_pos_; }
   DampingMode dampingOrientation() const { return damping_ori_; }
@@ -156,10 +176,14 @@ class ImpedanceSchedule {
   /// GMR mean and covariance of each output group (empty when constant).
   const std::vector<OutputBand>& outputs() const { return outputs_; }
 
-  /// Keys: type ("gmr" or "constant"), k, bic (object "K" -> BIC), bic_samples,
-  /// gmm {dimensions, priors, means, covariances}, schedule {progress, kp_position,
-  /// kd_position, kp_orientation, kd_orientation, damping {position, orientation}, mean {group: P x n},
-  /// cov {group: P of n x n}}. A constant schedule has no k, bic or gmm.
+  /// Keys: type ("gmr" or "constant"); models [{groups, dimensions, k, selection
+  /// ("held_out", "bic" or "given"), bic (object "K" -> BIC), bic_samples,
+  /// held_out_score (object "K" -> score, optional), priors, means, covariances}]
+  /// (files without "models" hold one joint model as top-level k, bic,
+  /// bic_samples and gmm {priors, means, covariances}); schedule {progress,
+  /// kp_position, kd_position, kp_orientation, kd_orientation, damping {position,
+  /// orientation}, mean {group: P x n}, cov {group: P of n x n}}. A constant
+  /// schedule has no models.
   nlohmann::json toJson() const;
   /// Throws ImpedanceFileError naming `source` and the offending key, also for
   /// a gain matrix with an eigenvalue outside `safe` (the range in the message).
@@ -175,9 +199,7 @@ class ImpedanceSchedule {
   std::vector<Eigen::Matrix2d> kp_pos_, kd_pos_;
   std::vector<Eigen::Matrix3d> kp_ori_, kd_ori_;
   std::vector<OutputBand> outputs_;
-  std::optional<Gmm> gmm_;
-  std::map<int, double> bic_;
-  double bic_samples_ = 0.0;
+  std::vector<GroupModel> models_;
   DampingMode damping_pos_ = DampingMode::Critical;
   DampingMode damping_ori_ = DampingMode::Critical;
 };

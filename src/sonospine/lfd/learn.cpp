@@ -1,28 +1,70 @@
 #include "sonospine/lfd/learn.hpp"
 
+#include <algorithm>
 #include <charconv>
 #include <cmath>
 #include <fstream>
 
 namespace sonospine::lfd {
 
+namespace {
+
+// Fits one model over the joint-layout columns of `groups`; K given, by BIC, or
+// by held-out demonstrations scored on each of `groups`.
+GroupModel fitGroupModel(const std::vector<Demonstration>& demos, const std::vector<std::string>& groups,
+                         const LearnOptions& opt, double n_eff, std::mt19937_64& rng, ModelFit& fit) {
+  const std::vector<int> cols = jointColumns(groups);
+  const Eigen::MatrixXd all = jointSamples(demos);
+  const Eigen::MatrixXd X = all(Eigen::all, cols);
+  const int k_min = opt.k > 0 ? opt.k : 1;
+  const int k_max = opt.k > 0 ? opt.k : opt.k_max;
+  if (k_min > X.rows()) throw std::invalid_argument("learn: more components than samples");
+  const BicSelection sel = selectGmmByBic(X, k_min, k_max, n_eff, rng, opt.gmm);
+  ComponentChoice choice{opt.k > 0 ? "given" : "bic", sel.bic, n_eff, {}};
+  int chosen = sel.best_k;
+  if (opt.k == 0 && opt.criterion == ComponentCriterion::HeldOut && demos.size() >= 2) {
+    std::vector<Eigen::MatrixXd> per_demo;
+    for (const Demonstration& d : demos) per_demo.push_back(jointSamples({d})(Eigen::all, cols));
+    std::vector<ScoredColumns> scored;
+    int at = 1;
+    for (const OutputGroup& g : kOutputGroups) {
+      if (std::find(groups.begin(), groups.end(), g.name) == groups.end()) continue;
+      scored.push_back({at, g.size});
+      at += g.size;
+    }
+    fit.held_out = selectKByHeldOutDemonstrations(per_demo, scored, k_min, k_max, rng, opt.gmm);
+    chosen = fit.held_out->best_k;
+    choice.criterion = "held_out";
+    choice.held_out_score = fit.held_out->score;
+  }
+  for (size_t i = 0; i < sel.models.size(); ++i)
+    if (sel.models[i].components() == chosen) {
+      fit.report = sel.reports[i];
+      return GroupModel{groups, sel.models[i], std::move(choice)};
+    }
+  throw std::logic_error("learn: no model fitted for the chosen K");
+}
+
+}  // namespace
+
 LearnResult learnImpedance(const std::vector<Demonstration>& demos, const LearnOptions& opt, std::mt19937_64& rng) {
   if (demos.empty()) throw std::invalid_argument("learn: no demonstration");
-  if (opt.k < 0 || opt.k_max < 1) throw std::invalid_argument("learn: k must be >= 0 (0 = by BIC) and k_max >= 1");
-  const Eigen::MatrixXd X = jointSamples(demos);
-  if (!X.allFinite()) throw std::invalid_argument("learn: demonstrations hold non-finite values");
+  if (opt.k < 0 || opt.k_max < 1) throw std::invalid_argument("learn: k must be >= 0 (0 = chosen) and k_max >= 1");
+  if (!jointSamples(demos).allFinite()) throw std::invalid_argument("learn: demonstrations hold non-finite values");
 
   LearnResult res{ImpedanceSchedule::constant(), effectiveSampleCount(demos), 0.0, {}};
   res.bic_samples = opt.bic_samples ? *opt.bic_samples : res.effective.total;
   if (!(res.bic_samples > 1.0)) throw std::invalid_argument("learn: BIC sample count must be above 1");
 
-  const int k_min = opt.k > 0 ? opt.k : 1;
-  const int k_max = opt.k > 0 ? opt.k : opt.k_max;
-  if (k_min > X.rows()) throw std::invalid_argument("learn: more components than samples");
-  const BicSelection sel = selectGmmByBic(X, k_min, k_max, res.bic_samples, rng, opt.gmm);
-  for (size_t i = 0; i < sel.models.size(); ++i)
-    if (sel.models[i].components() == sel.best_k) res.report = sel.reports[i];
-  res.schedule = ImpedanceSchedule::fromGmm(sel.best(), opt.schedule, sel.bic, res.bic_samples);
+  const std::vector<std::vector<std::string>> layout =
+      opt.layout == ModelLayout::Joint ? std::vector<std::vector<std::string>>{{"p_u", "p_u_dot", "w_E", "r"}}
+                                       : std::vector<std::vector<std::string>>{{"p_u", "p_u_dot"}, {"w_E", "r"}};
+  std::vector<GroupModel> models;
+  for (const auto& groups : layout) {
+    res.fits.emplace_back();
+    models.push_back(fitGroupModel(demos, groups, opt, res.bic_samples, rng, res.fits.back()));
+  }
+  res.schedule = ImpedanceSchedule::fromModels(std::move(models), opt.schedule);
   return res;
 }
 

@@ -22,6 +22,17 @@ double expertVariability(const Anatomy& anatomy, double y_m, const ExpertDemoCon
   return (1.0 + cfg.bump_gain * bump) * fat_factor;
 }
 
+double expertRegionalLateralSpread(const Anatomy& anatomy, double y_m, const ExpertDemoConfig& cfg) {
+  const auto& v = anatomy.vertebrae();
+  const double y_junction = 0.5 * (v[static_cast<std::size_t>(levelIndex("T12"))].skin_above_tip.y() +
+                                   v[static_cast<std::size_t>(levelIndex("L1"))].skin_above_tip.y());
+  // The sweep runs from the waist (low y, lumbar) to the neck (high y, thoracic).
+  const double lumbar = 1.0 / (1.0 + std::exp((y_m - y_junction) / (cfg.region_transition_mm * 1e-3)));
+  const double u = (y_m - y_junction) / (cfg.junction_sigma_mm * 1e-3);
+  const double base = 1.0 + (cfg.lumbar_lateral_gain - 1.0) * lumbar;
+  return std::max(base, 1.0 + (cfg.junction_lateral_gain - 1.0) * std::exp(-0.5 * u * u));
+}
+
 namespace {
 
 /// A smooth zero-mean unit-variance random signal: first-order filtered
@@ -64,6 +75,7 @@ std::vector<lfd::Demonstration> expertDemonstrations(const Anatomy& anatomy, int
     std::vector<Eigen::Vector3d> P(static_cast<std::size_t>(N) + 1);
     std::vector<Eigen::Matrix3d> R(static_cast<std::size_t>(N) + 1);
     std::vector<double> F(static_cast<std::size_t>(N) + 1);
+    Eigen::Matrix3d R0 = Eigen::Matrix3d::Identity();  // the frame: the skin's at the start, on the midline
     for (int i = 0; i <= N; ++i) {
       const std::size_t ii = static_cast<std::size_t>(i);
       const double u = static_cast<double>(i) / N;
@@ -75,7 +87,8 @@ std::vector<lfd::Demonstration> expertDemonstrations(const Anatomy& anatomy, int
       // The midline x and skin; the lateral deviation moves along x_E.
       const SkinSample sk0 = anatomy.skin(line.x(), y, 0.0);
       const Eigen::Matrix3d R_skin = probeOrientationOnSkin(sk0.normal());
-      const double dx = cfg.lateral_std_mm * 1e-3 * var * e_lat[ii];
+      if (i == 0) R0 = R_skin;
+      const double dx = cfg.lateral_std_mm * 1e-3 * var * expertRegionalLateralSpread(anatomy, y, cfg) * e_lat[ii];
       const Eigen::Vector3d xy = Eigen::Vector3d(line.x(), y, 0.0) + dx * R_skin.col(0);
       const SkinSample sk = anatomy.skin(xy.x(), xy.y(), 0.0);
       const double tilt = cfg.tilt_std_deg * std::numbers::pi / 180.0 * var;
@@ -86,7 +99,6 @@ std::vector<lfd::Demonstration> expertDemonstrations(const Anatomy& anatomy, int
     }
     lfd::Demonstration d;
     d.resize(N);
-    const Eigen::Matrix3d R0 = R[0];
     for (int i = 0; i < N; ++i) {
       const std::size_t ii = static_cast<std::size_t>(i);
       const Eigen::Vector3d p = R0.transpose() * (P[ii] - P[0]);
