@@ -5,7 +5,7 @@
 #   models/subjects/examples/heavy-lumbar.yaml (outside the built-ins' ranges) at its default force;
 #   both actuation modes. Full sweeps (from between L5 and S1 to T1) with the ultrasound frames and detector steering.
 #   torque mode also with the impedance learned from 5 expert demonstrations of the phantom,
-#   once with K chosen by BIC and once with K = 4 (the paper's choice).
+#   once with K chosen by held-out demonstrations (the default) and once with K = 4 (the paper's choice).
 # Usage: scripts/experiments.sh [--no-images] [OUT_DIR]   (default out/experiments; --no-images:
 #        control only, the probe follows the surface midline). Runs whose summary.json exists
 #        are kept; delete OUT_DIR to start afresh.

@@ -41,12 +41,12 @@ def side_by_side(rows, head):
     for r in rows:
         if r[1] == "torque":
             by.setdefault((r[0], r[3]), {})[r[2]] = r
-    variants = ["constant", "learned (BIC)", "learned K=4"]
+    variants = ["constant", "learned (held-out)", "learned K=4"]
     pairs = [(k, v) for k, v in sorted(by.items()) if all(x in v for x in variants)]
     if not pairs:
         return []
     out = ["", "### Constant vs learned impedance (torque mode)", "",
-           "Each cell: constant / learned with K by BIC / learned with K = 4 (the schedules learned from 5 expert",
+           "Each cell: constant / learned with K by held-out demonstrations (the default) / learned with K = 4 (the schedules learned from 5 expert",
            "demonstrations of the phantom).", "",
            "| subject | force (N) | " + " | ".join(keys) + " |", "|" + "---|" * (2 + len(keys))]
     for (subject, force), v in pairs:
@@ -65,7 +65,7 @@ def main(out_dir, doc, command):
         st = s.get("settings", {})
         w = ",".join(f"{x:g}" for x in st.get("weights", []))
         imp = st.get("impedance", "constant")
-        imp = "constant" if imp == "constant" else ("learned K=4" if imp.endswith("_k4.json") else "learned (BIC)")
+        imp = "constant" if imp == "constant" else ("learned K=4" if imp.endswith("_k4.json") else "learned (held-out)")
         rows.append([s.get("subject", name), st.get("mode", "?"), imp, fmt(st.get("force_N")), w] + [fmt(get(s, k)) for k, _ in COLS])
     rows.sort(key=lambda r: (r[1], r[2], r[0], float(r[3])))
     head = ["subject", "mode", "impedance", "force (N)", "weights"] + [c for _, c in COLS]
