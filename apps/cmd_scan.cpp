@@ -21,6 +21,7 @@
 #include "commands.hpp"
 #include "stop_signals.hpp"
 #include "sonospine/lfd/impedance_schedule.hpp"
+#include "sonospine/lfd/learn.hpp"
 #include "sonospine/robot/ft300.hpp"
 #include "sonospine/robot/xarm_client.hpp"
 #include "sonospine/scan/cloud_input.hpp"
@@ -33,6 +34,7 @@
 #include "sonospine/scan/scan_report.hpp"
 #include "sonospine/scan/scan_session.hpp"
 #include "sonospine/scan/twin_scan_io.hpp"
+#include "sonospine/sim/expert_demos.hpp"
 #include "sonospine/sim/subject.hpp"
 #include "sonospine/sim/twin.hpp"
 #include "sonospine/stream/igtl_client.hpp"
@@ -75,6 +77,20 @@ constexpr double kUltrasoundStartWait_s = 5.0;
 constexpr double kTwinFrameWait_s = 0.25;
 
 /// --ultrasound: connected, with a first frame seen, or a clear error before anything moves.
+// --impedance on the twin: 'constant', a schedule file, or 'learned': learnt
+// here from 5 demonstrations of the subject by the twin's scripted expert
+// (`sonospine demos`, seed --seed; `sonospine learn`'s defaults), written to
+// OUT/impedance.json and OUT/impedance_bands.csv.
+lfd::ImpedanceSchedule impedanceOnTwin(const ScanOptions& o, const sim::Anatomy& anatomy, const std::filesystem::path& out) {
+  if (o.impedance == "constant") return lfd::ImpedanceSchedule::constant();
+  if (o.impedance != "learned") return lfd::ImpedanceSchedule::load(o.impedance);
+  std::mt19937_64 rng(o.seed);
+  const lfd::LearnResult learned = lfd::learnImpedance(sim::expertDemonstrations(anatomy, 5, o.seed), {}, rng);
+  learned.schedule.save(out / "impedance.json");
+  lfd::writeBandsCsv(out / "impedance_bands.csv", learned.schedule);
+  return learned.schedule;
+}
+
 std::unique_ptr<stream::IgtlClient> connectUltrasound(const ScanOptions& o) {
   if (o.ultrasound.empty()) return nullptr;
   stream::IgtlClientConfig cfg;
@@ -385,6 +401,10 @@ int runHardwareScan(const ScanOptions& o) {
     throw std::invalid_argument("--robot needs --cloud FILE and --camera-pose (the patient surface comes from a recorded cloud)");
   }
   if (!o.faults.empty()) throw std::invalid_argument("--fault is for the twin only");
+  if (o.impedance == "learned")
+    throw std::invalid_argument(
+        "--impedance learned learns from the twin's scripted experts; on the robot give a schedule from "
+        "`sonospine learn DIR` (your own demonstrations) or 'constant'");
   if (o.igtl_port >= 0 && o.ultrasound.empty()) {
     throw std::invalid_argument("--igtl-port needs B-mode frames: on hardware they come from --ultrasound igtl://HOST:PORT");
   }
@@ -492,13 +512,11 @@ int runScan(const ScanOptions& o) {
   if (subject.phantom) cfg.weights = control::TaskWeights::phantom();
   if (!o.weights.empty()) cfg.weights = {o.weights[0], o.weights[1], o.weights[2], o.weights[3]};
   if (o.sweep_s > 0) cfg.sweep_limit_s = o.sweep_s;
-  const lfd::ImpedanceSchedule schedule =
-      o.impedance == "constant" ? lfd::ImpedanceSchedule::constant() : lfd::ImpedanceSchedule::load(o.impedance);
-
   scan::placeProbeAboveStart(twin, path, 0.08);  // 8 cm above the waist end, probe down
 
   const scan::ScanOutputDir out_dir(o.out);
   const std::filesystem::path out = out_dir.path();
+  const lfd::ImpedanceSchedule schedule = impedanceOnTwin(o, *anatomy, out);
   scan::LogCsvWriter log(out / "log.csv");
   std::unique_ptr<scan::ScanImaging> imaging;
   if (o.igtl_port >= 0 && !o.images) throw std::invalid_argument("--igtl-port streams the B-mode frames: drop --no-images");
@@ -600,9 +618,11 @@ void addScanCommand(CLI::App& app, CommandContext& ctx) {
       throw CLI::ValidationError("--weights", "expected at least one weight above 0, got 0,0,0,0");
   });
   cmd->add_option("--mode", o->mode, "Actuation mode")->check(CLI::IsMember({"torque", "velocity"}))->capture_default_str();
-  cmd->add_option("--impedance", o->impedance, "Impedance schedule JSON (sonospine learn) or 'constant'")
+  cmd->add_option("--impedance", o->impedance,
+                  "Impedance schedule JSON (sonospine learn), 'constant', or 'learned' (twin: learnt from 5 demonstrations "
+                  "of the subject by the scripted expert)")
       ->capture_default_str()
-      ->check(CLI::IsMember({"constant"}) | inputFile());
+      ->check(CLI::IsMember({"constant", "learned"}) | inputFile());
   cmd->add_option("--seed", o->seed, "Random seed of the twin's sensors")->capture_default_str()->check(wholeNumber());
   cmd->add_option("--sweep-seconds", o->sweep_s, "Stop the sweep after this long (0: the whole spine)")
       ->check(finiteRange(0.0, 3600.0));
