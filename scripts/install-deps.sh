@@ -11,7 +11,7 @@ PACKAGES=(
   libpcl-dev
   libyaml-cpp-dev nlohmann-json3-dev libcli11-dev libspdlog-dev libfmt-dev
   libgtest-dev libgmock-dev libbenchmark-dev
-  libmodbus-dev libopenigtlink-dev zlib1g-dev
+  libmodbus-dev libopenigtlink-dev zlib1g-dev libtinyxml2-dev
   chromium
   clang libclang-rt-14-dev
   slurm-wlm munge
