@@ -2,6 +2,8 @@
 
 #include <tinyxml2.h>
 
+#include <Eigen/LU>
+
 #include <cmath>
 #include <cstdlib>
 #include <cstring>

@@ -11,6 +11,7 @@
 #include <fstream>
 #include <optional>
 
+#include "sonospine/imaging/transform_repository.hpp"
 #include "sonospine/io/input_file.hpp"
 #include "sonospine/io/metaio.hpp"
 
@@ -572,6 +573,27 @@ SequenceReadResult readSequenceFile(const std::filesystem::path& path, const Seq
     res.warnings.push_back(msg);
   }
   return res;
+}
+
+std::vector<RecordedTransform> recordedTransforms(const imaging::TrackedFrame& frame, const std::string& transform_name,
+                                                  const std::filesystem::path& file, std::size_t frame_index) {
+  std::vector<RecordedTransform> out;
+  const auto split = imaging::splitTransformName;
+  if (const auto ft = split(transform_name)) out.push_back({ft->first, ft->second, frame.probe_to_tracker, frame.transform_ok});
+  const std::string suffix = "Transform";
+  for (const auto& [key, value] : frame.fields) {
+    if (key.size() <= suffix.size() || key.compare(key.size() - suffix.size(), suffix.size(), suffix) != 0) continue;
+    const auto ft = split(key.substr(0, key.size() - suffix.size()));
+    if (!ft) continue;
+    RecordedTransform t{ft->first, ft->second, Eigen::Matrix4d::Identity(), true};
+    const auto status = frame.fields.find(key + "Status");
+    t.valid = status == frame.fields.end() || status->second == "OK";
+    const std::vector<double> v = parseNumbers(file, frameLabel(frame_index) + "_" + key, value, 16);
+    for (int r = 0; r < 4; ++r)
+      for (int c = 0; c < 4; ++c) t.matrix(r, c) = v[static_cast<std::size_t>(4 * r + c)];
+    out.push_back(std::move(t));
+  }
+  return out;
 }
 
 // ---------------------------------------------------------------------------

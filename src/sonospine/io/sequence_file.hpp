@@ -117,6 +117,21 @@ struct SequenceReadResult {
 /// not end with a correct checksum after the declared frames.
 SequenceReadResult readSequenceFile(const std::filesystem::path& path, const SequenceReadOptions& options = {});
 
+/// One transform a frame records: `Seq_FrameNNNN_<From>To<To>Transform` with
+/// its `...TransformStatus` (valid when OK or absent).
+struct RecordedTransform {
+  std::string from, to;
+  Eigen::Matrix4d matrix = Eigen::Matrix4d::Identity();
+  bool valid = true;
+};
+
+/// Every transform of a frame read by readSequenceFile(): the one it was read
+/// with (`transform_name`, in probe_to_tracker and transform_ok) and the others
+/// kept in `fields`. `file` and `frame_index` name the field in errors
+/// (FileError: not 16 numbers).
+std::vector<RecordedTransform> recordedTransforms(const imaging::TrackedFrame& frame, const std::string& transform_name,
+                                                  const std::filesystem::path& file, std::size_t frame_index);
+
 struct SequenceCompression {
   std::size_t frames = 0;
   std::uint64_t bytes_before = 0;

@@ -1,0 +1,206 @@
+// The PLUS device-set configuration reader and the transform repository, on
+// PLUS's own sample configuration and on hand-written ones.
+#include <gtest/gtest.h>
+
+#include <Eigen/LU>
+#include <Eigen/QR>
+#include <filesystem>
+#include <random>
+
+#include "sonospine/imaging/transform_repository.hpp"
+#include "sonospine/io/plus_config.hpp"
+#include "sonospine/io/sequence_file.hpp"
+
+using namespace sonospine;
+
+namespace {
+const std::filesystem::path kData = std::filesystem::path(SONOSPINE_SOURCE_DIR) / "tests/data/plus";
+
+std::string errorOf(const std::string& xml) {
+  try {
+    io::parsePlusConfig(xml, "c.xml");
+  } catch (const io::FileError& e) {
+    return e.what();
+  }
+  return "(no error)";
+}
+
+Eigen::Matrix4d randomRigid(std::mt19937& g) {
+  std::normal_distribution<double> nd(0.0, 1.0);
+  Eigen::Matrix3d A;
+  for (int i = 0; i < 9; ++i) A(i / 3, i % 3) = nd(g);
+  Eigen::Matrix3d Q = Eigen::HouseholderQR<Eigen::Matrix3d>(A).householderQ();
+  if (Q.determinant() < 0) Q.col(0) *= -1.0;
+  Eigen::Matrix4d m = Eigen::Matrix4d::Identity();
+  m.topLeftCorner<3, 3>() = Q;
+  m.topRightCorner<3, 1>() = Eigen::Vector3d(nd(g), nd(g), nd(g)) * 100.0;
+  return m;
+}
+}  // namespace
+
+TEST(PlusConfig, ReadsPlussOwnSampleConfiguration) {
+  const io::PlusConfig c = io::readPlusConfig(kData / "BoneUltrasound_L14_config.xml");
+  ASSERT_EQ(c.transforms.size(), 1u);
+  EXPECT_EQ(c.transforms[0].from, "Image");
+  EXPECT_EQ(c.transforms[0].to, "Probe");
+  EXPECT_DOUBLE_EQ(c.transforms[0].matrix(0, 1), 0.0854272);
+  EXPECT_DOUBLE_EQ(c.transforms[0].matrix(1, 3), 50.76);
+  EXPECT_DOUBLE_EQ(c.transforms[0].matrix(3, 3), 1.0);
+  ASSERT_TRUE(c.reconstruction.has_value());
+  const io::PlusReconstructionSettings& r = *c.reconstruction;
+  EXPECT_EQ(r.output_spacing_mm, Eigen::Vector3d(0.5, 0.5, 0.5));
+  EXPECT_EQ(r.clip_origin, (std::array<int, 2>{0, 0}));
+  ASSERT_TRUE(r.clip_size.has_value());
+  EXPECT_EQ(*r.clip_size, (std::array<int, 2>{820, 616}));
+  EXPECT_EQ(r.interpolation, io::PlusInterpolation::Linear);
+  EXPECT_TRUE(r.compounding_on);
+  EXPECT_FALSE(r.fill_holes);
+  EXPECT_EQ(r.reference_frame, "Reference");
+  EXPECT_EQ(r.image_frame, "Image");
+  EXPECT_FALSE(r.output_origin_mm || r.output_extent);
+}
+
+TEST(PlusConfig, ReadsEveryReconstructionSetting) {
+  const io::PlusConfig c = io::parsePlusConfig(R"(<PlusConfiguration version="2.7">
+  <CoordinateDefinitions>
+    <Transform From="Image" To="Probe" Matrix="0.1 0 0 1  0 0.1 0 2  0 0 0.1 3  0 0 0 1"/>
+    <Transform From="Probe" To="Stylus" Matrix="1 0 0 0 0 1 0 0 0 0 1 5 0 0 0 1"/>
+  </CoordinateDefinitions>
+  <VolumeReconstruction OutputSpacing="0.3 0.3 0.3" ClipRectangleOrigin="10 20" ClipRectangleSize="100 200"
+      Interpolation="NEAREST_NEIGHBOR" CompoundingMode="MAXIMUM" FillHoles="On" ReferenceCoordinateFrame="Tracker"
+      ImageCoordinateFrame="Image" OutputOrigin="-10 -20.5 3" OutputExtent="0 99 0 49 0 9">
+    <HoleFilling>
+      <HoleFillingElement Type="STICK" StickLengthLimit="7" NumberOfSticksToUse="3"/>
+      <HoleFillingElement Type="GAUSSIAN" Size="5" Stdev="1.5" MinimumKnownVoxelsRatio="0.25"/>
+    </HoleFilling>
+  </VolumeReconstruction>
+</PlusConfiguration>)", "c.xml");
+  ASSERT_EQ(c.transforms.size(), 2u);
+  EXPECT_EQ(c.transforms[1].matrix(2, 3), 5.0);
+  const io::PlusReconstructionSettings& r = *c.reconstruction;
+  EXPECT_EQ(r.clip_origin, (std::array<int, 2>{10, 20}));
+  EXPECT_EQ(*r.clip_size, (std::array<int, 2>{100, 200}));
+  EXPECT_EQ(r.interpolation, io::PlusInterpolation::NearestNeighbor);
+  EXPECT_EQ(r.compounding, io::PlusCompounding::Max);
+  EXPECT_TRUE(r.fill_holes);
+  EXPECT_EQ(r.reference_frame, "Tracker");
+  EXPECT_EQ(*r.output_origin_mm, Eigen::Vector3d(-10, -20.5, 3));
+  EXPECT_EQ(*r.output_extent, (std::array<int, 6>{0, 99, 0, 49, 0, 9}));
+  ASSERT_EQ(r.hole_filling.size(), 2u);
+  EXPECT_EQ(r.hole_filling[0].type, "STICK");
+  EXPECT_EQ(r.hole_filling[0].stick_length_limit, 7);
+  EXPECT_EQ(r.hole_filling[0].number_of_sticks_to_use, 3);
+  EXPECT_EQ(r.hole_filling[1].size, 5);
+  EXPECT_DOUBLE_EQ(r.hole_filling[1].stdev, 1.5);
+  EXPECT_DOUBLE_EQ(r.hole_filling[1].minimum_known_ratio, 0.25);
+  // No VolumeReconstruction element: none; defaults when present but empty.
+  EXPECT_FALSE(io::parsePlusConfig("<PlusConfiguration/>", "c.xml").reconstruction.has_value());
+  const auto d = io::parsePlusConfig("<PlusConfiguration><VolumeReconstruction/></PlusConfiguration>", "c.xml");
+  EXPECT_EQ(d.reconstruction->compounding, io::PlusCompounding::Mean);
+  EXPECT_FALSE(d.reconstruction->clip_size.has_value());
+}
+
+TEST(PlusConfig, BadConfigurationsNameTheFileTheLineAndTheAttribute) {
+  const std::string head = "<PlusConfiguration>\n<CoordinateDefinitions>\n";
+  auto with = [&](const std::string& body) { return head + body + "\n</CoordinateDefinitions>\n</PlusConfiguration>"; };
+  std::string e = errorOf(with(R"(<Transform From="Image" To="Probe" Matrix="1 0 0 0 0 1 0 0 0 0 1 0"/>)"));
+  EXPECT_NE(e.find("c.xml: line 3: <Transform> Matrix: expected 16 numbers, got 12"), std::string::npos) << e;
+  e = errorOf(with(R"(<Transform From="Image" To="Probe" Matrix="1 0 0 0 0 1 0 0 0 0 1 0 0 0 0 x"/>)"));
+  EXPECT_NE(e.find("got 'x'"), std::string::npos) << e;
+  e = errorOf(with(R"(<Transform To="Probe" Matrix="1 0 0 0 0 1 0 0 0 0 1 0 0 0 0 1"/>)"));
+  EXPECT_NE(e.find("<Transform> From: expected the name of a coordinate frame (missing)"), std::string::npos) << e;
+  e = errorOf(with(R"(<Transform From="A" To="B" Matrix="0 0 0 0 0 1 0 0 0 0 1 0 0 0 0 1"/>)"));
+  EXPECT_NE(e.find("singular"), std::string::npos) << e;
+  e = errorOf(with("<Transform From=\"A\" To=\"B\" Matrix=\"1 0 0 0 0 1 0 0 0 0 1 0 0 0 0 1\"/>\n"
+                   "<Transform From=\"B\" To=\"A\" Matrix=\"1 0 0 0 0 1 0 0 0 0 1 0 0 0 0 1\"/>"));
+  EXPECT_NE(e.find("line 4: <Transform>: defines B -> A again (first on line 3)"), std::string::npos) << e;
+  e = errorOf("<PlusConfiguration><VolumeReconstruction Interpolation=\"CUBIC\"/></PlusConfiguration>");
+  EXPECT_NE(e.find("Interpolation: expected one of NEAREST_NEIGHBOR, LINEAR, got 'CUBIC'"), std::string::npos) << e;
+  e = errorOf("<PlusConfiguration><VolumeReconstruction OutputSpacing=\"0.5 0 0.5\"/></PlusConfiguration>");
+  EXPECT_NE(e.find("OutputSpacing: expected three positive numbers"), std::string::npos) << e;
+  e = errorOf("<PlusConfiguration><VolumeReconstruction FillHoles=\"On\"/></PlusConfiguration>");
+  EXPECT_NE(e.find("FillHoles: is On but no"), std::string::npos) << e;
+  e = errorOf("<PlusConfiguration><VolumeReconstruction OutputExtent=\"0 9 5 1 0 1\"/></PlusConfiguration>");
+  EXPECT_NE(e.find("OutputExtent"), std::string::npos) << e;
+  e = errorOf("<PlusConfiguration><VolumeReconstruction CompoundingMode=\"IMPORTANCE_MASK\"/></PlusConfiguration>");
+  EXPECT_NE(e.find("not supported"), std::string::npos) << e;
+  e = errorOf("<Plus><VolumeReconstruction/></Plus>");
+  EXPECT_NE(e.find("expected a PLUS configuration (root element <PlusConfiguration>), got <Plus>"), std::string::npos) << e;
+  e = errorOf("<PlusConfiguration>\n<VolumeReconstruction>\n</PlusConfiguration>");
+  EXPECT_NE(e.find("c.xml: line 2: not well-formed XML"), std::string::npos) << e;  // the unclosed element
+  e = errorOf(std::string("<PlusConfiguration><Transform From=\"\x1b[31m\"/></PlusConfiguration>"));
+  EXPECT_EQ(e.find('\x1b'), std::string::npos) << e;  // nothing from the file reaches the terminal raw
+  EXPECT_THROW(io::readPlusConfig(kData / "missing.xml"), io::FileError);
+  EXPECT_THROW(io::readPlusConfig("/dev/zero"), io::FileError);
+}
+
+TEST(TransformRepository, SplitsPlusTransformNames) {
+  using P = std::pair<std::string, std::string>;
+  EXPECT_EQ(imaging::splitTransformName("ProbeToTracker"), (P{"Probe", "Tracker"}));
+  EXPECT_EQ(imaging::splitTransformName("ToolToTracker"), (P{"Tool", "Tracker"}));
+  EXPECT_EQ(imaging::splitTransformName("StylusTipToStylus"), (P{"StylusTip", "Stylus"}));
+  EXPECT_EQ(imaging::splitTransformName("ImageToTransd2"), (P{"Image", "Transd2"}));
+  EXPECT_FALSE(imaging::splitTransformName("Tomato").has_value());
+  EXPECT_FALSE(imaging::splitTransformName("ImageTo").has_value());
+}
+
+TEST(TransformRepository, ComposesAndInvertsAlongTheChain) {
+  std::mt19937 g(3);
+  const Eigen::Matrix4d image_probe = randomRigid(g), probe_tracker = randomRigid(g), ref_tracker = randomRigid(g);
+  imaging::TransformRepository repo;
+  repo.set("Image", "Probe", image_probe);
+  repo.set("Probe", "Tracker", probe_tracker);
+  repo.set("Reference", "Tracker", ref_tracker);
+  repo.set("Stylus", "Tracker", randomRigid(g), false);
+  const Eigen::Matrix4d want = ref_tracker.inverse() * probe_tracker * image_probe;
+  EXPECT_LT((repo.get("Image", "Reference") - want).norm(), 1e-9);
+  EXPECT_LT((repo.get("Reference", "Image") * want - Eigen::Matrix4d::Identity()).norm(), 1e-9);
+  EXPECT_EQ(repo.get("Probe", "Probe"), Eigen::Matrix4d::Identity());
+  EXPECT_FALSE(repo.find("Image", "Stylus").has_value());
+  try {
+    repo.get("Image", "Stylus");
+    ADD_FAILURE();
+  } catch (const imaging::TransformChainError& e) {
+    const std::string w = e.what();
+    EXPECT_NE(w.find("no chain of transforms from Image to Stylus (one exists only through an INVALID transform)"), std::string::npos) << w;
+    EXPECT_NE(w.find("StylusToTracker (INVALID)"), std::string::npos) << w;
+  }
+  EXPECT_THROW(repo.get("Image", "Room"), imaging::TransformChainError);
+  // Replacing a link (either direction) replaces it.
+  repo.set("Tracker", "Reference", ref_tracker.inverse());
+  EXPECT_LT((repo.get("Image", "Reference") - want).norm(), 1e-9);
+}
+
+TEST(TransformRepository, PlusSampleRecordingGivesImageToReferenceForEveryFrame) {
+  // Every frame of PLUS's bone recording reaches Reference: Image -> Probe from
+  // the configuration, Probe -> Tracker and Reference -> Tracker from the frame.
+  const std::filesystem::path file = kData / "BoneUltrasound_L14.igs.mha";
+  const io::PlusConfig c = io::readPlusConfig(kData / "BoneUltrasound_L14_config.xml");
+  const io::SequenceReadResult seq = io::readSequenceFile(file);
+  ASSERT_EQ(seq.frames.size(), 21u);
+  for (std::size_t k = 0; k < seq.frames.size(); ++k) {
+    const auto& f = seq.frames[k];
+    const std::vector<io::RecordedTransform> rec = io::recordedTransforms(f, "ProbeToTracker", file, k);
+    ASSERT_EQ(rec.size(), 3u);  // ProbeToTracker, ReferenceToTracker, StylusToTracker
+    imaging::TransformRepository repo;
+    for (const io::PlusTransform& t : c.transforms) repo.set(t.from, t.to, t.matrix);
+    EXPECT_FALSE(repo.find("Image", "Reference").has_value());
+    Eigen::Matrix4d ref_tracker = Eigen::Matrix4d::Zero();
+    for (const io::RecordedTransform& t : rec) {
+      repo.set(t.from, t.to, t.matrix, t.valid);
+      if (t.from == "Reference") ref_tracker = t.matrix;
+    }
+    // By hand: Tracker <- Probe <- Image, then Reference <- Tracker.
+    const Eigen::Matrix4d want = ref_tracker.inverse() * f.probe_to_tracker * c.transforms[0].matrix;
+    EXPECT_LT((repo.get("Image", "Reference") - want).norm(), 1e-9 * want.norm());
+  }
+  // A malformed recorded transform names its field.
+  imaging::TrackedFrame bad = seq.frames[0];
+  bad.fields["ReferenceToTrackerTransform"] = "1 2 3";
+  try {
+    io::recordedTransforms(bad, "ProbeToTracker", file, 7);
+    ADD_FAILURE();
+  } catch (const io::FileError& e) {
+    EXPECT_NE(std::string(e.what()).find("Seq_Frame0007_ReferenceToTrackerTransform"), std::string::npos) << e.what();
+  }
+}
