@@ -3,12 +3,16 @@
 #include <chrono>
 #include <iostream>
 #include <memory>
+#include <optional>
 #include <nlohmann/json.hpp>
 
 #include "cli_checks.hpp"
 #include "commands.hpp"
 #include "sonospine/io/input_file.hpp"
+#include "sonospine/imaging/plus_reconstruction.hpp"
+#include "sonospine/imaging/transform_repository.hpp"
 #include "sonospine/imaging/volume_reconstructor.hpp"
+#include "sonospine/io/plus_config.hpp"
 #include "sonospine/io/sequence_file.hpp"
 #include "sonospine/io/volume_file.hpp"
 
@@ -18,11 +22,79 @@ namespace {
 double secondsSince(std::chrono::steady_clock::time_point t0) {
   return std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
 }
+
+imaging::PlusStyleConfig plusStyleConfig(const io::PlusReconstructionSettings& rs, std::uint64_t max_memory_bytes) {
+  imaging::PlusStyleConfig c;
+  c.spacing_mm = rs.output_spacing_mm;
+  c.clip_origin = rs.clip_origin;
+  c.clip_size = rs.clip_size;
+  c.interpolation = rs.interpolation == io::PlusInterpolation::Linear ? imaging::PasteInterpolation::Linear
+                                                                      : imaging::PasteInterpolation::NearestNeighbor;
+  c.compounding = rs.compounding == io::PlusCompounding::Max      ? imaging::PasteCompounding::Max
+                  : rs.compounding == io::PlusCompounding::Latest ? imaging::PasteCompounding::Latest
+                                                                  : imaging::PasteCompounding::Mean;
+  using T = imaging::HoleFillingKernel::Type;
+  for (const io::PlusHoleFillingElement& h : rs.fill_holes ? rs.hole_filling : std::vector<io::PlusHoleFillingElement>{}) {
+    imaging::HoleFillingKernel k;
+    k.type = h.type == "STICK"                   ? T::Stick
+             : h.type == "GAUSSIAN_ACCUMULATION" ? T::GaussianAccumulation
+             : h.type == "NEAREST_NEIGHBOR"      ? T::NearestNeighbor
+             : h.type == "DISTANCE_WEIGHT_INVERSE" ? T::DistanceWeightInverse
+                                                   : T::Gaussian;
+    k.size = h.size;
+    k.stdev_vox = h.stdev;
+    k.minimum_known_ratio = h.minimum_known_ratio;
+    k.stick_length_limit = h.stick_length_limit;
+    k.number_of_sticks = h.number_of_sticks_to_use;
+    c.hole_filling.push_back(k);
+  }
+  if (rs.output_origin_mm && rs.output_extent) {
+    c.origin_mm = rs.output_origin_mm;
+    c.extent = rs.output_extent;
+  }
+  c.max_memory_bytes = max_memory_bytes;
+  return c;
+}
+
+// Each frame's ImageCoordinateFrame -> ReferenceCoordinateFrame from the
+// configuration's transforms and the frame's own; frames whose chain runs
+// through an INVALID transform, or whose image is not OK, are skipped.
+struct ReferencedFrames {
+  std::vector<imaging::ReferencedImage> frames;
+  std::size_t skipped_transform = 0, skipped_image = 0;
+};
+ReferencedFrames referenceFrames(const io::SequenceReadResult& seq, const io::PlusConfig& pc, const std::string& primary,
+                                 const std::filesystem::path& file) {
+  const io::PlusReconstructionSettings& rs = *pc.reconstruction;
+  ReferencedFrames out;
+  for (std::size_t k = 0; k < seq.frames.size(); ++k) {
+    const imaging::TrackedFrame& f = seq.frames[k];
+    if (!f.image_ok) {
+      ++out.skipped_image;
+      continue;
+    }
+    imaging::TransformRepository repo;
+    for (const io::PlusTransform& t : pc.transforms) repo.set(t.from, t.to, t.matrix);
+    for (const io::RecordedTransform& t : io::recordedTransforms(f, primary, file, k)) repo.set(t.from, t.to, t.matrix, t.valid);
+    if (const auto m = repo.find(rs.image_frame, rs.reference_frame)) {
+      out.frames.push_back({&f.image, *m});
+      continue;
+    }
+    try {
+      repo.get(rs.image_frame, rs.reference_frame);
+    } catch (const imaging::TransformChainError& e) {
+      if (std::string(e.what()).find("INVALID") == std::string::npos)
+        throw io::FileError(file, "frame " + std::to_string(k), e.what());
+    }
+    ++out.skipped_transform;
+  }
+  return out;
+}
 }  // namespace
 
 void addReconstructCommand(CLI::App& app, CommandContext& ctx) {
   struct Opts {
-    std::string input, output, compounding = "mean", axes = "scan", transform = "ProbeToTracker";
+    std::string input, output, compounding = "mean", axes = "scan", transform = "ProbeToTracker", plus_config;
     double spacing_mm = 0.5;
     double max_volume_mb = static_cast<double>(imaging::ReconstructionConfig{}.max_memory_bytes >> 20);
     double max_input_mb = static_cast<double>(io::SequenceReadOptions{}.max_pixel_bytes >> 20);
@@ -33,20 +105,28 @@ void addReconstructCommand(CLI::App& app, CommandContext& ctx) {
   CLI::App* cmd = app.add_subcommand("reconstruct", "Reconstruct a volume from a tracked sequence (.seq.mha)");
   cmd->add_option("sequence", o->input, "PLUS sequence metafile (.seq.mha, or .mhd + raw)")->required()->check(inputFile());
   cmd->add_option("--out", o->output, "Output volume: .nrrd, .mha or .mhd (never the input)")->required();
-  cmd->add_option("--spacing", o->spacing_mm, "Voxel size, mm")->capture_default_str()->check(finiteRange(0.01, 100.0));
+  cmd->add_option("--plus-config", o->plus_config,
+                  "PLUS device-set configuration: calibration and transforms (CoordinateDefinitions) and the "
+                  "reconstruction settings (VolumeReconstruction), reconstructed as PLUS does")
+      ->check(inputFile());
+  CLI::Option* spacing =
+      cmd->add_option("--spacing", o->spacing_mm, "Voxel size, mm")->capture_default_str()->check(finiteRange(0.01, 100.0));
   cmd->add_option("--max-volume-mb", o->max_volume_mb, "Cap on the reconstruction's memory, MiB (the volume is refused above it)")
       ->capture_default_str()
       ->check(finiteRange(1.0, 1048576.0));
   cmd->add_option("--max-input-mb", o->max_input_mb, "Cap on the pixel data the sequence declares, MiB")
       ->capture_default_str()
       ->check(finiteRange(1.0, 1048576.0));
-  cmd->add_option("--compounding", o->compounding, "mean or max")->capture_default_str()->check(CLI::IsMember({"mean", "max"}));
-  cmd->add_option("--axes", o->axes, "Volume axes: scan (aligned with the sweep) or tracker")
-      ->capture_default_str()
-      ->check(CLI::IsMember({"scan", "tracker"}));
-  cmd->add_option("--hole-radius", o->hole_radius, "Hole-filling kernel half-width in voxels (0: off)")
-      ->capture_default_str()
-      ->check(CLI::Range(0, 32));
+  CLI::Option* compounding =
+      cmd->add_option("--compounding", o->compounding, "mean or max")->capture_default_str()->check(CLI::IsMember({"mean", "max"}));
+  CLI::Option* axes = cmd->add_option("--axes", o->axes, "Volume axes: scan (aligned with the sweep) or tracker")
+                          ->capture_default_str()
+                          ->check(CLI::IsMember({"scan", "tracker"}));
+  CLI::Option* holes = cmd->add_option("--hole-radius", o->hole_radius, "Hole-filling kernel half-width in voxels (0: off)")
+                           ->capture_default_str()
+                           ->check(CLI::Range(0, 32));
+  // The configuration's VolumeReconstruction element sets these.
+  for (CLI::Option* opt : {spacing, compounding, axes, holes}) opt->excludes("--plus-config");
   cmd->add_option("--transform", o->transform, "Frame transform name in the file (<name>Transform)")->capture_default_str();
   cmd->add_flag("--gzip", o->gzip, "Compress the volume (NRRD gzip / MetaImage zlib)");
   cmd->add_flag("--strict", o->strict, "Fail on a truncated sequence instead of using its complete frames");
@@ -58,14 +138,61 @@ void addReconstructCommand(CLI::App& app, CommandContext& ctx) {
     }
     try {
       const auto t0 = std::chrono::steady_clock::now();
+      std::optional<io::PlusConfig> plus;
+      if (!o->plus_config.empty()) {
+        plus = io::readPlusConfig(o->plus_config);
+        if (!plus->reconstruction)
+          throw io::FileError(o->plus_config, "", "has no <VolumeReconstruction> element (the reconstruction settings)");
+        for (const std::string& a : plus->reconstruction->ignored_attributes)
+          std::cerr << "warning: " << io::printable(o->plus_config, 300) << ": <VolumeReconstruction> " << io::printable(a, 60)
+                    << " is not honoured\n";
+      }
       io::SequenceReadOptions ro;
       ro.transform_name = o->transform;
       ro.allow_truncated = !o->strict;
       ro.max_pixel_bytes = static_cast<std::uint64_t>(o->max_input_mb * 1048576.0);
+      ro.keep_unusable_frames = plus.has_value();  // the chain decides which transforms a frame needs
       const io::SequenceReadResult seq = io::readSequenceFile(o->input, ro);
       for (const std::string& w : seq.warnings)
         std::cerr << "warning: " << io::printable(o->input, 300) << ": " << io::printable(w, 600) << "\n";
       const double t_read = secondsSince(t0);
+
+      if (plus) {
+        const io::PlusReconstructionSettings& rs = *plus->reconstruction;
+        const ReferencedFrames rf = referenceFrames(seq, *plus, o->transform, o->input);
+        const auto t1 = std::chrono::steady_clock::now();
+        const imaging::PlusStyleResult rec = imaging::reconstructAsPlus(
+            rf.frames, plusStyleConfig(rs, static_cast<std::uint64_t>(o->max_volume_mb * 1048576.0)));
+        const double t_rec = secondsSince(t1);
+        const auto t2 = std::chrono::steady_clock::now();
+        io::writeVolume(o->output, rec.volume, {.compress = o->gzip});
+        const imaging::Volume& v = rec.volume;
+        nlohmann::json j;
+        j["input"] = o->input;
+        j["output"] = o->output;
+        j["plus_config"] = o->plus_config;
+        j["frames"] = {{"declared", seq.frames_declared},
+                       {"complete", seq.frames_complete},
+                       {"used", rec.frames_used},
+                       {"skipped_transform_status", rf.skipped_transform},
+                       {"skipped_image_status", rf.skipped_image},
+                       {"truncated", seq.truncated}};
+        j["transform"] = rs.image_frame + "To" + rs.reference_frame;
+        j["volume"] = {{"size", v.size},
+                       {"spacing_mm", {v.spacing_mm.x(), v.spacing_mm.y(), v.spacing_mm.z()}},
+                       {"origin_mm", {v.origin_mm.x(), v.origin_mm.y(), v.origin_mm.z()}},
+                       {"voxels", v.voxelCount()},
+                       {"filled_voxels", rec.voxels_filled},
+                       {"filled_share", static_cast<double>(rec.voxels_filled) / static_cast<double>(v.voxelCount())},
+                       {"holes_filled", rec.holes_filled},
+                       {"interpolation", rs.interpolation == io::PlusInterpolation::Linear ? "LINEAR" : "NEAREST_NEIGHBOR"},
+                       {"compounding", rs.compounding == io::PlusCompounding::Max      ? "MAXIMUM"
+                                       : rs.compounding == io::PlusCompounding::Latest ? "LATEST"
+                                                                                       : "MEAN"}};
+        j["time_s"] = {{"read", t_read}, {"reconstruct", t_rec}, {"write", secondsSince(t2)}, {"total", secondsSince(t0)}};
+        std::cout << j.dump(2) << "\n";
+        return;
+      }
 
       imaging::ReconstructionConfig cfg;
       cfg.spacing_mm = o->spacing_mm;

@@ -53,7 +53,8 @@ TEST(PlusConfig, ReadsPlussOwnSampleConfiguration) {
   ASSERT_TRUE(r.clip_size.has_value());
   EXPECT_EQ(*r.clip_size, (std::array<int, 2>{820, 616}));
   EXPECT_EQ(r.interpolation, io::PlusInterpolation::Linear);
-  EXPECT_TRUE(r.compounding_on);
+  EXPECT_EQ(r.compounding, io::PlusCompounding::Mean);  // Compounding="On"
+  EXPECT_TRUE(r.ignored_attributes.empty());  // Optimization only changes speed
   EXPECT_FALSE(r.fill_holes);
   EXPECT_EQ(r.reference_frame, "Reference");
   EXPECT_EQ(r.image_frame, "Image");
@@ -95,9 +96,18 @@ TEST(PlusConfig, ReadsEveryReconstructionSetting) {
   EXPECT_DOUBLE_EQ(r.hole_filling[1].minimum_known_ratio, 0.25);
   // No VolumeReconstruction element: none; defaults when present but empty.
   EXPECT_FALSE(io::parsePlusConfig("<PlusConfiguration/>", "c.xml").reconstruction.has_value());
-  const auto d = io::parsePlusConfig("<PlusConfiguration><VolumeReconstruction/></PlusConfiguration>", "c.xml");
-  EXPECT_EQ(d.reconstruction->compounding, io::PlusCompounding::Mean);
-  EXPECT_FALSE(d.reconstruction->clip_size.has_value());
+  auto vr = [](const std::string& attributes) {
+    return *io::parsePlusConfig("<PlusConfiguration><VolumeReconstruction OutputSpacing=\"1 1 1\" " + attributes +
+                                    "/></PlusConfiguration>", "c.xml").reconstruction;
+  };
+  EXPECT_EQ(vr("").compounding, io::PlusCompounding::Mean);
+  EXPECT_FALSE(vr("").clip_size.has_value());
+  EXPECT_EQ(vr("").interpolation, io::PlusInterpolation::NearestNeighbor);
+  EXPECT_EQ(vr("Compounding=\"Off\"").compounding, io::PlusCompounding::Latest);
+  EXPECT_EQ(vr("Calculation=\"MAXIMUM\"").compounding, io::PlusCompounding::Max);
+  EXPECT_EQ(vr("Compounding=\"Off\" CompoundingMode=\"MEAN\"").compounding, io::PlusCompounding::Mean);
+  EXPECT_EQ(vr("FanAnglesDeg=\"-30 30\" SkipInterval=\"2\"").ignored_attributes,
+            (std::vector<std::string>{"FanAnglesDeg", "SkipInterval"}));
 }
 
 TEST(PlusConfig, BadConfigurationsNameTheFileTheLineAndTheAttribute) {
@@ -114,15 +124,17 @@ TEST(PlusConfig, BadConfigurationsNameTheFileTheLineAndTheAttribute) {
   e = errorOf(with("<Transform From=\"A\" To=\"B\" Matrix=\"1 0 0 0 0 1 0 0 0 0 1 0 0 0 0 1\"/>\n"
                    "<Transform From=\"B\" To=\"A\" Matrix=\"1 0 0 0 0 1 0 0 0 0 1 0 0 0 0 1\"/>"));
   EXPECT_NE(e.find("line 4: <Transform>: defines B -> A again (first on line 3)"), std::string::npos) << e;
-  e = errorOf("<PlusConfiguration><VolumeReconstruction Interpolation=\"CUBIC\"/></PlusConfiguration>");
+  e = errorOf("<PlusConfiguration><VolumeReconstruction OutputSpacing=\"1 1 1\" Interpolation=\"CUBIC\"/></PlusConfiguration>");
   EXPECT_NE(e.find("Interpolation: expected one of NEAREST_NEIGHBOR, LINEAR, got 'CUBIC'"), std::string::npos) << e;
   e = errorOf("<PlusConfiguration><VolumeReconstruction OutputSpacing=\"0.5 0 0.5\"/></PlusConfiguration>");
   EXPECT_NE(e.find("OutputSpacing: expected three positive numbers"), std::string::npos) << e;
-  e = errorOf("<PlusConfiguration><VolumeReconstruction FillHoles=\"On\"/></PlusConfiguration>");
+  e = errorOf("<PlusConfiguration><VolumeReconstruction/></PlusConfiguration>");
+  EXPECT_NE(e.find("OutputSpacing: expected three positive numbers (mm) (missing"), std::string::npos) << e;
+  e = errorOf("<PlusConfiguration><VolumeReconstruction OutputSpacing=\"1 1 1\" FillHoles=\"On\"/></PlusConfiguration>");
   EXPECT_NE(e.find("FillHoles: is On but no"), std::string::npos) << e;
-  e = errorOf("<PlusConfiguration><VolumeReconstruction OutputExtent=\"0 9 5 1 0 1\"/></PlusConfiguration>");
+  e = errorOf("<PlusConfiguration><VolumeReconstruction OutputSpacing=\"1 1 1\" OutputExtent=\"0 9 5 1 0 1\"/></PlusConfiguration>");
   EXPECT_NE(e.find("OutputExtent"), std::string::npos) << e;
-  e = errorOf("<PlusConfiguration><VolumeReconstruction CompoundingMode=\"IMPORTANCE_MASK\"/></PlusConfiguration>");
+  e = errorOf("<PlusConfiguration><VolumeReconstruction OutputSpacing=\"1 1 1\" CompoundingMode=\"IMPORTANCE_MASK\"/></PlusConfiguration>");
   EXPECT_NE(e.find("not supported"), std::string::npos) << e;
   e = errorOf("<Plus><VolumeReconstruction/></Plus>");
   EXPECT_NE(e.find("expected a PLUS configuration (root element <PlusConfiguration>), got <Plus>"), std::string::npos) << e;

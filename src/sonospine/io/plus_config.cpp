@@ -4,6 +4,7 @@
 
 #include <Eigen/LU>
 
+#include <algorithm>
 #include <cmath>
 #include <cstdlib>
 #include <cstring>
@@ -115,11 +116,10 @@ PlusHoleFillingElement readHoleFillingElement(const Where& w, const tinyxml2::XM
 PlusReconstructionSettings readReconstruction(const Where& w, const tinyxml2::XMLElement* e) {
   PlusReconstructionSettings s;
   s.line = e->GetLineNum();
-  if (e->Attribute("OutputSpacing")) {
-    const std::vector<double> v = numbers(w, e, "OutputSpacing", 3);
-    s.output_spacing_mm = Eigen::Vector3d(v[0], v[1], v[2]);
-    if (!(s.output_spacing_mm.minCoeff() > 0)) w.fail(e, "OutputSpacing", "expected three positive numbers (mm)");
-  }
+  if (!e->Attribute("OutputSpacing")) w.fail(e, "OutputSpacing", "expected three positive numbers (mm) (missing; PLUS requires it)");
+  const std::vector<double> sp = numbers(w, e, "OutputSpacing", 3);
+  s.output_spacing_mm = Eigen::Vector3d(sp[0], sp[1], sp[2]);
+  if (!(s.output_spacing_mm.minCoeff() > 0)) w.fail(e, "OutputSpacing", "expected three positive numbers (mm)");
   if (e->Attribute("ClipRectangleOrigin")) {
     const std::vector<int> v = wholeNumbers(w, e, "ClipRectangleOrigin", 2, 0);
     s.clip_origin = {v[0], v[1]};
@@ -136,7 +136,16 @@ PlusReconstructionSettings readReconstruction(const Where& w, const tinyxml2::XM
     if (c == 3) w.fail(e, "CompoundingMode", "IMPORTANCE_MASK needs PLUS's importance mask image, which is not supported");
     s.compounding = c == 0 ? PlusCompounding::Mean : c == 2 ? PlusCompounding::Latest : PlusCompounding::Max;
   }
-  if (e->Attribute("Compounding")) s.compounding_on = onOff(w, e, "Compounding");
+  else if (e->Attribute("Calculation") && text(e, "Calculation") == "MAXIMUM")
+    s.compounding = PlusCompounding::Max;
+  else if (e->Attribute("Compounding") && !onOff(w, e, "Compounding"))
+    s.compounding = PlusCompounding::Latest;
+  static const std::vector<std::string> kKnown = {
+      "OutputSpacing", "ClipRectangleOrigin", "ClipRectangleSize", "Interpolation", "CompoundingMode", "Calculation",
+      "Compounding", "FillHoles", "ReferenceCoordinateFrame", "ImageCoordinateFrame", "OutputOrigin", "OutputExtent",
+      "Optimization", "NumberOfThreads"};
+  for (const tinyxml2::XMLAttribute* a = e->FirstAttribute(); a; a = a->Next())
+    if (std::find(kKnown.begin(), kKnown.end(), a->Name()) == kKnown.end()) s.ignored_attributes.emplace_back(a->Name());
   if (e->Attribute("FillHoles")) s.fill_holes = onOff(w, e, "FillHoles");
   if (e->Attribute("ReferenceCoordinateFrame")) s.reference_frame = text(e, "ReferenceCoordinateFrame");
   if (e->Attribute("ImageCoordinateFrame")) s.image_frame = text(e, "ImageCoordinateFrame");

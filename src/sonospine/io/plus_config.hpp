@@ -50,18 +50,22 @@ struct PlusHoleFillingElement {
 
 /// The `<VolumeReconstruction>` element; absent attributes take PLUS's defaults.
 struct PlusReconstructionSettings {
-  Eigen::Vector3d output_spacing_mm = Eigen::Vector3d::Ones();
+  Eigen::Vector3d output_spacing_mm = Eigen::Vector3d::Ones();  ///< required in the file
   std::array<int, 2> clip_origin{0, 0};
   std::optional<std::array<int, 2>> clip_size;  ///< none: the whole image
   PlusInterpolation interpolation = PlusInterpolation::NearestNeighbor;
+  /// CompoundingMode; without it, as PLUS: Calculation="MAXIMUM" -> Max,
+  /// Compounding="Off" -> Latest, otherwise Mean.
   PlusCompounding compounding = PlusCompounding::Mean;
-  bool compounding_on = true;  ///< `Compounding="Off"` (older files): each voxel keeps the latest pixel
   bool fill_holes = false;
   std::vector<PlusHoleFillingElement> hole_filling;
   std::string reference_frame = "Reference";
   std::string image_frame = "Image";
   std::optional<Eigen::Vector3d> output_origin_mm;
   std::optional<std::array<int, 6>> output_extent;  ///< i0 i1 j0 j1 k0 k1, inclusive
+  /// Attributes present but not honoured (fan clipping, pixel rejection, skip
+  /// interval, ...), for a warning; Optimization and NumberOfThreads change only speed.
+  std::vector<std::string> ignored_attributes;
   int line = 0;
 };
 
