@@ -10,7 +10,6 @@
 #include "commands.hpp"
 #include "sonospine/io/input_file.hpp"
 #include "sonospine/imaging/plus_reconstruction.hpp"
-#include "sonospine/imaging/transform_repository.hpp"
 #include "sonospine/imaging/volume_reconstructor.hpp"
 #include "sonospine/io/plus_config.hpp"
 #include "sonospine/io/sequence_file.hpp"
@@ -23,73 +22,6 @@ double secondsSince(std::chrono::steady_clock::time_point t0) {
   return std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
 }
 
-imaging::PlusStyleConfig plusStyleConfig(const io::PlusReconstructionSettings& rs, std::uint64_t max_memory_bytes) {
-  imaging::PlusStyleConfig c;
-  c.spacing_mm = rs.output_spacing_mm;
-  c.clip_origin = rs.clip_origin;
-  c.clip_size = rs.clip_size;
-  c.interpolation = rs.interpolation == io::PlusInterpolation::Linear ? imaging::PasteInterpolation::Linear
-                                                                      : imaging::PasteInterpolation::NearestNeighbor;
-  c.compounding = rs.compounding == io::PlusCompounding::Max      ? imaging::PasteCompounding::Max
-                  : rs.compounding == io::PlusCompounding::Latest ? imaging::PasteCompounding::Latest
-                                                                  : imaging::PasteCompounding::Mean;
-  using T = imaging::HoleFillingKernel::Type;
-  for (const io::PlusHoleFillingElement& h : rs.fill_holes ? rs.hole_filling : std::vector<io::PlusHoleFillingElement>{}) {
-    imaging::HoleFillingKernel k;
-    k.type = h.type == "STICK"                   ? T::Stick
-             : h.type == "GAUSSIAN_ACCUMULATION" ? T::GaussianAccumulation
-             : h.type == "NEAREST_NEIGHBOR"      ? T::NearestNeighbor
-             : h.type == "DISTANCE_WEIGHT_INVERSE" ? T::DistanceWeightInverse
-                                                   : T::Gaussian;
-    k.size = h.size;
-    k.stdev_vox = h.stdev;
-    k.minimum_known_ratio = h.minimum_known_ratio;
-    k.stick_length_limit = h.stick_length_limit;
-    k.number_of_sticks = h.number_of_sticks_to_use;
-    c.hole_filling.push_back(k);
-  }
-  if (rs.output_origin_mm && rs.output_extent) {
-    c.origin_mm = rs.output_origin_mm;
-    c.extent = rs.output_extent;
-  }
-  c.max_memory_bytes = max_memory_bytes;
-  return c;
-}
-
-// Each frame's ImageCoordinateFrame -> ReferenceCoordinateFrame from the
-// configuration's transforms and the frame's own; frames whose chain runs
-// through an INVALID transform, or whose image is not OK, are skipped.
-struct ReferencedFrames {
-  std::vector<imaging::ReferencedImage> frames;
-  std::size_t skipped_transform = 0, skipped_image = 0;
-};
-ReferencedFrames referenceFrames(const io::SequenceReadResult& seq, const io::PlusConfig& pc, const std::string& primary,
-                                 const std::filesystem::path& file) {
-  const io::PlusReconstructionSettings& rs = *pc.reconstruction;
-  ReferencedFrames out;
-  for (std::size_t k = 0; k < seq.frames.size(); ++k) {
-    const imaging::TrackedFrame& f = seq.frames[k];
-    if (!f.image_ok) {
-      ++out.skipped_image;
-      continue;
-    }
-    imaging::TransformRepository repo;
-    for (const io::PlusTransform& t : pc.transforms) repo.set(t.from, t.to, t.matrix);
-    for (const io::RecordedTransform& t : io::recordedTransforms(f, primary, file, k)) repo.set(t.from, t.to, t.matrix, t.valid);
-    if (const auto m = repo.find(rs.image_frame, rs.reference_frame)) {
-      out.frames.push_back({&f.image, *m});
-      continue;
-    }
-    try {
-      repo.get(rs.image_frame, rs.reference_frame);
-    } catch (const imaging::TransformChainError& e) {
-      if (std::string(e.what()).find("INVALID") == std::string::npos)
-        throw io::FileError(file, "frame " + std::to_string(k), e.what());
-    }
-    ++out.skipped_transform;
-  }
-  return out;
-}
 }  // namespace
 
 void addReconstructCommand(CLI::App& app, CommandContext& ctx) {
@@ -159,10 +91,10 @@ void addReconstructCommand(CLI::App& app, CommandContext& ctx) {
 
       if (plus) {
         const io::PlusReconstructionSettings& rs = *plus->reconstruction;
-        const ReferencedFrames rf = referenceFrames(seq, *plus, o->transform, o->input);
+        const io::ReferencedFrames rf = io::referencedFrames(seq, *plus, o->transform, o->input);
         const auto t1 = std::chrono::steady_clock::now();
         const imaging::PlusStyleResult rec = imaging::reconstructAsPlus(
-            rf.frames, plusStyleConfig(rs, static_cast<std::uint64_t>(o->max_volume_mb * 1048576.0)));
+            rf.frames, io::plusStyleConfig(rs, static_cast<std::uint64_t>(o->max_volume_mb * 1048576.0)));
         const double t_rec = secondsSince(t1);
         const auto t2 = std::chrono::steady_clock::now();
         io::writeVolume(o->output, rec.volume, {.compress = o->gzip});

@@ -2,6 +2,7 @@
 // PLUS's own sample configuration and on hand-written ones.
 #include <gtest/gtest.h>
 
+#include <Eigen/Geometry>
 #include <Eigen/LU>
 #include <Eigen/QR>
 #include <filesystem>
@@ -214,5 +215,80 @@ TEST(TransformRepository, PlusSampleRecordingGivesImageToReferenceForEveryFrame)
     ADD_FAILURE();
   } catch (const io::FileError& e) {
     EXPECT_NE(std::string(e.what()).find("Seq_Frame0007_ReferenceToTrackerTransform"), std::string::npos) << e.what();
+  }
+}
+
+TEST(PlusConfig, ReconstructsPlussBoneRecordingInItsReferenceFrame) {
+  // The whole chain on PLUS's own files: every filled voxel lies within a voxel
+  // of some frame's image plane (by hand: Image -> Probe -> Tracker -> Reference),
+  // and the voxel around a frame's centre pixel is filled.
+  const std::filesystem::path file = kData / "BoneUltrasound_L14.igs.mha";
+  const io::PlusConfig c = io::readPlusConfig(kData / "BoneUltrasound_L14_config.xml");
+  io::SequenceReadOptions ro;
+  ro.keep_unusable_frames = true;
+  const io::SequenceReadResult seq = io::readSequenceFile(file, ro);
+  const io::ReferencedFrames rf = io::referencedFrames(seq, c, "ProbeToTracker", file);
+  ASSERT_EQ(rf.frames.size(), 21u);
+  const imaging::PlusStyleResult r = imaging::reconstructAsPlus(rf.frames, io::plusStyleConfig(*c.reconstruction, 1u << 30));
+  const imaging::Volume& v = r.volume;
+  EXPECT_EQ(v.spacing_mm, Eigen::Vector3d::Constant(0.5));
+  for (int a = 0; a < 3; ++a) EXPECT_NEAR(std::remainder(v.origin_mm[a], 0.5), 0.0, 1e-9);  // on the 0.5 mm lattice
+  std::vector<Eigen::Matrix4d> image_to_ref;
+  for (std::size_t k = 0; k < seq.frames.size(); ++k) {
+    Eigen::Matrix4d ref_tracker = Eigen::Matrix4d::Zero();
+    for (const io::RecordedTransform& t : io::recordedTransforms(seq.frames[k], "ProbeToTracker", file, k))
+      if (t.from == "Reference") ref_tracker = t.matrix;
+    image_to_ref.push_back(ref_tracker.inverse() * seq.frames[k].probe_to_tracker * c.transforms[0].matrix);
+  }
+  std::size_t checked = 0, far = 0;
+  for (int kk = 0; kk < v.size[2]; kk += 3)
+    for (int j = 0; j < v.size[1]; j += 3)
+      for (int i = 0; i < v.size[0]; i += 3) {
+        if (r.accumulation[v.index(i, j, kk)] == 0) continue;
+        const Eigen::Vector3d p = v.indexToPoint(Eigen::Vector3d(i, j, kk));
+        double best = 1e300;
+        for (const Eigen::Matrix4d& m : image_to_ref) {
+          const Eigen::Vector3d n = m.block<3, 1>(0, 0).cross(m.block<3, 1>(0, 1)).normalized();
+          best = std::min(best, std::abs(n.dot(p - m.block<3, 1>(0, 3))));
+        }
+        ++checked;
+        far += best > std::sqrt(3.0) * 0.5 + 1e-6;
+      }
+  EXPECT_GT(checked, 1000u);
+  EXPECT_EQ(far, 0u);
+  for (std::size_t k : {0u, 10u, 20u}) {
+    const Eigen::Vector3d centre = (image_to_ref[k] * Eigen::Vector4d(410, 308, 0, 1)).head<3>();
+    const Eigen::Vector3d idx = v.pointToIndex(centre);
+    const int i = static_cast<int>(std::floor(idx.x())), j = static_cast<int>(std::floor(idx.y())),
+              kk = static_cast<int>(std::floor(idx.z()));
+    EXPECT_NE(r.accumulation[v.index(i, j, kk)], 0u) << k;
+  }
+}
+
+TEST(PlusConfig, FramesWhoseChainNeedsAnInvalidTransformAreSkipped) {
+  // PLUS's N-wire recording: every StylusToTracker is INVALID.
+  const std::filesystem::path file = kData / "NwirePhantomFreehand.igs.mha";
+  io::SequenceReadOptions ro;
+  ro.keep_unusable_frames = true;
+  const io::SequenceReadResult seq = io::readSequenceFile(file, ro);
+  ASSERT_EQ(seq.frames.size(), 97u);
+  const std::string calibration = R"(<Transform From="Image" To="Probe" Matrix="0 0.085 0 12  -0.085 0 0 50  0 0 0.085 0  0 0 0 1"/>)";
+  auto config = [&](const std::string& reference) {
+    return io::parsePlusConfig("<PlusConfiguration><CoordinateDefinitions>" + calibration +
+                                   "</CoordinateDefinitions><VolumeReconstruction OutputSpacing=\"1 1 1\" ReferenceCoordinateFrame=\"" +
+                                   reference + "\"/></PlusConfiguration>",
+                               "n.xml");
+  };
+  const io::ReferencedFrames ok = io::referencedFrames(seq, config("Reference"), "ProbeToTracker", file);
+  EXPECT_EQ(ok.frames.size(), 97u);
+  const io::ReferencedFrames stylus = io::referencedFrames(seq, config("Stylus"), "ProbeToTracker", file);
+  EXPECT_EQ(stylus.frames.size(), 0u);
+  EXPECT_EQ(stylus.skipped_transform, 97u);
+  try {
+    io::referencedFrames(seq, config("Room"), "ProbeToTracker", file);
+    ADD_FAILURE();
+  } catch (const io::FileError& e) {
+    const std::string w = e.what();
+    EXPECT_NE(w.find("Seq_Frame0000: no chain of transforms from Image to Room; known: ImageToProbe, ProbeToTracker"), std::string::npos) << w;
   }
 }

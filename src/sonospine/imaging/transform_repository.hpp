@@ -36,6 +36,8 @@ class TransformRepository {
   /// `from` -> `to` along the shortest chain of valid links (identity when the
   /// frames are the same); none when there is no such chain.
   std::optional<Eigen::Matrix4d> find(const std::string& from, const std::string& to) const;
+  /// Whether any chain joins the frames, through invalid links too.
+  bool connects(const std::string& from, const std::string& to) const { return chain(from, to, false).has_value(); }
   /// As find(); throws TransformChainError when there is no chain, saying
   /// whether one exists through invalid links.
   Eigen::Matrix4d get(const std::string& from, const std::string& to) const;

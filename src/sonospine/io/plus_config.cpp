@@ -6,10 +6,12 @@
 
 #include <algorithm>
 #include <cmath>
+#include <cstdio>
 #include <cstdlib>
 #include <cstring>
 #include <sstream>
 
+#include "sonospine/imaging/transform_repository.hpp"
 #include "sonospine/io/input_file.hpp"
 
 namespace sonospine::io {
@@ -17,6 +19,12 @@ namespace sonospine::io {
 namespace {
 
 constexpr std::uint64_t kMaxConfigBytes = std::uint64_t{16} << 20;
+
+std::string frameLabel(std::size_t index) {
+  char buf[32];
+  std::snprintf(buf, sizeof buf, "Seq_Frame%04zu", index);
+  return buf;
+}
 
 // Errors name the line, the element and the attribute.
 struct Where {
@@ -201,6 +209,68 @@ PlusConfig parsePlusConfig(const std::string& xml, const std::filesystem::path& 
 
 PlusConfig readPlusConfig(const std::filesystem::path& file) {
   return parsePlusConfig(readInputText(file, kMaxConfigBytes), file);
+}
+
+imaging::PlusStyleConfig plusStyleConfig(const PlusReconstructionSettings& rs, std::uint64_t max_memory_bytes) {
+  imaging::PlusStyleConfig c;
+  c.spacing_mm = rs.output_spacing_mm;
+  c.clip_origin = rs.clip_origin;
+  c.clip_size = rs.clip_size;
+  c.interpolation = rs.interpolation == PlusInterpolation::Linear ? imaging::PasteInterpolation::Linear
+                                                                  : imaging::PasteInterpolation::NearestNeighbor;
+  c.compounding = rs.compounding == PlusCompounding::Max      ? imaging::PasteCompounding::Max
+                  : rs.compounding == PlusCompounding::Latest ? imaging::PasteCompounding::Latest
+                                                              : imaging::PasteCompounding::Mean;
+  using T = imaging::HoleFillingKernel::Type;
+  for (const PlusHoleFillingElement& h : rs.fill_holes ? rs.hole_filling : std::vector<PlusHoleFillingElement>{}) {
+    imaging::HoleFillingKernel k;
+    k.type = h.type == "STICK"                     ? T::Stick
+             : h.type == "GAUSSIAN_ACCUMULATION"   ? T::GaussianAccumulation
+             : h.type == "NEAREST_NEIGHBOR"        ? T::NearestNeighbor
+             : h.type == "DISTANCE_WEIGHT_INVERSE" ? T::DistanceWeightInverse
+                                                   : T::Gaussian;
+    k.size = h.size;
+    k.stdev_vox = h.stdev;
+    k.minimum_known_ratio = h.minimum_known_ratio;
+    k.stick_length_limit = h.stick_length_limit;
+    k.number_of_sticks = h.number_of_sticks_to_use;
+    c.hole_filling.push_back(k);
+  }
+  if (rs.output_origin_mm && rs.output_extent) {
+    c.origin_mm = rs.output_origin_mm;
+    c.extent = rs.output_extent;
+  }
+  c.max_memory_bytes = max_memory_bytes;
+  return c;
+}
+
+ReferencedFrames referencedFrames(const SequenceReadResult& seq, const PlusConfig& pc, const std::string& primary,
+                                  const std::filesystem::path& file) {
+  if (!pc.reconstruction) throw std::invalid_argument("referencedFrames: the configuration has no VolumeReconstruction element");
+  const PlusReconstructionSettings& rs = *pc.reconstruction;
+  ReferencedFrames out;
+  for (std::size_t k = 0; k < seq.frames.size(); ++k) {
+    const imaging::TrackedFrame& f = seq.frames[k];
+    if (!f.image_ok) {
+      ++out.skipped_image;
+      continue;
+    }
+    imaging::TransformRepository repo;
+    for (const PlusTransform& t : pc.transforms) repo.set(t.from, t.to, t.matrix);
+    for (const RecordedTransform& t : recordedTransforms(f, primary, file, k)) repo.set(t.from, t.to, t.matrix, t.valid);
+    if (const auto m = repo.find(rs.image_frame, rs.reference_frame)) {
+      out.frames.push_back({&f.image, *m});
+    } else if (repo.connects(rs.image_frame, rs.reference_frame)) {
+      ++out.skipped_transform;  // only through an INVALID transform: this frame is not usable
+    } else {
+      try {
+        repo.get(rs.image_frame, rs.reference_frame);
+      } catch (const imaging::TransformChainError& e) {
+        throw FileError(file, frameLabel(k), e.what());
+      }
+    }
+  }
+  return out;
 }
 
 }  // namespace sonospine::io

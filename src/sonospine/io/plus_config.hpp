@@ -24,7 +24,9 @@
 
 #include <Eigen/Core>
 
+#include "sonospine/imaging/plus_reconstruction.hpp"
 #include "sonospine/io/file_error.hpp"
+#include "sonospine/io/sequence_file.hpp"
 
 namespace sonospine::io {
 
@@ -78,5 +80,22 @@ struct PlusConfig {
 PlusConfig readPlusConfig(const std::filesystem::path& file);
 /// The same from text (`source` names it in errors).
 PlusConfig parsePlusConfig(const std::string& xml, const std::filesystem::path& source);
+
+/// The reconstruction settings as imaging::reconstructAsPlus() takes them
+/// (hole-filling kernels only when FillHoles is On).
+imaging::PlusStyleConfig plusStyleConfig(const PlusReconstructionSettings& settings, std::uint64_t max_memory_bytes);
+
+/// Each frame's ImageCoordinateFrame -> ReferenceCoordinateFrame, composed
+/// from the configuration's transforms and the frame's own (read with
+/// `transform_name` and keep_unusable_frames). A frame whose only chains run
+/// through an INVALID transform, or whose image is not OK, is skipped; a frame
+/// with no chain at all is an error (FileError naming the frame and the links
+/// it has). The images point into `sequence`.
+struct ReferencedFrames {
+  std::vector<imaging::ReferencedImage> frames;
+  std::size_t skipped_transform = 0, skipped_image = 0;
+};
+ReferencedFrames referencedFrames(const SequenceReadResult& sequence, const PlusConfig& config,
+                                  const std::string& transform_name, const std::filesystem::path& file);
 
 }  // namespace sonospine::io
