@@ -334,3 +334,26 @@ TEST(HostileCli, QpRefusesACharacterDeviceOnStdin) {
   EXPECT_NE(err.find("stdin: a character device"), std::string::npos) << err;
   EXPECT_TRUE(oneLine(err)) << err;
 }
+
+TEST(HostileCli, ReconstructWithAPlusConfiguration) {
+  ScratchDir dir;
+  const fs::path data = fs::path(SONOSPINE_SOURCE_DIR) / "tests/data/plus";
+  const std::string seq = (data / "BoneUltrasound_L14.igs.mha").string(), cfg = (data / "BoneUltrasound_L14_config.xml").string();
+  const AppRun ok = runApp(dir, {"reconstruct", seq, "--plus-config", cfg, "--out", (dir / "v.mha").string()});
+  ASSERT_EQ(ok.code, 0) << ok.err;
+  for (const char* text : {"\"used\": 21", "\"transform\": \"ImageToReference\"", "\"interpolation\": \"LINEAR\"", "\"filled_share\""})
+    EXPECT_NE(ok.out.find(text), std::string::npos) << text << "\n" << ok.out;
+  EXPECT_TRUE(fs::exists(dir / "v.mha"));
+  // The configuration sets the reconstruction: the options that would contradict it are refused.
+  expectRefused(runApp(dir, {"reconstruct", seq, "--plus-config", cfg, "--spacing", "1", "--out", (dir / "w.mha").string()}), 2,
+                "--plus-config excludes --spacing");
+  // A configuration without the calibration: the missing link is named.
+  writeText(dir / "nocal.xml", "<PlusConfiguration><VolumeReconstruction OutputSpacing=\"1 1 1\"/></PlusConfiguration>");
+  expectRefused(runApp(dir, {"reconstruct", seq, "--plus-config", (dir / "nocal.xml").string(), "--out", (dir / "x.mha").string()}), 1,
+                "no chain of transforms from Image to Reference");
+  writeText(dir / "bad.xml", "<PlusConfiguration>\n<VolumeReconstruction OutputSpacing=\"1 x 1\"/>\n</PlusConfiguration>");
+  expectRefused(runApp(dir, {"reconstruct", seq, "--plus-config", (dir / "bad.xml").string(), "--out", (dir / "y.mha").string()}), 1,
+                "bad.xml: line 2: <VolumeReconstruction> OutputSpacing: expected 3 finite numbers, got 'x'");
+  expectRefused(runApp(dir, {"reconstruct", seq, "--plus-config", "/dev/zero", "--out", (dir / "z.mha").string()}), 2,
+                "character device");
+}
