@@ -23,6 +23,7 @@ sonospine_add_fuzzer(fuzz_qp_json SOURCES fuzz_qp_json.cpp LIBS sonospine::qp so
 target_include_directories(fuzz_qp_json PRIVATE ${PROJECT_SOURCE_DIR}/apps)
 sonospine_add_fuzzer(fuzz_sequence_file SOURCES fuzz_sequence_file.cpp LIBS sonospine::io)
 sonospine_add_fuzzer(fuzz_volume_file SOURCES fuzz_volume_file.cpp LIBS sonospine::io)
+sonospine_add_fuzzer(fuzz_plus_config SOURCES fuzz_plus_config.cpp LIBS sonospine::io)
 sonospine_add_fuzzer(fuzz_demo_csv SOURCES fuzz_demo_csv.cpp LIBS sonospine::lfd)
 sonospine_add_fuzzer(fuzz_impedance_json SOURCES fuzz_impedance_json.cpp LIBS sonospine::lfd)
 sonospine_add_fuzzer(fuzz_onnx_model SOURCES fuzz_onnx_model.cpp LIBS sonospine::detector)
