@@ -56,6 +56,11 @@ void addModelCommand(CLI::App& app, CommandContext& ctx) {
       j["Jdot_qdot"] = rows(t.Jdot_qdot.transpose());
       j["M"] = rows(t.M);
       j["h"] = rows(t.h.transpose());
+      j["armature_kg_m2"] = rows(model.armature().transpose());
+      j["frame_E"] = model.probeSite() >= 0 ? "site probe_face" : "body probe_face";
+      if (model.armature().isZero())
+        j["note"] = "this model holds no drive armature (a URDF has no such field): M lacks the reflected rotor inertia "
+                    "that the MJCF (models/xarm6/xarm6.xml) adds on its diagonal";
       std::cout << j.dump(2) << "\n";
     } catch (const robot::ModelError& e) {
       printError(e.what());

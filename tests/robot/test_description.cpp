@@ -9,6 +9,8 @@
 #include <random>
 #include <string>
 
+#include "sonospine/robot/robot_model.hpp"
+
 namespace {
 const std::string kDir = std::string(SONOSPINE_SOURCE_DIR) + "/models/xarm6/";
 
@@ -114,4 +116,34 @@ TEST(RobotDescription, ToolStackMassesAreTheNamedParameters) {
   for (int b = 1; b < m->nbody; ++b) total += m->body_mass[b];
   EXPECT_NEAR(total, 12.05 + 0.3 + 0.25, 0.01);  // base and arm links (12.05 kg) + FT300 + probe
   mj_deleteModel(m);
+}
+
+TEST(RobotDescription, RobotModelFromTheUrdfGivesTheMjcfsTermsButTheArmature) {
+  // Frame E is a site in the MJCF and a link (fixed joint) in the URDF: the
+  // same pose, J, J'q' and h; M differs by the drives' armature, which only the
+  // MJCF holds.
+  using namespace sonospine::robot;
+  const RobotModel mjcf = RobotModel::load(kDir + "xarm6.xml");
+  const RobotModel urdf = RobotModel::load(kDir + "xarm6.urdf");
+  EXPECT_GE(mjcf.probeSite(), 0);
+  EXPECT_EQ(urdf.probeSite(), -1);
+  EXPECT_GE(urdf.probeBody(), 0);
+  EXPECT_EQ(urdf.armature(), VecN::Zero());
+  RobotWorkspace wa(mjcf), wb(urdf);
+  std::mt19937 g(4);
+  std::uniform_real_distribution<double> u(-1.5, 1.5);
+  for (int trial = 0; trial < 20; ++trial) {
+    RobotState s;
+    for (int i = 0; i < kDof; ++i) s.q[i] = u(g), s.qd[i] = u(g);
+    RobotTerms a, b;
+    updateRobotTerms(mjcf, s, wa, a);
+    updateRobotTerms(urdf, s, wb, b);
+    EXPECT_LT((a.p_E - b.p_E).norm(), 1e-9);
+    EXPECT_LT((a.R_E - b.R_E).norm(), 1e-9);
+    EXPECT_LT((a.J - b.J).norm(), 1e-9);
+    EXPECT_LT((a.Jdot_qdot - b.Jdot_qdot).norm(), 1e-9);
+    EXPECT_LT((a.h - b.h).norm(), 1e-9);
+    EXPECT_LT((a.M - b.M - Eigen::Matrix<double, kDof, kDof>(mjcf.armature().asDiagonal())).norm(), 1e-9);
+  }
+  EXPECT_THROW(RobotModel::load(kDir + "xarm6.urdf", "no_such_link"), ModelError);
 }

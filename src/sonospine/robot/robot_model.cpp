@@ -11,7 +11,7 @@ std::filesystem::path defaultRobotModelPath() {
   return std::filesystem::path(SONOSPINE_MODEL_DIR) / "xarm6" / "xarm6.xml";
 }
 
-RobotModel RobotModel::load(const std::filesystem::path& file, const std::string& probe_site) {
+RobotModel RobotModel::load(const std::filesystem::path& file, const std::string& probe_frame) {
   const std::string name = file.string();
   if (!std::filesystem::is_regular_file(file)) {
     throw ModelError(name + ": no such file");
@@ -30,10 +30,11 @@ RobotModel RobotModel::load(const std::filesystem::path& file, const std::string
     throw ModelError(name + ": expected a " + std::to_string(kDof) + "-DoF arm, found nq=" + std::to_string(m->nq) +
                      " nv=" + std::to_string(m->nv));
   }
-  rm.probe_site_ = mj_name2id(m, mjOBJ_SITE, probe_site.c_str());
-  if (rm.probe_site_ < 0) {
-    // A URDF imported by MuJoCo has bodies, not sites: accept a body of that name.
-    throw ModelError(name + ": no site named '" + probe_site + "' (frame E)");
+  rm.probe_site_ = mj_name2id(m, mjOBJ_SITE, probe_frame.c_str());
+  rm.probe_body_ = rm.probe_site_ >= 0 ? m->site_bodyid[rm.probe_site_] : mj_name2id(m, mjOBJ_BODY, probe_frame.c_str());
+  if (rm.probe_body_ < 0) {
+    throw ModelError(name + ": no site or body named '" + probe_frame +
+                     "' (frame E; in a URDF a link, kept by <mujoco><compiler fusestatic=\"false\"/></mujoco>)");
   }
   for (int j = 0; j < kDof; ++j) {
     rm.limits_.q_min_rad[j] = m->jnt_limited[j] ? m->jnt_range[2 * j] : -1e10;
@@ -82,10 +83,11 @@ namespace {
 using RowJac = Eigen::Map<const Eigen::Matrix<double, 3, kDof, Eigen::RowMajor>>;
 using Vec3Map = Eigen::Map<const Eigen::Vector3d>;
 
-void readSitePose(const mjModel* m, const mjData* d, int site, Eigen::Matrix3d& R, Eigen::Vector3d& p) {
-  p = Vec3Map(d->site_xpos + 3 * site);
-  R = Eigen::Map<const Eigen::Matrix<double, 3, 3, Eigen::RowMajor>>(d->site_xmat + 9 * site);
-  (void)m;
+// Frame E's pose: the site's, or the body's when frame E is a body.
+void readProbePose(const RobotModel& model, const mjData* d, Eigen::Matrix3d& R, Eigen::Vector3d& p) {
+  const int site = model.probeSite(), body = model.probeBody();
+  p = Vec3Map(site >= 0 ? d->site_xpos + 3 * site : d->xpos + 3 * body);
+  R = Eigen::Map<const Eigen::Matrix<double, 3, 3, Eigen::RowMajor>>(site >= 0 ? d->site_xmat + 9 * site : d->xmat + 9 * body);
 }
 }  // namespace
 
@@ -94,13 +96,12 @@ void probePose(const RobotModel& model, const VecN& q, RobotWorkspace& ws, Eigen
   mjData* d = ws.data();
   for (int i = 0; i < kDof; ++i) d->qpos[i] = q[i];
   mj_kinematics(m, d);
-  readSitePose(m, d, model.probeSite(), R_E, p_E);
+  readProbePose(model, d, R_E, p_E);
 }
 
 void updateRobotTerms(const RobotModel& model, const RobotState& state, RobotWorkspace& ws, RobotTerms& out) {
   const mjModel* m = model.mj();
   mjData* d = ws.data_;
-  const int site = model.probeSite();
   for (int i = 0; i < kDof; ++i) {
     d->qpos[i] = state.q[i];
     d->qvel[i] = state.qd[i];
@@ -113,8 +114,11 @@ void updateRobotTerms(const RobotModel& model, const RobotState& state, RobotWor
   mj_fullM(m, ws.fullM_.data(), d->qM);
   out.M = Eigen::Map<const Eigen::Matrix<double, kDof, kDof, Eigen::RowMajor>>(ws.fullM_.data());
 
-  readSitePose(m, d, site, out.R_E, out.p_E);
-  mj_jacSite(m, d, ws.jacp_.data(), ws.jacr_.data(), site);
+  readProbePose(model, d, out.R_E, out.p_E);
+  if (model.probeSite() >= 0)
+    mj_jacSite(m, d, ws.jacp_.data(), ws.jacr_.data(), model.probeSite());
+  else
+    mj_jacBody(m, d, ws.jacp_.data(), ws.jacr_.data(), model.probeBody());
   out.J.topRows<3>() = RowJac(ws.jacp_.data());
   out.J.bottomRows<3>() = RowJac(ws.jacr_.data());
   out.twist.noalias() = out.J * state.qd;
@@ -123,7 +127,7 @@ void updateRobotTerms(const RobotModel& model, const RobotState& state, RobotWor
   // ancestor dofs of cdof_dot * q' (MuJoCo's com-based spatial vectors, about
   // the point c = subtree_com of the root). The classical acceleration of the
   // point p is a = a_lin + alpha x (p - c) + w x v_p.
-  const int body = m->site_bodyid[site];
+  const int body = model.probeBody();
   Eigen::Vector3d alpha = Eigen::Vector3d::Zero(), acc_lin = Eigen::Vector3d::Zero();
   for (int b = body; b > 0; b = m->body_parentid[b]) {
     for (int k = 0; k < m->body_dofnum[b]; ++k) {

@@ -45,12 +45,18 @@ struct JointLimits {
 
 class RobotModel {
  public:
-  /// Loads and compiles an MJCF (or URDF) file; throws ModelError.
-  static RobotModel load(const std::filesystem::path& file, const std::string& probe_site = "probe_face");
+  /// Loads and compiles an MJCF (or URDF) file; throws ModelError. Frame E is
+  /// the site named `probe_frame` or, when there is none (a URDF, whose
+  /// frames are links), the body of that name (the link of a fixed joint, kept
+  /// by `fusestatic="false"` in the URDF's <mujoco> element).
+  static RobotModel load(const std::filesystem::path& file, const std::string& probe_frame = "probe_face");
 
   const mjModel_* mj() const { return model_.get(); }
   const JointLimits& limits() const { return limits_; }
+  /// The site of frame E, or -1 when frame E is a body (probeBody()).
   int probeSite() const { return probe_site_; }
+  /// The body frame E moves with (the site's body, or frame E's own body).
+  int probeBody() const { return probe_body_; }
   const std::filesystem::path& file() const { return file_; }
   /// Reflected rotor inertia added to the diagonal of M (MJCF armature).
   const VecN& armature() const { return armature_; }
@@ -68,6 +74,7 @@ class RobotModel {
   VecN friction_Nm_ = VecN::Zero();
   VecN damping_Nm_s_ = VecN::Zero();
   int probe_site_ = -1;
+  int probe_body_ = -1;
 };
 
 struct RobotState {
