@@ -30,6 +30,7 @@
 
 #include "sonospine/imaging/tracked_frame.hpp"
 #include "sonospine/imaging/volume.hpp"
+#include "sonospine/imaging/volume_reconstructor.hpp"  // ReconstructionError
 
 namespace sonospine::imaging {
 
