@@ -237,9 +237,10 @@ void publishFrame(stream::IgtlServer& server, const imaging::TrackedFrame& f) {
   out.spacing_x_mm = out.spacing_y_mm = imaging::kPixelSpacing_mm;
   const Eigen::Matrix3d R = f.probe_to_tracker.topLeftCorner<3, 3>();
   const Eigen::Vector3d p = f.probe_to_tracker.topRightCorner<3, 1>() * 1e-3;
-  out.image_to_reference = stream::imageToReference(R, p, out.width, out.height, imaging::kPixelSpacing_mm,
-                                                    imaging::kPixelSpacing_mm, imaging::kCentreColumn);
-  out.probe_to_reference = stream::probeToReference(R, p);
+  // The tracker frame is LPS in the files; OpenIGTLink (3D Slicer) is RAS.
+  out.image_to_reference = stream::rasFromLps() * stream::imageToReference(R, p, out.width, out.height, imaging::kPixelSpacing_mm,
+                                                                           imaging::kPixelSpacing_mm, imaging::kCentreColumn);
+  out.probe_to_reference = stream::rasFromLps() * stream::probeToReference(R, p);
   server.publish(std::move(out));
 }
 

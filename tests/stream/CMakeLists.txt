@@ -2,7 +2,7 @@
 sonospine_add_test(test_stream SOURCES test_igtl_server.cpp LIBS sonospine::stream)
 if(TARGET sonospine)
   # sonospine scan --igtl-port against the same kind of client, end to end.
-  sonospine_add_test(test_scan_igtl SOURCES test_scan_igtl.cpp LIBS sonospine::stream)
+  sonospine_add_test(test_scan_igtl SOURCES test_scan_igtl.cpp LIBS sonospine::stream sonospine::io)
   target_compile_definitions(test_scan_igtl PRIVATE SONOSPINE_BIN="$<TARGET_FILE:sonospine>")
   add_dependencies(test_scan_igtl sonospine)
   # sonospine scan --ultrasound igtl://... against a sender on OpenIGTLink's server API, end to end.

@@ -1,7 +1,9 @@
 // sonospine scan --igtl-port end to end: a short simulated scan serves its
 // B-mode frames and probe poses to a receiver written with OpenIGTLink's
 // client API (CRC-checked unpack); the frames arrive at the image rate with
-// the scanner's geometry, and each IMAGE matrix agrees with its TRANSFORM.
+// the scanner's geometry, each IMAGE matrix agrees with its TRANSFORM, and a
+// pixel of the live image lands, in 3D Slicer's RAS, where the saved volume
+// (declared LPS) and the sequence file put it.
 #include <gtest/gtest.h>
 #include <igtlClientSocket.h>
 #include <igtlImageMessage.h>
@@ -14,12 +16,17 @@
 #include <unistd.h>
 
 #include <Eigen/Core>
+#include <Eigen/LU>
 #include <chrono>
 #include <cstring>
 #include <filesystem>
 #include <string>
 #include <thread>
+#include <fstream>
 #include <vector>
+
+#include "sonospine/io/sequence_file.hpp"
+#include "sonospine/io/volume_file.hpp"
 
 using namespace std::chrono_literals;
 
@@ -130,9 +137,43 @@ TEST(ScanIgtl, ScanServesFramesAndPosesToAnOpenIGTLinkClient) {
   int status = 0;
   ::waitpid(child, &status, 0);
   EXPECT_TRUE(WIFEXITED(status) && WEXITSTATUS(status) == 0) << "sonospine scan failed";
+  ASSERT_GE(pairs.size(), 10u) << "frames received";
+
+  // One convention in 3D Slicer: the message is RAS, the files LPS. A pixel through the
+  // IMAGE matrix (origin at the image centre) and through the sequence file's
+  // ProbeToTracker and ImageToProbe, with the volume's declared space, is one point.
+  const sonospine::io::SequenceReadResult seq = sonospine::io::readSequenceFile(out / "scan.seq.mha");
+  ASSERT_TRUE(seq.image_to_probe.has_value());
+  std::ifstream nrrd(out / "volume.nrrd");
+  std::string line, space;
+  while (std::getline(nrrd, line) && !line.empty())
+    if (line.rfind("space: ", 0) == 0) space = line.substr(7);
+  ASSERT_EQ(space, "left-posterior-superior");
+  const sonospine::imaging::Volume vol = sonospine::io::readVolume(out / "volume.nrrd");
+  int compared = 0;
+  for (const Pair& p : pairs) {
+    const sonospine::imaging::TrackedFrame* match = nullptr;
+    for (const auto& f : seq.frames)
+      if (std::abs(f.timestamp_s - p.t_image) < 1e-6) match = &f;
+    if (!match) continue;
+    for (const auto& [i, j] : {std::pair{100, 200}, std::pair{320, 0}, std::pair{600, 470}}) {
+      const Eigen::Vector4d from_centre((i - 0.5 * (p.size[0] - 1)) * p.spacing[0], (j - 0.5 * (p.size[1] - 1)) * p.spacing[1], 0, 1);
+      const Eigen::Vector3d ras_live = (p.image * from_centre).head<3>();
+      const Eigen::Vector3d lps_file = (match->probe_to_tracker * *seq.image_to_probe * Eigen::Vector4d(i, j, 0, 1)).head<3>();
+      const Eigen::Vector3d ras_file(-lps_file.x(), -lps_file.y(), lps_file.z());  // LPS -> RAS, as Slicer reads the NRRD
+      EXPECT_LT((ras_live - ras_file).norm(), 1e-2) << "mm, pixel " << i << ", " << j;
+      // ... and the saved volume holds data there (covered voxels are at least 1).
+      const Eigen::Vector3d idx = vol.pointToIndex(lps_file);
+      const int a = static_cast<int>(std::lround(idx.x())), b = static_cast<int>(std::lround(idx.y())),
+                c = static_cast<int>(std::lround(idx.z()));
+      ASSERT_TRUE(a >= 0 && b >= 0 && c >= 0 && a < vol.size[0] && b < vol.size[1] && c < vol.size[2]);
+      EXPECT_GT(vol.at(a, b, c), 0);
+    }
+    ++compared;
+  }
+  EXPECT_GE(compared, 5);
   std::filesystem::remove_all(out);
 
-  ASSERT_GE(pairs.size(), 10u) << "frames received";
   for (std::size_t i = 0; i < pairs.size(); ++i) {
     SCOPED_TRACE(i);
     const Pair& p = pairs[i];
@@ -145,11 +186,13 @@ TEST(ScanIgtl, ScanServesFramesAndPosesToAnOpenIGTLinkClient) {
     EXPECT_FLOAT_EQ(p.spacing[1], 0.125f);
     EXPECT_GT(p.max_pixel, 0) << "an all-black frame";
     EXPECT_DOUBLE_EQ(p.t_image, p.t_probe);
-    // The probe points into the back (z_E down) and sits over the table, in mm.
+    // The probe points into the back (z_E down) and sits over the table (x > 100 mm in
+    // the tracker frame, so x < -100 mm in RAS), in mm.
     const Eigen::Matrix3d R = p.probe.topLeftCorner<3, 3>();
     EXPECT_LT((R.transpose() * R - Eigen::Matrix3d::Identity()).cwiseAbs().maxCoeff(), 1e-5);
+    EXPECT_NEAR(R.determinant(), 1.0, 1e-5);  // RAS from LPS is a rotation: no mirror
     EXPECT_LT(R(2, 2), -0.8);
-    EXPECT_GT(p.probe(0, 3), 100.0);
+    EXPECT_LT(p.probe(0, 3), -100.0);
     // The image: i along x_E, j along z_E, centre 239.5 rows below the face and half a column left of the centre line.
     EXPECT_LT((p.image.block<3, 1>(0, 0) - R.col(0)).norm(), 1e-5);
     EXPECT_LT((p.image.block<3, 1>(0, 1) - R.col(2)).norm(), 1e-5);

@@ -44,12 +44,20 @@ class TransformMessage;
 namespace sonospine::stream {
 
 /// One frame to serve; size and spacing default to the scanner's frames (imaging::kScannerGeometry).
+/// OpenIGTLink's coordinates are RAS (3D Slicer's world). This project writes
+/// the tracker frame's coordinates to files declared LPS (sequence files and
+/// volumes, as PLUS and ITK read them), so a message carries
+/// rasFromLps() * (tracker pose): x and y negated, a rotation by 180 degrees
+/// about z (docs/hardware.md, "Coordinates in 3D Slicer").
+inline Eigen::Matrix4d rasFromLps() { return Eigen::Vector4d(-1.0, -1.0, 1.0, 1.0).asDiagonal(); }
+
 struct IgtlFrame {
   double t_s = 0.0;  ///< time stamp (s, the scan clock)
   int width = imaging::kScannerGeometry.width_px, height = imaging::kScannerGeometry.height_px;
   std::vector<std::uint8_t> pixels;  ///< row-major, width x height
   double spacing_x_mm = imaging::kScannerGeometry.pixel_mm, spacing_y_mm = imaging::kScannerGeometry.pixel_mm;
-  Eigen::Matrix4d image_to_reference = Eigen::Matrix4d::Identity();  ///< unit axes, translation = image centre (mm)
+  /// In the receiver's frame (RAS for 3D Slicer): unit axes, translation = image centre (mm).
+  Eigen::Matrix4d image_to_reference = Eigen::Matrix4d::Identity();
   Eigen::Matrix4d probe_to_reference = Eigen::Matrix4d::Identity();  ///< translation in mm
 };
 
