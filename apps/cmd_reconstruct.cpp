@@ -57,9 +57,10 @@ void addReconstructCommand(CLI::App& app, CommandContext& ctx) {
   CLI::Option* holes = cmd->add_option("--hole-radius", o->hole_radius, "Hole-filling kernel half-width in voxels (0: off)")
                            ->capture_default_str()
                            ->check(CLI::Range(0, 32));
-  // The configuration's VolumeReconstruction element sets these.
-  for (CLI::Option* opt : {spacing, compounding, axes, holes}) opt->excludes("--plus-config");
-  cmd->add_option("--transform", o->transform, "Frame transform name in the file (<name>Transform)")->capture_default_str();
+  CLI::Option* transform =
+      cmd->add_option("--transform", o->transform, "Frame transform name in the file (<name>Transform)")->capture_default_str();
+  // The configuration sets these (its VolumeReconstruction element, and the chain picks the transforms).
+  for (CLI::Option* opt : {spacing, compounding, axes, holes, transform}) opt->excludes("--plus-config");
   cmd->add_flag("--gzip", o->gzip, "Compress the volume (NRRD gzip / MetaImage zlib)");
   cmd->add_flag("--strict", o->strict, "Fail on a truncated sequence instead of using its complete frames");
   cmd->callback([o, &ctx] {
@@ -80,7 +81,7 @@ void addReconstructCommand(CLI::App& app, CommandContext& ctx) {
                     << " is not honoured\n";
       }
       io::SequenceReadOptions ro;
-      ro.transform_name = o->transform;
+      ro.transform_name = plus ? std::string() : o->transform;  // with a configuration, the chain picks the transforms
       ro.allow_truncated = !o->strict;
       ro.max_pixel_bytes = static_cast<std::uint64_t>(o->max_input_mb * 1048576.0);
       ro.keep_unusable_frames = plus.has_value();  // the chain decides which transforms a frame needs
@@ -91,7 +92,7 @@ void addReconstructCommand(CLI::App& app, CommandContext& ctx) {
 
       if (plus) {
         const io::PlusReconstructionSettings& rs = *plus->reconstruction;
-        const io::ReferencedFrames rf = io::referencedFrames(seq, *plus, o->transform, o->input);
+        const io::ReferencedFrames rf = io::referencedFrames(seq, *plus, "", o->input);
         const auto t1 = std::chrono::steady_clock::now();
         const imaging::PlusStyleResult rec = imaging::reconstructAsPlus(
             rf.frames, io::plusStyleConfig(rs, static_cast<std::uint64_t>(o->max_volume_mb * 1048576.0)));

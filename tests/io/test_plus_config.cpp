@@ -281,6 +281,14 @@ TEST(PlusConfig, FramesWhoseChainNeedsAnInvalidTransformAreSkipped) {
   };
   const io::ReferencedFrames ok = io::referencedFrames(seq, config("Reference"), "ProbeToTracker", file);
   EXPECT_EQ(ok.frames.size(), 97u);
+  // Read with no transform of its own (every transform in the fields), as --plus-config does: the same chains.
+  io::SequenceReadOptions all = ro;
+  all.transform_name.clear();
+  const io::SequenceReadResult seq_all = io::readSequenceFile(file, all);
+  const io::ReferencedFrames same = io::referencedFrames(seq_all, config("Reference"), "", file);
+  ASSERT_EQ(same.frames.size(), 97u);
+  EXPECT_LT((same.frames[40].image_to_reference - ok.frames[40].image_to_reference).norm(), 1e-12);
+  EXPECT_EQ(io::recordedTransforms(seq_all.frames[0], "", file, 0).size(), 3u);
   const io::ReferencedFrames stylus = io::referencedFrames(seq, config("Stylus"), "ProbeToTracker", file);
   EXPECT_EQ(stylus.frames.size(), 0u);
   EXPECT_EQ(stylus.skipped_transform, 97u);

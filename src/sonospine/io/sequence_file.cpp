@@ -436,6 +436,19 @@ struct FrameParse {
   bool no_timestamp = false;
 };
 
+// The frame's own transform `tname` (value and status) into probe_to_tracker and transform_ok.
+void parseFrameTransform(const std::filesystem::path& path, const std::string& label, const std::string& tname,
+                         const std::string* value, const std::string* status, imaging::TrackedFrame& f) {
+  if (status) f.transform_ok = *status == "OK";
+  if (value) {
+    const std::vector<double> v = parseNumbers(path, label + "_" + tname, *value, 16);
+    for (int r = 0; r < 4; ++r)
+      for (int c = 0; c < 4; ++c) f.probe_to_tracker(r, c) = v[static_cast<std::size_t>(4 * r + c)];
+  } else if (f.transform_ok) {
+    throw FileError(path, label + "_" + tname, "missing (expected 16 numbers, row-major, mm; is the transform named differently?)");
+  }
+}
+
 FrameParse parseFrameFields(const std::filesystem::path& path, const std::string& label, const FieldMap& fv,
                             const std::string& tname) {
   FrameParse out;
@@ -445,15 +458,8 @@ FrameParse parseFrameFields(const std::filesystem::path& path, const std::string
     return j == fv.end() ? nullptr : &j->second;
   };
   try {
-    if (const std::string* st = get(tname + "Status")) f.transform_ok = *st == "OK";
-    if (const std::string* tv = get(tname)) {
-      const std::vector<double> v = parseNumbers(path, label + "_" + tname, *tv, 16);
-      for (int r = 0; r < 4; ++r)
-        for (int c = 0; c < 4; ++c) f.probe_to_tracker(r, c) = v[static_cast<std::size_t>(4 * r + c)];
-    } else if (f.transform_ok) {
-      throw FileError(path, label + "_" + tname,
-                      "missing (expected 16 numbers, row-major, mm; is the transform named differently?)");
-    }
+    // With no transform name of its own, every transform stays in `fields` (recordedTransforms()).
+    if (!tname.empty()) parseFrameTransform(path, label, tname, get(tname), get(tname + "Status"), f);
     if (const std::string* ts = get("Timestamp"))
       f.timestamp_s = parseNumbers(path, label + "_Timestamp", *ts, 1)[0];
     else
@@ -529,7 +535,7 @@ SequenceReadResult readSequenceFile(const std::filesystem::path& path, const Seq
 
   // Frame by frame: fields, then pixels; a short read ends the valid prefix.
   // (Nothing is allocated per declared frame up front: DimSize may be corrupt.)
-  const std::string tname = options.transform_name + "Transform";
+  const std::string tname = options.transform_name.empty() ? std::string() : options.transform_name + "Transform";
   bool missing_timestamp = false;
   PayloadReader payload(lay.data_file, lay.data_offset, lay.compressed, lay.compressed_size);
   static const FieldMap kNone;
@@ -579,7 +585,8 @@ std::vector<RecordedTransform> recordedTransforms(const imaging::TrackedFrame& f
                                                   const std::filesystem::path& file, std::size_t frame_index) {
   std::vector<RecordedTransform> out;
   const auto split = imaging::splitTransformName;
-  if (const auto ft = split(transform_name)) out.push_back({ft->first, ft->second, frame.probe_to_tracker, frame.transform_ok});
+  if (const auto ft = transform_name.empty() ? std::nullopt : split(transform_name))
+    out.push_back({ft->first, ft->second, frame.probe_to_tracker, frame.transform_ok});
   const std::string suffix = "Transform";
   for (const auto& [key, value] : frame.fields) {
     if (key.size() <= suffix.size() || key.compare(key.size() - suffix.size(), suffix.size(), suffix) != 0) continue;

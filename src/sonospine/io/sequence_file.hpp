@@ -83,6 +83,8 @@ class SequenceFileWriter {
 };
 
 struct SequenceReadOptions {
+  /// The frame transform read into probe_to_tracker and transform_ok. Empty:
+  /// none (every transform stays in `fields`; a PLUS configuration chooses the chain).
   std::string transform_name = "ProbeToTracker";
   /// Return frames with a non-OK status too (flags set) instead of skipping them.
   bool keep_unusable_frames = false;
@@ -126,8 +128,8 @@ struct RecordedTransform {
 };
 
 /// Every transform of a frame read by readSequenceFile(): the one it was read
-/// with (`transform_name`, in probe_to_tracker and transform_ok) and the others
-/// kept in `fields`. `file` and `frame_index` name the field in errors
+/// with (`transform_name`, in probe_to_tracker and transform_ok; none when
+/// empty) and the others kept in `fields`. `file` and `frame_index` name the field in errors
 /// (FileError: not 16 numbers).
 std::vector<RecordedTransform> recordedTransforms(const imaging::TrackedFrame& frame, const std::string& transform_name,
                                                   const std::filesystem::path& file, std::size_t frame_index);
