@@ -174,7 +174,7 @@ nlohmann::json imagingJson(const scan::ScanImaging& imaging, const scan::Imaging
                       {"coronal", im.coronal.filename().string()},
                       {"coronal_raw", im.coronal_raw.filename().string()},
                       {"curvature", im.curvature_json.filename().string()},
-                      {"reconstruction_s", im.reconstruction_s},
+                      {"reconstruction_s", imaging.times().reconstruction_s + imaging.times().measurement_s},
                       {"sequence_compressed", im.sequence_compression.has_value()}};
   if (im.sequence_compression) {
     j["sequence_bytes"] = im.sequence_compression->bytes_after;
@@ -213,6 +213,33 @@ void writeScanFiles(const scan::ScanOutputDir& out, nlohmann::json& summary, sca
     summary["imaging"] = imagingJson(*imaging, im);
     out.writeSummary(summary);
   }
+}
+
+using Clock = std::chrono::steady_clock;
+double secondsSince(Clock::time_point t0) { return std::chrono::duration<double>(Clock::now() - t0).count(); }
+
+/// summary.json's timing of the whole command, added when everything else is
+/// written: its parts (the setup before the session, the session's own, the
+/// imaging's, the report, what is left), its wall time, and real_time_factor
+/// for the whole command (simulated time over the command's wall time).
+void addCommandTiming(nlohmann::json& summary, const scan::ScanResult& r, const scan::ScanImaging* imaging, double setup_s,
+                      double report_s, double command_s) {
+  nlohmann::json& t = summary["timing"];
+  nlohmann::json& parts = t["parts_s"];
+  parts["setup"] = setup_s;
+  if (imaging) {
+    const scan::ImagingTimes& it = imaging->times();
+    parts["reconstruction"] = it.reconstruction_s;
+    parts["measurement"] = it.measurement_s;
+    parts["compression"] = it.compression_s;
+    t["images_s"] = {{"render", it.render_s}, {"detect", it.detect_s}, {"record", it.record_s}};
+  }
+  parts["report"] = report_s;
+  double listed = 0.0;
+  for (const auto& [name, v] : parts.items()) listed += v.get<double>();
+  parts["other"] = std::max(0.0, command_s - listed);
+  t["command_wall_s"] = command_s;
+  t["real_time_factor"] = r.figures.simulated_s / std::max(1e-9, command_s);
 }
 
 /// --igtl-port: the server, and a frame callback that publishes each B-mode frame (never blocks).
@@ -396,6 +423,7 @@ void writePathCsv(const std::filesystem::path& file, const scan::ScanPath& path,
 
 /// sonospine scan --robot: the same ScanSession on the real arm (velocity mode).
 int runHardwareScan(const ScanOptions& o) {
+  const auto command0 = Clock::now();
   if (o.mode != "velocity") throw std::invalid_argument("--robot needs --mode velocity (the xArm streams joint velocities, mode 4)");
   if (o.ft.empty()) throw std::invalid_argument("--robot needs --ft DEVICE (the FT300's serial port, e.g. /dev/ttyUSB0): no scan without force feedback");
   if (o.cloud.empty() || o.camera_pose.empty()) {
@@ -460,6 +488,7 @@ int runHardwareScan(const ScanOptions& o) {
   if (received) hooks.on_image = withPublishing(received->callback(), igtl.get(), *imaging);
   streamLog(hooks, log);
   refuseToStartIfStopped();
+  const double setup_s = secondsSince(command0);
   const scan::ScanResult result = session.run(hooks);
   io.finish();
   ft.stopStream();
@@ -482,6 +511,8 @@ int runHardwareScan(const ScanOptions& o) {
     reportUltrasound(*ultrasound, *received);
   }
   writeScanFiles(out_dir, summary, imaging.get(), result, log);
+  addCommandTiming(summary, result, imaging.get(), setup_s, 0.0, secondsSince(command0));
+  out_dir.writeSummary(summary);
   reportAbort(result);
   std::cout << "hardware scan: " << n.commands_sent << " velocity commands, " << result.figures.events.size()
             << " safety events" << (io.failure().empty() ? "" : "; link: " + io.failure()) << "\nwrote "
@@ -490,6 +521,7 @@ int runHardwareScan(const ScanOptions& o) {
 }
 
 int runScan(const ScanOptions& o) {
+  const auto command0 = Clock::now();
   const StopSignals stop_signals(kScanStopMessage);
   if (!o.robot.empty()) return runHardwareScan(o);
   const sim::Subject subject = o.subject_file.empty() ? sim::builtinSubject(o.subject) : sim::loadSubject(o.subject_file);
@@ -558,6 +590,7 @@ int runScan(const ScanOptions& o) {
   if (!faults.empty()) hooks = injector.attach(hooks);
   streamLog(hooks, log);
   refuseToStartIfStopped();
+  const double setup_s = secondsSince(command0);
   const scan::ScanResult result = session.run(hooks);
   if (ultrasound) ultrasound->stop();
   scan::ScanMetadata meta{subject.name, o.mode, sc.force_N, cfg.weights, o.impedance, o.seed};
@@ -587,14 +620,18 @@ int runScan(const ScanOptions& o) {
   writeScanFiles(out_dir, summary, imaging.get(), result, log);
   reportAbort(result);
   writePathCsv(out / "path.csv", path, *anatomy);
+  const auto report0 = Clock::now();
   const std::filesystem::path report = scan::writeScanReport(out, summary, result.log);  // DIR/report.html
+  addCommandTiming(summary, result, imaging.get(), setup_s, secondsSince(report0), secondsSince(command0));
+  out_dir.writeSummary(summary);
   std::cout << "subject " << subject.name << ", " << o.mode << " mode, " << sc.force_N << " N, sweep "
             << result.figures.sweep_length_m * 1e3 << " mm"
             << (result.figures.sweep_completed ? "" : " of " + std::to_string(static_cast<int>(result.figures.planned_sweep_length_m * 1e3 + 0.5)) + " mm planned (stopped)")
             << "\n"
             << "force error rms " << summary["force"]["rms_error_N"] << " N, max " << summary["force"]["max_abs_error_N"]
             << " N; lateral rms " << summary["pose"]["lateral_rms_mm"] << " mm; orientation rms "
-            << summary["pose"]["orientation_rms_deg"] << " deg; real-time factor " << result.figures.real_time_factor
+            << summary["pose"]["orientation_rms_deg"] << " deg; real-time factor " << summary["timing"]["real_time_factor"]
+            << " (the whole command; " << result.figures.control_real_time_factor << " without the images)"
             << "\ncurvature: estimated " << summary["curvature"]["estimated_deg"] << " deg, true "
             << summary["curvature"]["true_deg"] << " deg\nwrote " << (out / "summary.json").string() << ", "
             << (out / "log.csv").string() << "\n";

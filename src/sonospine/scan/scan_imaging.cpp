@@ -9,6 +9,11 @@
 
 namespace sonospine::scan {
 
+namespace {
+using Clock = std::chrono::steady_clock;
+double secondsSince(Clock::time_point t0) { return std::chrono::duration<double>(Clock::now() - t0).count(); }
+}  // namespace
+
 ScanImaging::ScanImaging(const sim::Anatomy& anatomy, const std::filesystem::path& out_dir, const ScanImagingConfig& cfg)
     : ScanImaging(out_dir, cfg) {
   anatomy_ = &anatomy;
@@ -32,11 +37,13 @@ ScanImaging::ScanImaging(const std::filesystem::path& out_dir, const ScanImaging
 std::optional<FrameObservation> ScanImaging::onFrame(double t, const Eigen::Matrix3d& R_E, const Eigen::Vector3d& p_E,
                                                      double force_N) {
   if (!anatomy_) throw std::logic_error("ScanImaging::onFrame simulates frames: it needs a subject");
+  const auto t0 = Clock::now();
   const sim::UltrasoundFrame f = simulator_.render(*anatomy_, R_E, p_E, t, force_N, workspace_);
   imaging::Image8 image(f.image.cols, f.image.rows);
   for (int r = 0; r < f.image.rows; ++r) {
     std::memcpy(&image.at(0, r), f.image.ptr<std::uint8_t>(r), static_cast<std::size_t>(f.image.cols));
   }
+  times_.render_s += secondsSince(t0);
   return recordFrame(t, image, R_E, p_E, force_N);
 }
 
@@ -59,10 +66,14 @@ std::optional<FrameObservation> ScanImaging::recordFrame(double t, const imaging
   frame_.image = image;
   frame_.fields = fields;
   frame_.fields["ContactForce"] = std::to_string(force_N);
+  const auto t0 = Clock::now();
   writer_->append(frame_);
+  times_.record_s += secondsSince(t0);
   if (!detector_) return std::nullopt;
+  const auto t1 = Clock::now();
   const cv::Mat view(image.height, image.width, CV_8UC1, const_cast<std::uint8_t*>(image.pixels.data()));
   const perception::SpinousDetection d = detector_->detect(view);
+  times_.detect_s += secondsSince(t1);
   FrameObservation o;
   o.detected = d.detected;
   o.lateral_offset_m = d.detected ? d.lateral_offset_mm * 1e-3 : 0.0;
@@ -157,11 +168,13 @@ void writeCurvatureImages(const CurvatureMeasurement& m, const std::filesystem::
 ImagingOutputs ScanImaging::finish() {
   ImagingOutputs out = reconstructAndMeasure();
   if (compress_sequence_) {
+    const auto t0 = Clock::now();
     try {
       out.sequence_compression = io::compressSequenceFile(out.sequence);
     } catch (const io::FileError& e) {
       out.sequence_compression_error = e.what();
     }
+    times_.compression_s = secondsSince(t0);
   }
   return out;
 }
@@ -182,11 +195,13 @@ ImagingOutputs ScanImaging::reconstructAndMeasure() {
     out.curvature["note"] = out.curve_note;
     return out;
   }
-  const auto t0 = std::chrono::steady_clock::now();
+  const auto t0 = Clock::now();
   const io::SequenceReadResult seq = io::readSequenceFile(out.sequence);
   const imaging::ReconstructionResult rec = imaging::reconstructVolume(seq.frames, imaging::ReconstructionConfig{});
   out.volume = out_ / "volume.nrrd";
   io::writeVolume(out.volume, rec.volume);
+  times_.reconstruction_s = secondsSince(t0);
+  const auto t1 = Clock::now();
   CurvatureOptions co;
   // The anatomical lengths scale with the patient's height (known, as in the clinic).
   if (anatomy_) co.cobb = imaging::scaledToHeight(co.cobb, anatomy_->subject().height_m);
@@ -204,7 +219,7 @@ ImagingOutputs ScanImaging::reconstructAndMeasure() {
     f << out.curvature.dump(2) << "\n";
     if (!f) throw std::runtime_error(out.curvature_json.string() + ": write failed");
   }
-  out.reconstruction_s = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+  times_.measurement_s = secondsSince(t1);
   return out;
 }
 

@@ -72,6 +72,16 @@ CurvatureMeasurement measureCurvature(const imaging::Volume& volume, const Curva
 void writeCurvatureImages(const CurvatureMeasurement& m, const std::filesystem::path& overlay_png,
                           const std::filesystem::path& raw_png);
 
+/// Wall time (s) of each imaging part over the scan.
+struct ImagingTimes {
+  double render_s = 0;          ///< simulating the B-mode frames (the twin only)
+  double detect_s = 0;          ///< the spinous-process detector
+  double record_s = 0;          ///< appending the frames to scan.seq.mha
+  double reconstruction_s = 0;  ///< reading the sequence back, the volume, volume.nrrd
+  double measurement_s = 0;     ///< the coronal image, the curvature, its files
+  double compression_s = 0;     ///< compressing scan.seq.mha (--compress-frames)
+};
+
 struct ImagingOutputs {
   std::size_t frames = 0;
   std::optional<double> spa_deg;        ///< spinous-process angle from the coronal image (primary curve)
@@ -82,7 +92,6 @@ struct ImagingOutputs {
   /// The curvature keys for summary.json (CurvatureMeasurement::json plus true_deg and secondary_true_deg).
   nlohmann::json curvature = nlohmann::json::object();
   std::filesystem::path sequence, volume, coronal, coronal_raw, curvature_json;
-  double reconstruction_s = 0.0;
   /// Set when the sequence was compressed at the end (ScanImagingConfig::compress_sequence);
   /// when that failed, why (the file is then left uncompressed, as recorded).
   std::optional<io::SequenceCompression> sequence_compression;
@@ -115,6 +124,7 @@ class ScanImaging {
   /// results are all written by then).
   ImagingOutputs finish();
   const std::string& detectorName() const { return detector_name_; }
+  const ImagingTimes& times() const { return times_; }
   /// The frame of the last onFrame() call (its image and probe pose), e.g. for live streaming.
   const imaging::TrackedFrame& lastFrame() const { return frame_; }
 
@@ -130,6 +140,7 @@ class ScanImaging {
   std::string detector_name_ = "none";
   std::unique_ptr<io::SequenceFileWriter> writer_;
   imaging::TrackedFrame frame_;
+  ImagingTimes times_;
 };
 
 }  // namespace sonospine::scan

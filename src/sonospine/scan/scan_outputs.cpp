@@ -34,12 +34,22 @@ nlohmann::json summaryJson(const ScanResult& r, const ScanMetadata& m) {
   j["centering"] = {{"offset_rms_mm", numberOrNull(f.centering_offset_rms_mm, detector)},
                     {"detected_fraction", f.frames > 0 ? nlohmann::json(f.detected_fraction) : nlohmann::json()}};
   j["curvature"] = {{"estimated_deg", nullptr}, {"true_deg", nullptr}};
+  // The session's own timing; the command adds its parts (setup, reconstruction,
+  // report) and replaces real_time_factor by the whole command's (docs/experiments.md, "Timing").
   j["timing"] = {{"real_time_factor", f.real_time_factor},
+                 {"session_real_time_factor", f.real_time_factor},
+                 {"control_real_time_factor", f.control_real_time_factor},
                  {"control_step_us_median", f.control_step_us_median},
                  {"qp_us_median", f.qp_us_median},
                  {"qp_us_p99", f.qp_us_p99},
                  {"simulated_s", f.simulated_s},
-                 {"sweep_s", f.sweep_duration_s}};
+                 {"sweep_s", f.sweep_duration_s},
+                 {"session_wall_s", f.session_wall_s},
+                 {"parts_s",
+                  {{"physics", f.physics_wall_s},
+                   {"control", f.control_wall_s},
+                   {"images", f.image_wall_s},
+                   {"session_other", std::max(0.0, f.session_wall_s - f.physics_wall_s - f.control_wall_s - f.image_wall_s)}}}};
   nlohmann::json events = nlohmann::json::array();
   nlohmann::json abort_reason = nullptr;  // the first fault of an aborted scan: what stopped it
   for (const auto& e : f.events) {

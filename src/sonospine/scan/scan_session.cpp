@@ -1,6 +1,7 @@
 #include "sonospine/scan/scan_session.hpp"
 
 #include <algorithm>
+#include <numeric>
 #include <cmath>
 #include <numbers>
 #include <stdexcept>
@@ -448,7 +449,11 @@ void SessionRun::logRow(double true_force_N, double lateral_mm, double orientati
   result_.log.push_back(row);
 }
 
-void SessionRun::nextPeriod() { io_.step(); }
+void SessionRun::nextPeriod() {
+  const auto w0 = Clock::now();
+  io_.step();
+  s_.stats.physics_wall_s += std::chrono::duration<double>(Clock::now() - w0).count();
+}
 
 // ---- finish -----------------------------------------------------------------
 
@@ -465,7 +470,12 @@ ScanResult SessionRun::finish() {
   SessionStatistics& st = s_.stats;
   const double wall = std::chrono::duration<double>(Clock::now() - wall0_).count();
   fig.simulated_s = io_.time() - s_.t_start;
-  fig.real_time_factor = fig.simulated_s / std::max(1e-9, wall - st.image_wall_s);
+  fig.session_wall_s = wall;
+  fig.physics_wall_s = st.physics_wall_s;
+  fig.image_wall_s = st.image_wall_s;
+  fig.control_wall_s = 1e-6 * std::accumulate(st.step_us.begin(), st.step_us.end(), 0.0);
+  fig.real_time_factor = fig.simulated_s / std::max(1e-9, wall);
+  fig.control_real_time_factor = fig.simulated_s / std::max(1e-9, wall - st.image_wall_s);
   fig.control_step_us_median = median(st.step_us);
   fig.qp_us_median = median(st.qp_us);
   fig.qp_us_p99 = quantile(st.qp_us, 0.99);

@@ -205,7 +205,15 @@ struct ScanFigures {
   double sensor_rms_error_N = 0, sensor_max_abs_error_N = 0, sensor_max_N = 0;
   double lateral_rms_mm = 0, orientation_rms_deg = 0;
   double centering_offset_rms_mm = 0, detected_fraction = 0;
-  double real_time_factor = 0, control_step_us_median = 0, qp_us_median = 0, qp_us_p99 = 0;
+  /// Wall time of the session (the whole scan, images included) and of its
+  /// parts: the back-end's step (the twin's physics, or the hardware's I/O),
+  /// the controller, and the image callback (rendering, detection, recording).
+  double session_wall_s = 0, physics_wall_s = 0, control_wall_s = 0, image_wall_s = 0;
+  /// simulated_s / session_wall_s: the scan's speed as a user sees it, images included.
+  double real_time_factor = 0;
+  /// simulated_s / (session_wall_s - image_wall_s): without the image callback.
+  double control_real_time_factor = 0;
+  double control_step_us_median = 0, qp_us_median = 0, qp_us_p99 = 0;
   /// What was swept: the planned sweep when it completed, else from its start
   /// to where it stopped (0 when it never started).
   double sweep_duration_s = 0, sweep_length_m = 0, simulated_s = 0;

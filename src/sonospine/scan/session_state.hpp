@@ -106,7 +106,7 @@ struct SafeStop {
 struct SessionStatistics {
   ErrorStats force, sensor, lateral, orientation, centring;
   std::vector<float> step_us, qp_us;
-  double image_wall_s = 0.0;
+  double image_wall_s = 0.0, physics_wall_s = 0.0;
 };
 
 struct SessionState {
