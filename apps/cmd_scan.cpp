@@ -620,6 +620,8 @@ int runScan(const ScanOptions& o) {
   writeScanFiles(out_dir, summary, imaging.get(), result, log);
   reportAbort(result);
   writePathCsv(out / "path.csv", path, *anatomy);
+  // The report shows the timing up to itself; summary.json then gets the report's time too.
+  addCommandTiming(summary, result, imaging.get(), setup_s, 0.0, secondsSince(command0));
   const auto report0 = Clock::now();
   const std::filesystem::path report = scan::writeScanReport(out, summary, result.log);  // DIR/report.html
   addCommandTiming(summary, result, imaging.get(), setup_s, secondsSince(report0), secondsSince(command0));
