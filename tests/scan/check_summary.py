@@ -24,6 +24,22 @@ if missing:
     sys.exit("missing keys: " + ", ".join(missing))
 if not (s["force"]["max_abs_error_N"] < 2.0 and s["frames"] > 0 and s["timing"]["real_time_factor"] > 1):
     sys.exit("implausible figures: %s" % json.dumps(s))
+# Timing: the parts add up to the command's wall time, and real_time_factor is
+# simulated time over it (images, reconstruction and report included).
+t = s["timing"]
+parts = t["parts_s"]
+for name in ("setup", "physics", "control", "images", "session_other", "reconstruction", "measurement", "report", "other"):
+    if not (name in parts and parts[name] >= 0):
+        sys.exit("timing.parts_s.%s missing or negative: %s" % (name, json.dumps(t)))
+measured = sum(v for k, v in parts.items() if k != "other")  # timed separately: none may be counted twice
+if not (measured <= 1.01 * t["command_wall_s"] and abs(measured + parts["other"] - t["command_wall_s"]) < 1e-6):
+    sys.exit("timing parts do not add up to the command's wall time: %s" % json.dumps(t))
+if abs(t["real_time_factor"] - t["simulated_s"] / t["command_wall_s"]) > 1e-9 * t["real_time_factor"]:
+    sys.exit("timing.real_time_factor is not simulated_s / command_wall_s: %s" % json.dumps(t))
+if not (t["control_real_time_factor"] >= t["session_real_time_factor"] >= t["real_time_factor"] > 0):
+    sys.exit("real-time factors out of order: %s" % json.dumps(t))
+if not all(t["images_s"][k] >= 0 for k in ("render", "detect", "record")) or t["images_s"]["render"] <= 0:
+    sys.exit("timing.images_s: %s" % json.dumps(t))
 if not math.isfinite(s["curvature"]["true_deg"]):
     sys.exit("no true curvature")
 print("summary ok")
