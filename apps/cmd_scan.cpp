@@ -236,7 +236,8 @@ void addCommandTiming(nlohmann::json& summary, const scan::ScanResult& r, const 
   }
   parts["report"] = report_s;
   double listed = 0.0;
-  for (const auto& [name, v] : parts.items()) listed += v.get<double>();
+  for (const auto& [name, v] : parts.items())
+    if (name != "other") listed += v.get<double>();  // (set by an earlier call)
   parts["other"] = std::max(0.0, command_s - listed);
   t["command_wall_s"] = command_s;
   t["real_time_factor"] = r.figures.simulated_s / std::max(1e-9, command_s);
