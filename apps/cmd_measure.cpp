@@ -74,7 +74,7 @@ void addMeasureCommand(CLI::App& app, CommandContext& ctx) {
   struct Opts {
     std::string input, png, json, projection = "bone", band = "auto";
     int depth_axis = 2;
-    double height_m = 1.70;
+    double height_m = scan::kDefaultHeight_m;
     double process_length_mm = 0.0;
     bool rows = false;
   };
@@ -109,7 +109,7 @@ void addMeasureCommand(CLI::App& app, CommandContext& ctx) {
       }
     }
     try {
-      scan::CurvatureOptions opt;
+      scan::CurvatureOptions opt = scan::curvatureOptionsForHeight(o->height_m);  // as the scan measures
       if (o->band != "auto") {
         double a = 0.0, b = 0.0;
         char comma = 0;
@@ -126,7 +126,6 @@ void addMeasureCommand(CLI::App& app, CommandContext& ctx) {
       opt.first_bone = o->projection == "bone";
       opt.coronal.projection = o->projection == "mean" ? imaging::Projection::Mean : imaging::Projection::Max;
       opt.coronal.depth_axis = o->depth_axis;
-      opt.cobb = imaging::scaledToHeight(opt.cobb, o->height_m);
       if (o->process_length_mm > 0.0) opt.cobb.process_length_mm = o->process_length_mm;
       const imaging::Volume vol = io::readVolume(o->input);
       if (const std::string big = pngTooLarge(vol, o->depth_axis); !big.empty()) throw io::FileError(o->input, "", big);

@@ -6,7 +6,10 @@
 #include <filesystem>
 #include <fstream>
 
+#include <Eigen/Geometry>
+
 #include "sonospine/io/sequence_file.hpp"
+#include "sonospine/io/volume_file.hpp"
 #include "sonospine/scan/scan_imaging.hpp"
 
 using namespace sonospine;
@@ -60,4 +63,28 @@ TEST(ScanImagingCompression, AFailedCompressionLeavesTheRecordingAndSaysWhy) {
   const io::SequenceReadResult seq = io::readSequenceFile(out.sequence);
   EXPECT_EQ(seq.frames.size(), 12u);
   EXPECT_FALSE(seq.truncated);
+}
+
+TEST(ScanImagingMeasurement, TheScanMeasuresTheVolumeAsSaved) {
+  // A rotated probe: the volume's axes are not the tracker's, and its text header
+  // rounds the spacing in the last bit. The scan's curvature numbers are those of
+  // the saved volume.nrrd measured again (`sonospine measure --height 1.70`).
+  const auto dir = std::filesystem::path(::testing::TempDir()) / "scan_imaging_measure";
+  std::filesystem::remove_all(dir);
+  scan::ScanImagingConfig ic;
+  ic.detector = "none";
+  scan::ScanImaging imaging(dir, ic);
+  imaging::Image8 image(imaging::kImageWidth, imaging::kImageHeight);
+  for (int y = 0; y < image.height; ++y)
+    for (int x = 0; x < image.width; ++x)
+      image.pixels[static_cast<std::size_t>(y * image.width + x)] =
+          static_cast<std::uint8_t>(y > 150 + x / 20 && y < 170 + x / 20 ? 220 : 20 + (x * 7 + y * 3) % 40);
+  const Eigen::Matrix3d R = Eigen::AngleAxisd(0.2, Eigen::Vector3d(0.1, 0.3, 1.0).normalized()).toRotationMatrix();
+  for (int k = 0; k < 40; ++k)
+    imaging.recordFrame(0.1 * k, image, R, Eigen::Vector3d(0.4 + 0.0002 * k, 0.001 * k, 0.1), 10.0);
+  const scan::ImagingOutputs out = imaging.finish();
+  const imaging::Volume saved = io::readVolume(out.volume);
+  const scan::CurvatureMeasurement again = scan::measureCurvature(saved, scan::curvatureOptionsForHeight(scan::kDefaultHeight_m));
+  EXPECT_EQ(out.curvature.dump(), again.json.dump());  // every number, the options included
+  EXPECT_TRUE(out.curvature["band_below_skin_mm"].is_array());
 }

@@ -87,6 +87,12 @@ nlohmann::json optional(bool ok, double v) { return ok ? nlohmann::json(v) : nlo
 
 }  // namespace
 
+CurvatureOptions curvatureOptionsForHeight(double height_m) {
+  CurvatureOptions o;
+  o.cobb = imaging::scaledToHeight(o.cobb, height_m);  // the anatomical lengths scale with the patient's height
+  return o;
+}
+
 CurvatureMeasurement measureCurvature(const imaging::Volume& volume, const CurvatureOptions& o) {
   CurvatureMeasurement m;
   imaging::CoronalConfig cc = o.coronal;
@@ -200,12 +206,13 @@ ImagingOutputs ScanImaging::reconstructAndMeasure() {
   const imaging::ReconstructionResult rec = imaging::reconstructVolume(seq.frames, imaging::ReconstructionConfig{});
   out.volume = out_ / "volume.nrrd";
   io::writeVolume(out.volume, rec.volume);
+  // What is measured is the volume as saved (read back: its text header rounds the
+  // spacing in the last bit), so `sonospine measure volume.nrrd --height H` gives the same numbers.
+  const imaging::Volume saved = io::readVolume(out.volume);
   times_.reconstruction_s = secondsSince(t0);
   const auto t1 = Clock::now();
-  CurvatureOptions co;
-  // The anatomical lengths scale with the patient's height (known, as in the clinic).
-  if (anatomy_) co.cobb = imaging::scaledToHeight(co.cobb, anatomy_->subject().height_m);
-  const CurvatureMeasurement m = measureCurvature(rec.volume, co);
+  CurvatureOptions co = curvatureOptionsForHeight(anatomy_ ? anatomy_->subject().height_m : kDefaultHeight_m);
+  const CurvatureMeasurement m = measureCurvature(saved, co);
   out.coronal = out_ / "coronal.png";
   out.coronal_raw = out_ / "coronal_raw.png";
   writeCurvatureImages(m, out.coronal, out.coronal_raw);

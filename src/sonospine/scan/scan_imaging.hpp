@@ -47,6 +47,12 @@ struct CurvatureOptions {
   imaging::CobbEstimateConfig cobb;
 };
 
+/// The height assumed when the patient's is not known (an adult; `measure --height`'s default).
+inline constexpr double kDefaultHeight_m = 1.70;
+/// The default options with the anatomical lengths scaled to a patient of this
+/// height: what the scan and `sonospine measure --height` use.
+CurvatureOptions curvatureOptionsForHeight(double height_m);
+
 /// Everything measured on one volume.
 struct CurvatureMeasurement {
   imaging::CoronalImage coronal;
