@@ -232,10 +232,14 @@ double traceSlope(std::vector<Eigen::Vector2d>& p, double reject_mm, std::size_t
 /// Slope dZ/ds, along the horizontal direction `dir` of a depth slice, of
 /// the posterior face of a lamina (side +1: towards +X) of roof angle alpha,
 /// for a vertebra with the axes of vertebraAxes(phi, beta) rotated by theta.
-double laminaSlope(double side, double alpha, double theta, const Eigen::Vector3d& x0, const Eigen::Vector3d& z0,
-                   const Eigen::Vector3d& dir) {
-  const Eigen::Vector3d xa = std::cos(theta) * x0 - std::sin(theta) * z0, za = std::sin(theta) * x0 + std::cos(theta) * z0;
-  const Eigen::Vector3d n = side * std::sin(alpha) * xa + std::cos(alpha) * za;
+/// The vertebra's axes rotated by theta (cos and sin given): xa, za.
+struct RotatedAxes {
+  Eigen::Vector3d xa, za;
+  RotatedAxes(double c, double s, const Eigen::Vector3d& x0, const Eigen::Vector3d& z0)
+      : xa(c * x0 - s * z0), za(s * x0 + c * z0) {}
+};
+double laminaSlope(double side, double sin_alpha, double cos_alpha, const RotatedAxes& axes, const Eigen::Vector3d& dir) {
+  const Eigen::Vector3d n = side * sin_alpha * axes.xa + cos_alpha * axes.za;
   return -n.dot(dir) / n.z();
 }
 
@@ -275,22 +279,35 @@ double laminaRotation(const std::vector<Eigen::Vector3d>& slice, const Eigen::Ve
   vertebraAxes(phi, beta, x0, z0);
   const double deg = 1.0 / kDeg;
   double best = std::numeric_limits<double>::infinity(), bt = kNaN, ba = kNaN;
-  const auto consider = [&](double th, double al) {
-    const double el = laminaSlope(-1.0, al, th, x0, z0, dir) - sl, er = laminaSlope(1.0, al, th, x0, z0, dir) - sr;
-    const double c = el * el + er * er;
-    if (c < best) {
-      best = c;
-      bt = th;
-      ba = al;
+  // Grid search over (theta, alpha), then two finer grids around the best; the
+  // sines and cosines of each grid's values are computed once.
+  struct Angle {
+    double value, sin, cos;
+  };
+  const auto angles = [](double from, double to, double step) {
+    std::vector<Angle> out;
+    for (double a = from; a <= to + 1e-12; a += step) out.push_back({a, std::sin(a), std::cos(a)});
+    return out;
+  };
+  const auto search = [&](const std::vector<Angle>& thetas, const std::vector<Angle>& alphas) {
+    for (const Angle& th : thetas) {
+      const RotatedAxes axes(th.cos, th.sin, x0, z0);
+      for (const Angle& al : alphas) {
+        const double el = laminaSlope(-1.0, al.sin, al.cos, axes, dir) - sl, er = laminaSlope(1.0, al.sin, al.cos, axes, dir) - sr;
+        const double c = el * el + er * er;
+        if (c < best) {
+          best = c;
+          bt = th.value;
+          ba = al.value;
+        }
+      }
     }
   };
   const double tmax = cfg.max_rotation_deg * deg;
-  for (double th = -tmax; th <= tmax + 1e-12; th += 0.5 * deg)
-    for (double al = 5.0 * deg; al <= 60.0 * deg + 1e-12; al += 0.5 * deg) consider(th, al);
+  search(angles(-tmax, tmax, 0.5 * deg), angles(5.0 * deg, 60.0 * deg, 0.5 * deg));
   for (double step : {0.1 * deg, 0.02 * deg}) {
     const double t0 = bt, a0 = ba;
-    for (double th = t0 - 5 * step; th <= t0 + 5 * step + 1e-12; th += step)
-      for (double al = a0 - 5 * step; al <= a0 + 5 * step + 1e-12; al += step) consider(th, al);
+    search(angles(t0 - 5 * step, t0 + 5 * step, step), angles(a0 - 5 * step, a0 + 5 * step, step));
   }
   // The two slopes are met exactly by some (theta, alpha) unless the traces are not a roof.
   if (!(best < 0.01)) return kNaN;
