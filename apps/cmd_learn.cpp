@@ -138,7 +138,8 @@ void addLearnCommand(CLI::App& app, CommandContext& ctx) {
         const int K = model.gmm.components();
         for (const auto& [k, b] : model.choice.bic) {
           std::printf("  K = %d  BIC %9.1f", k, b);
-          if (fit.held_out) std::printf("  held-out %8.3f +- %.3f", fit.held_out->score.at(k), fit.held_out->standard_error.at(k));
+          if (fit.held_out && fit.held_out->score.count(k))  // (not every K fits the smaller training sets)
+            std::printf("  held-out %8.3f +- %.3f", fit.held_out->score.at(k), fit.held_out->standard_error.at(k));
           std::printf("%s\n", k != K ? "" : by_bic ? "  <- chosen (lowest BIC)" : fit.held_out ? "  <- chosen (highest held-out)" : "");
         }
         if (fit.held_out)

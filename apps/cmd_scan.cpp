@@ -76,11 +76,10 @@ constexpr double kUltrasoundStartWait_s = 5.0;
 /// On the twin (simulated clock) each image period waits this long (wall) for a received frame.
 constexpr double kTwinFrameWait_s = 0.25;
 
-/// --ultrasound: connected, with a first frame seen, or a clear error before anything moves.
 // --impedance on the twin: 'constant', a schedule file, or 'learned': learnt
 // here from 5 demonstrations of the subject by the twin's scripted expert
-// (`sonospine demos`, seed --seed; `sonospine learn`'s defaults), written to
-// OUT/impedance.json and OUT/impedance_bands.csv.
+// (`sonospine demos` and `sonospine learn` with their defaults, both seeded by
+// --seed), written to OUT/impedance.json and OUT/impedance_bands.csv.
 lfd::ImpedanceSchedule impedanceOnTwin(const ScanOptions& o, const sim::Anatomy& anatomy, const std::filesystem::path& out) {
   if (o.impedance == "constant") return lfd::ImpedanceSchedule::constant();
   if (o.impedance != "learned") return lfd::ImpedanceSchedule::load(o.impedance);
@@ -91,6 +90,7 @@ lfd::ImpedanceSchedule impedanceOnTwin(const ScanOptions& o, const sim::Anatomy&
   return learned.schedule;
 }
 
+/// --ultrasound: connected, with a first frame seen, or a clear error before anything moves.
 std::unique_ptr<stream::IgtlClient> connectUltrasound(const ScanOptions& o) {
   if (o.ultrasound.empty()) return nullptr;
   stream::IgtlClientConfig cfg;

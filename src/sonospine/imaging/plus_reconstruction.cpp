@@ -94,16 +94,19 @@ class Paster {
   }
 
  private:
-  bool inside(long i, int axis) const { return i >= 0 && i < g_.size[static_cast<std::size_t>(axis)]; }
   std::size_t index(long i, long j, long k) const {
     return static_cast<std::size_t>(i) +
            static_cast<std::size_t>(g_.size[0]) * (static_cast<std::size_t>(j) + static_cast<std::size_t>(g_.size[1]) * static_cast<std::size_t>(k));
   }
 
+  // Whether a voxel index (a whole number as a double) lies in the grid: checked
+  // before any cast, so a huge or non-finite coordinate is simply outside.
+  bool insideIndex(double v, int axis) const { return v >= 0.0 && v <= g_.size[static_cast<std::size_t>(axis)] - 1.0; }
+
   void nearest(const Eigen::Vector3d& p, std::uint8_t in) {
-    const long i = static_cast<long>(std::floor(p[0] + 0.5)), j = static_cast<long>(std::floor(p[1] + 0.5)),
-               k = static_cast<long>(std::floor(p[2] + 0.5));
-    if (!inside(i, 0) || !inside(j, 1) || !inside(k, 2)) return;
+    const Eigen::Vector3d r(std::floor(p[0] + 0.5), std::floor(p[1] + 0.5), std::floor(p[2] + 0.5));
+    if (!insideIndex(r[0], 0) || !insideIndex(r[1], 1) || !insideIndex(r[2], 2)) return;  // NaN is outside too
+    const long i = static_cast<long>(r[0]), j = static_cast<long>(r[1]), k = static_cast<long>(r[2]);
     const std::size_t n = index(i, j, k);
     std::uint8_t& out = out_[n];
     std::uint16_t& acc = acc_[n];
@@ -132,10 +135,11 @@ class Paster {
     double f[3];
     for (int a = 0; a < 3; ++a) {
       const double fl = std::floor(p[a]);
-      i0[a] = static_cast<long>(fl);
       f[a] = p[a] - fl;
-      i1[a] = i0[a] + (f[a] != 0.0 ? 1 : 0);
-      if (!std::isfinite(p[a]) || !inside(i0[a], a) || !inside(i1[a], a)) return;  // all 8 voxels inside, or none
+      const double up = fl + (f[a] != 0.0 ? 1.0 : 0.0);
+      if (!insideIndex(fl, a) || !insideIndex(up, a)) return;  // all 8 voxels inside, or none (NaN: none)
+      i0[a] = static_cast<long>(fl);
+      i1[a] = static_cast<long>(up);
     }
     for (int corner = 0; corner < 8; ++corner) {
       double w = 1.0;
@@ -212,7 +216,7 @@ class HoleFiller {
           sw += w;
           swv += w * value_[n];
         }
-    const double window_voxels = static_cast<double>(h.size) * h.size * h.size;
+    const double window_voxels = std::pow(2.0 * r + 1.0, 3);  // the window searched (an even Size is taken as Size - 1)
     if (count == 0 || !(count / window_voxels > h.minimum_known_ratio)) return -1;
     if (h.type == T::NearestNeighbor) return static_cast<int>(best_v);
     return sw > 0 ? static_cast<int>(std::min(255.0, roundHalfUp(swv / sw))) : -1;

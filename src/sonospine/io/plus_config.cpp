@@ -115,7 +115,9 @@ PlusHoleFillingElement readHoleFillingElement(const Where& w, const tinyxml2::XM
   if (e->Attribute("MinimumKnownVoxelsRatio")) h.minimum_known_ratio = numbers(w, e, "MinimumKnownVoxelsRatio", 1)[0];
   if (e->Attribute("StickLengthLimit")) h.stick_length_limit = wholeNumbers(w, e, "StickLengthLimit", 1, 1)[0];
   if (e->Attribute("NumberOfSticksToUse")) h.number_of_sticks_to_use = wholeNumbers(w, e, "NumberOfSticksToUse", 1, 1)[0];
-  if (h.size > 99 || h.stick_length_limit > 999) w.fail(e, "Size", "expected a kernel of at most 99 voxels");
+  // The cost is (kernel volume) per hole: capped so that a configuration cannot stall the reconstruction.
+  if (h.size > 25) w.fail(e, "Size", "expected a kernel of at most 25 voxels");
+  if (h.stick_length_limit > 100) w.fail(e, "StickLengthLimit", "expected at most 100 voxels");
   if (!(h.stdev > 0)) w.fail(e, "Stdev", "expected a positive number");
   if (h.minimum_known_ratio < 0 || h.minimum_known_ratio > 1) w.fail(e, "MinimumKnownVoxelsRatio", "expected a number in [0, 1]");
   return h;
@@ -191,11 +193,8 @@ PlusConfig parsePlusConfig(const std::string& xml, const std::filesystem::path& 
                                     printable(root ? root->Name() : "", 40) + ">");
   const Where w{source};
   PlusConfig cfg;
-  // CoordinateDefinitions may sit at the top level or inside the DataCollection element.
-  std::vector<const tinyxml2::XMLElement*> defs;
-  for (const tinyxml2::XMLElement* c = root->FirstChildElement("CoordinateDefinitions"); c; c = c->NextSiblingElement("CoordinateDefinitions"))
-    defs.push_back(c);
-  for (const tinyxml2::XMLElement* d : defs)
+  // CoordinateDefinitions elements of the root (PLUS puts them there).
+  for (const tinyxml2::XMLElement* d = root->FirstChildElement("CoordinateDefinitions"); d; d = d->NextSiblingElement("CoordinateDefinitions"))
     for (const tinyxml2::XMLElement* t = d->FirstChildElement("Transform"); t; t = t->NextSiblingElement("Transform")) {
       PlusTransform tr = readTransform(w, t);
       for (const PlusTransform& o : cfg.transforms)

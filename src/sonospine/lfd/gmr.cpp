@@ -57,12 +57,14 @@ Gmr::Gmr(const Gmm& gmm, std::vector<int> input, std::vector<int> output) : in_(
     c.gain = llt.solve(Soi.transpose()).transpose();
     c.cond_cov = Soo - c.gain * Soi.transpose();
     c.cond_cov = 0.5 * (c.cond_cov + c.cond_cov.transpose()).eval();
+    // The factor for conditionalLogDensities(); predict() does not need it, so a
+    // Schur complement that is not numerically positive definite only stops the former.
     const Eigen::LLT<Eigen::MatrixXd> llt_cond(c.cond_cov);
-    if (llt_cond.info() != Eigen::Success)
-      throw GmmError("GMR: conditional covariance of component " + std::to_string(k) + " is not positive definite");
-    c.L_cond_inv = Eigen::MatrixXd::Identity(O, O);
-    llt_cond.matrixL().solveInPlace(c.L_cond_inv);
-    c.log_norm_cond = -0.5 * O * kLog2Pi + c.L_cond_inv.diagonal().array().log().sum();
+    if (llt_cond.info() == Eigen::Success) {
+      c.L_cond_inv = Eigen::MatrixXd::Identity(O, O);
+      llt_cond.matrixL().solveInPlace(c.L_cond_inv);
+      c.log_norm_cond = -0.5 * O * kLog2Pi + c.L_cond_inv.diagonal().array().log().sum();
+    }
     c.log_weight = std::log(gmm.priors()[k]) - 0.5 * I * kLog2Pi - L.diagonal().array().log().sum();
     cond_cov_flat_.col(k) = Eigen::Map<const Eigen::VectorXd>(c.cond_cov.data(), O * O);
     comps_.push_back(std::move(c));
@@ -126,6 +128,8 @@ Eigen::VectorXd Gmr::conditionalLogDensities(const Eigen::MatrixXd& X, const Eig
   const Eigen::MatrixXd Xt = X.transpose(), Yt = Y.transpose();
   for (int k = 0; k < K; ++k) {
     const Component& c = comps_[k];
+    if (c.L_cond_inv.size() == 0)
+      throw GmmError("GMR: the conditional covariance of component " + std::to_string(k) + " is not positive definite");
     const Eigen::MatrixXd r = Yt - ((c.gain * (Xt.colwise() - c.mu_in)).colwise() + c.mu_out);  // O x Q
     logp.col(k).array() += c.log_norm_cond - 0.5 * (c.L_cond_inv * r).colwise().squaredNorm().transpose().array();
   }

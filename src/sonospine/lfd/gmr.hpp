@@ -45,6 +45,7 @@ class Gmr {
   /// log p(y_q | x_q) of the conditional mixture
   ///   p(y | x) = sum_k eta_k(x) N(y | mu_k|x, Sigma_k|x)
   /// for the rows of X (Q x inputs()) and Y (Q x outputs()), by log-sum-exp.
+  /// Throws GmmError when a component's Sigma_k|x is not numerically positive definite.
   Eigen::VectorXd conditionalLogDensities(const Eigen::MatrixXd& X, const Eigen::MatrixXd& Y) const;
 
  private:
@@ -55,8 +56,8 @@ class Gmr {
     Eigen::MatrixXd L_in_inv;  // I x I, inverse Cholesky factor of Sigma^II
     Eigen::MatrixXd gain;      // O x I, Sigma^OI (Sigma^II)^-1
     Eigen::MatrixXd cond_cov;  // O x O, Sigma_k|d
-    Eigen::MatrixXd L_cond_inv;  // O x O, inverse Cholesky factor of Sigma_k|d
-    double log_norm_cond;        // log of N(.|., Sigma_k|d)'s normalising constant
+    Eigen::MatrixXd L_cond_inv;  // O x O, inverse Cholesky factor of Sigma_k|d (empty: not positive definite)
+    double log_norm_cond = 0.0;  // log of N(.|., Sigma_k|d)'s normalising constant
   };
   Eigen::MatrixXd logResponsibilities(const Eigen::MatrixXd& X) const;  // Q x K, log eta_k(x_q)
   std::vector<int> in_, out_;

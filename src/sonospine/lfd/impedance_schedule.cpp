@@ -529,7 +529,8 @@ ImpedanceSchedule ImpedanceSchedule::fromJson(const json& j, const std::string& 
                        std::vector<std::string> groups) {
     auto key = [](const std::string& parent, const char* name) { return parent.empty() ? std::string(name) : parent + "." + name; };
     const json& kj = rd.member(top, at, "k", "the number of GMM components");
-    if (!kj.is_number_integer() || kj.get<long>() < 1) rd.fail(key(at, "k"), "a positive integer", kj);
+    if (!kj.is_number_integer() || kj.get<long long>() < 1 || kj.get<long long>() > 1000)
+      rd.fail(key(at, "k"), "a whole number of components from 1 to 1000", kj);
     const int K = kj.get<int>();
     ComponentChoice c;
     c.bic = perK(rd.member(top, at, "bic", "an object \"K\" -> BIC"), key(at, "bic"), "BIC");

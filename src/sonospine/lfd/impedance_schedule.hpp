@@ -136,7 +136,7 @@ struct ComponentChoice {
 /// dimensions of some output groups. `learn` fits one for position (p_u, p_u')
 /// and one for orientation (w_E, r); the paper's single joint model covers all four.
 struct GroupModel {
-  std::vector<std::string> groups;  ///< names from kOutputGroups, in that order
+  std::vector<std::string> groups;  ///< names from kOutputGroups, in any order (the dimensions follow kOutputGroups' order)
   Gmm gmm;                          ///< dimensions: d, then each group's columns (joint layout order)
   ComponentChoice choice;
 };

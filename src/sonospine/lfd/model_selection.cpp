@@ -60,7 +60,11 @@ HeldOutSelection selectKByHeldOutDemonstrations(const std::vector<Eigen::MatrixX
     for (size_t m = 0; m < M; ++m) {
       const Eigen::MatrixXd X = trainingSamples(per_demo, m);
       if (X.rows() < K) break;
-      s.push_back(heldOutScore(fitGmm(X, K, rng, options), per_demo[m], scored));
+      try {
+        s.push_back(heldOutScore(fitGmm(X, K, rng, options), per_demo[m], scored));
+      } catch (const GmmError&) {  // a degenerate fit predicts nothing: the worst score
+        s.push_back(-std::numeric_limits<double>::infinity());
+      }
     }
     if (s.size() < M) break;
     fold_scores[K] = std::move(s);
@@ -73,6 +77,7 @@ HeldOutSelection selectKByHeldOutDemonstrations(const std::vector<Eigen::MatrixX
     sel.score[K] = std::accumulate(s.begin(), s.end(), 0.0) / static_cast<double>(M);
     if (sel.score[K] > highest) highest = sel.score[K], sel.best_k = K;
   }
+  if (sel.best_k == 0) throw std::invalid_argument("held-out selection: no number of components gave a finite score");
   const std::vector<double>& top = fold_scores.at(sel.best_k);
   for (const auto& [K, s] : fold_scores) {
     const double mean_diff = sel.score[K] - highest;

@@ -10,11 +10,12 @@
 // operators disagree most about where the midline is.
 // The probe follows the twin's analytic skin (pose normal to the skin);
 // demonstrations are kinematic recordings, written in the demo_*.csv format,
-// in one frame for all of them: the probe frame on the skin at the start of
-// the sweep, on the midline (where the scans start). The operator's deviations
-// at the first sample are deviations, not the frame: a frame tilted by them
+// with one set of axes for all of them: the probe frame on the skin at the
+// start of the sweep, on the midline (where the scans start). The operator's
+// tilt at the first sample is a deviation, not the axes: axes tilted by it
 // would turn the back's sagittal curve into lateral spread that grows along
-// the sweep (3.5 degrees over 50 mm of height is 3 mm).
+// the sweep (3.5 degrees over 50 mm of height is 3 mm). Positions are relative
+// to each demonstration's own first sample, as the file format says.
 #include <cstdint>
 #include <vector>
 

@@ -86,6 +86,7 @@ Twin::Twin(const TwinConfig& config, std::shared_ptr<const TissueSurface> surfac
   data_ = mj_makeData(model_);
   const std::string file = config.scene.string();
   probe_site_ = robot_.probeSite();
+  if (probe_site_ < 0) throw robot::ModelError(file + ": the twin's scene needs frame E as a site named probe_face (it has a body)");
   probe_body_ = model_->site_bodyid[probe_site_];
   ft_site_ = requireId(model_, mjOBJ_SITE, "ft_frame", file);
   const int fs = requireId(model_, mjOBJ_SENSOR, "ft_force", file);
