@@ -179,4 +179,14 @@ TEST(PlusReconstruction, RefusesNoFramesAndOversizedGrids) {
   bad(0, 3) = std::nan("");
   const ReferencedImage nan[] = {{&im, bad}};
   EXPECT_THROW(reconstructAsPlus(nan, PlusStyleConfig{}), ReconstructionError);
+  // With the grid given (OutputOrigin, OutputExtent), a frame far outside it, even at 1e300 mm,
+  // pastes nothing (no cast of a huge coordinate) in either interpolation.
+  PlusStyleConfig given;
+  given.origin_mm = Eigen::Vector3d::Zero();
+  given.extent = std::array<int, 6>{0, 9, 0, 9, 0, 9};
+  const ReferencedImage huge[] = {{&im, planeAt(1e300)}, {&im, planeAt(0.0, 1e300)}};
+  for (PasteInterpolation interp : {PasteInterpolation::NearestNeighbor, PasteInterpolation::Linear}) {
+    given.interpolation = interp;
+    EXPECT_EQ(reconstructAsPlus(huge, given).voxels_filled, 1u);  // only pixel (0, 0) of the second frame, at the origin
+  }
 }
