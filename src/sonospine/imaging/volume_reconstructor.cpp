@@ -289,24 +289,42 @@ Volume VolumeReconstructor::finish() const {
 
 namespace {
 
-/// Along one axis, marks voxels that have a nonzero input within +-r (sliding count).
+/// out = 1 where `in` has a non-zero voxel within +-r along `axis` (a sliding
+/// window count). Along x each line is contiguous; along y and z the window
+/// runs over whole x rows at once, so every access is sequential.
 void dilateAxis(const std::vector<std::uint8_t>& in, std::vector<std::uint8_t>& out, const std::array<int, 3>& size,
                 int axis, int r) {
-  const std::size_t stride[3] = {1, static_cast<std::size_t>(size[0]),
-                                 static_cast<std::size_t>(size[0]) * static_cast<std::size_t>(size[1])};
+  const std::size_t nx = static_cast<std::size_t>(size[0]);
+  const std::size_t stride[3] = {1, nx, nx * static_cast<std::size_t>(size[1])};
   const int len = size[axis];
-  const int o1 = axis == 0 ? 1 : 0, o2 = axis == 2 ? 1 : 2;
-  for (int u = 0; u < size[o1]; ++u) {
-    for (int v = 0; v < size[o2]; ++v) {
-      const std::size_t base = stride[o1] * u + stride[o2] * v;
-      const std::size_t st = stride[axis];
+  if (axis == 0) {
+    for (std::size_t line = 0; line < in.size() / nx; ++line) {
+      const std::size_t base = line * nx;
       int count = 0;
-      for (int t = 0; t < std::min(r, len); ++t) count += in[base + st * t] != 0;
+      for (int t = 0; t < std::min(r, len); ++t) count += in[base + static_cast<std::size_t>(t)] != 0;
       for (int t = 0; t < len; ++t) {
-        if (t + r < len) count += in[base + st * (t + r)] != 0;
-        if (t - r - 1 >= 0) count -= in[base + st * (t - r - 1)] != 0;
-        out[base + st * t] = count > 0;
+        if (t + r < len) count += in[base + static_cast<std::size_t>(t + r)] != 0;
+        if (t - r - 1 >= 0) count -= in[base + static_cast<std::size_t>(t - r - 1)] != 0;
+        out[base + static_cast<std::size_t>(t)] = count > 0;
       }
+    }
+    return;
+  }
+  const int other = axis == 1 ? 2 : 1;
+  const std::size_t st = stride[axis];
+  std::vector<int> count(nx);
+  const auto add = [&](std::size_t row, int sign) {
+    for (std::size_t x = 0; x < nx; ++x) count[x] += sign * (in[row + x] != 0);
+  };
+  for (int v = 0; v < size[other]; ++v) {
+    const std::size_t base = stride[other] * static_cast<std::size_t>(v);
+    std::fill(count.begin(), count.end(), 0);
+    for (int t = 0; t < std::min(r, len); ++t) add(base + st * static_cast<std::size_t>(t), 1);
+    for (int t = 0; t < len; ++t) {
+      if (t + r < len) add(base + st * static_cast<std::size_t>(t + r), 1);
+      if (t - r - 1 >= 0) add(base + st * static_cast<std::size_t>(t - r - 1), -1);
+      std::uint8_t* o = &out[base + st * static_cast<std::size_t>(t)];
+      for (std::size_t x = 0; x < nx; ++x) o[x] = count[x] > 0;
     }
   }
 }
