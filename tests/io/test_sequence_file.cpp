@@ -12,6 +12,7 @@
 #include <Eigen/Geometry>
 
 #include "sonospine/io/metaio.hpp"
+#include "sonospine/imaging/volume_reconstructor.hpp"
 #include "sonospine/io/sequence_file.hpp"
 #include "test_util.hpp"
 
@@ -306,6 +307,42 @@ TEST(SequenceFile, ReadsARecordingWrittenByPlus) {
   // Frame 0's ProbeToTracker translation as the file writes it (mm): -190.886 -98.0911 -1949.07.
   EXPECT_NEAR(r.frames[0].probe_to_tracker(0, 3), -190.886, 1e-3);
   EXPECT_NEAR(r.frames[0].probe_to_tracker(2, 3), -1949.07, 1e-2);
+}
+
+TEST(SequenceFile, StreamsFramesAndReadsPosesWithoutPixels) {
+  // PLUS's compressed N-wire recording: frame by frame to a callback, and the
+  // fields alone, give what the whole read gives; a grid from poses alone is the grid.
+  const std::filesystem::path file = std::filesystem::path(SONOSPINE_SOURCE_DIR) / "tests/data/plus/NwirePhantomFreehand.igs.mha";
+  const SequenceReadResult all = readSequenceFile(file);
+  SequenceReadOptions stream;
+  std::size_t n = 0;
+  stream.on_frame = [&](const TrackedFrame& f) {
+    ASSERT_LT(n, all.frames.size());
+    EXPECT_EQ(f.image, all.frames[n].image);
+    EXPECT_EQ(f.probe_to_tracker, all.frames[n].probe_to_tracker);
+    EXPECT_EQ(f.timestamp_s, all.frames[n].timestamp_s);
+    ++n;
+  };
+  stream.max_pixel_bytes = 820 * 616;  // one frame: streaming holds no more
+  const SequenceReadResult streamed = readSequenceFile(file, stream);
+  EXPECT_EQ(n, all.frames.size());
+  EXPECT_TRUE(streamed.frames.empty());
+  SequenceReadOptions fields;
+  fields.read_pixels = false;
+  const SequenceReadResult poses = readSequenceFile(file, fields);
+  ASSERT_EQ(poses.frames.size(), all.frames.size());
+  for (std::size_t k = 0; k < poses.frames.size(); ++k) {
+    EXPECT_TRUE(poses.frames[k].image.pixels.empty());
+    EXPECT_EQ(poses.frames[k].image.width, 820);
+    EXPECT_EQ(poses.frames[k].probe_to_tracker, all.frames[k].probe_to_tracker);
+  }
+  sonospine::imaging::ReconstructionConfig c;
+  c.spacing_mm = 1.0;
+  const auto a = sonospine::imaging::volumeGeometryFromFrames(all.frames, c);
+  const auto b = sonospine::imaging::volumeGeometryFromFrames(poses.frames, c);
+  EXPECT_EQ(a.size, b.size);
+  EXPECT_EQ(a.origin_mm, b.origin_mm);
+  EXPECT_EQ(a.directions, b.directions);
 }
 
 TEST(SequenceFileCrashSafety, TruncationAtEveryByteKeepsTheCompleteFrames) {

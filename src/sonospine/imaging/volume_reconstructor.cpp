@@ -75,7 +75,7 @@ VolumeGeometry volumeGeometryFromFrames(std::span<const TrackedFrame> frames, co
   Eigen::Vector3d hi = -lo;
   std::size_t used = 0;
   for (const TrackedFrame& f : frames) {
-    if (!f.usable() || !allFinite(f.probe_to_tracker) || f.image.empty()) continue;
+    if (!f.usable() || !allFinite(f.probe_to_tracker) || f.image.width <= 0 || f.image.height <= 0) continue;
     int x0, y0, x1, y1;
     clipRect(config.clip, f.image.width, f.image.height, x0, y0, x1, y1);
     if (x1 <= x0 || y1 <= y0) continue;

@@ -78,7 +78,8 @@ struct VolumeGeometry {
 };
 
 /// The box that holds every usable frame's (clipped) image plane, with the
-/// axes chosen by `config.axes`. Throws ReconstructionError when no frame is
+/// axes chosen by `config.axes` (from each frame's pose, status and image size:
+/// the pixels may be absent). Throws ReconstructionError when no frame is
 /// usable or the box needs more than `config.max_memory_bytes`; the message
 /// gives the size asked for, the cap and how to change them.
 VolumeGeometry volumeGeometryFromFrames(std::span<const TrackedFrame> frames, const ReconstructionConfig& config);

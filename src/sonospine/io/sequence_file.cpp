@@ -483,11 +483,15 @@ bool payloadCanHold(const PayloadReader& payload, const SequenceLayout& lay, std
 }
 
 /// Step 4: one frame's pixels, read (kept frames) or skipped. False: the data ends first.
-bool readFramePixels(PayloadReader& payload, const SequenceLayout& lay, std::size_t index, bool keep,
+bool readFramePixels(PayloadReader& payload, const SequenceLayout& lay, std::size_t index, bool keep, bool read_pixels,
                      imaging::TrackedFrame& f) {
   const std::uint64_t frame_bytes = lay.frameBytes();
   if (!payloadCanHold(payload, lay, index * frame_bytes, frame_bytes)) return false;
-  if (!keep) return payload.skip(static_cast<std::size_t>(frame_bytes)) == frame_bytes;
+  if (!keep || !read_pixels) {
+    f.image.width = lay.width;  // the geometry without the pixels
+    f.image.height = lay.height;
+    return payload.skip(static_cast<std::size_t>(frame_bytes)) == frame_bytes;
+  }
   f.image = imaging::Image8(lay.width, lay.height);
   return payload.read(f.image.pixels.data(), static_cast<std::size_t>(frame_bytes)) == frame_bytes;
 }
@@ -544,13 +548,13 @@ SequenceReadResult readSequenceFile(const std::filesystem::path& path, const Seq
     FrameParse fp = parseFrameFields(path, frameLabel(k), it == frames.end() ? kNone : it->second, tname);
     imaging::TrackedFrame& f = fp.frame;
     const bool keep = !fp.error && (options.keep_unusable_frames || f.usable());
-    if (keep && static_cast<double>(res.frames.size() + 1) * static_cast<double>(lay.frameBytes()) >
+    if (keep && options.read_pixels && static_cast<double>(res.frames.size() + 1) * static_cast<double>(lay.frameBytes()) >
                     static_cast<double>(options.max_pixel_bytes))
       throw FileError(path, "DimSize",
                       "frame " + std::to_string(k) + " takes the pixel data read past the cap of " +
                           std::to_string(options.max_pixel_bytes) +
                           " bytes (more than the cap; SequenceReadOptions::max_pixel_bytes)");
-    if (!readFramePixels(payload, lay, k, keep, f)) {
+    if (!readFramePixels(payload, lay, k, keep, options.read_pixels, f)) {
       res.truncated = true;
       break;
     }
@@ -559,7 +563,11 @@ SequenceReadResult readSequenceFile(const std::filesystem::path& path, const Seq
     missing_timestamp = missing_timestamp || fp.no_timestamp;
     countUnusable(f, res);
     if (!keep) continue;
-    flipToMF(f.image, lay.flip_x, lay.flip_y);
+    if (!f.image.pixels.empty()) flipToMF(f.image, lay.flip_x, lay.flip_y);
+    if (options.on_frame) {
+      options.on_frame(f);
+      continue;
+    }
     res.frames.push_back(std::move(f));
   }
   if (!res.truncated && lay.compressed) {

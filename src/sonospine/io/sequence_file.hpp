@@ -14,6 +14,7 @@
 // file is rewritten with twice the capacity into `<path>.tmp` and renamed over.
 #include <cstdint>
 #include <filesystem>
+#include <functional>
 #include <map>
 #include <optional>
 #include <string>
@@ -95,6 +96,12 @@ struct SequenceReadOptions {
   /// and reading stops with an error when the next frame would pass it. 2 GiB,
   /// about 7000 frames of 640 x 480 (docs/safety.md, "Hostile inputs").
   std::uint64_t max_pixel_bytes = std::uint64_t{2} << 30;
+  /// false: the frames' fields only (poses, statuses, timestamps), each image with
+  /// its width and height but no pixels (the pixel data is skipped, not read).
+  bool read_pixels = true;
+  /// When set, each kept frame goes to it as soon as it is read, and `frames` stays
+  /// empty: the pixel data is never all in memory (max_pixel_bytes then caps one frame).
+  std::function<void(const imaging::TrackedFrame&)> on_frame;
 };
 
 struct SequenceReadResult {

@@ -12,6 +12,22 @@ namespace sonospine::scan {
 namespace {
 using Clock = std::chrono::steady_clock;
 double secondsSince(Clock::time_point t0) { return std::chrono::duration<double>(Clock::now() - t0).count(); }
+// The volume of a recording in two passes over its file, so that its frames are
+// never all in memory (490 MB for the default scan): their poses for the grid,
+// then the pixels frame by frame (the same volume as reconstructVolume of all frames).
+imaging::Volume reconstructStreaming(const std::filesystem::path& sequence, const imaging::ReconstructionConfig& config) {
+  io::SequenceReadOptions poses;
+  poses.read_pixels = false;
+  const io::SequenceReadResult placed = io::readSequenceFile(sequence, poses);
+  imaging::VolumeReconstructor rec(config, imaging::volumeGeometryFromFrames(placed.frames, config));
+  io::SequenceReadOptions pixels;
+  pixels.on_frame = [&](const imaging::TrackedFrame& f) {
+    if (f.usable() && f.probe_to_tracker.allFinite() && !f.image.empty()) rec.addFrame(f.image, f.probe_to_tracker);
+  };
+  io::readSequenceFile(sequence, pixels);
+  return rec.finish();
+}
+
 }  // namespace
 
 ScanImaging::ScanImaging(const sim::Anatomy& anatomy, const std::filesystem::path& out_dir, const ScanImagingConfig& cfg)
@@ -202,10 +218,8 @@ ImagingOutputs ScanImaging::reconstructAndMeasure() {
     return out;
   }
   const auto t0 = Clock::now();
-  const io::SequenceReadResult seq = io::readSequenceFile(out.sequence);
-  const imaging::ReconstructionResult rec = imaging::reconstructVolume(seq.frames, imaging::ReconstructionConfig{});
   out.volume = out_ / "volume.nrrd";
-  io::writeVolume(out.volume, rec.volume);
+  io::writeVolume(out.volume, reconstructStreaming(out.sequence, imaging::ReconstructionConfig{}));
   // What is measured is the volume as saved (read back: its text header rounds the
   // spacing in the last bit), so `sonospine measure volume.nrrd --height H` gives the same numbers.
   const imaging::Volume saved = io::readVolume(out.volume);
