@@ -112,36 +112,41 @@ TEST(PlusConfig, ReadsEveryReconstructionSetting) {
 }
 
 TEST(PlusConfig, BadConfigurationsNameTheFileTheLineAndTheAttribute) {
-  const std::string head = "<PlusConfiguration>\n<CoordinateDefinitions>\n";
-  auto with = [&](const std::string& body) { return head + body + "\n</CoordinateDefinitions>\n</PlusConfiguration>"; };
-  std::string e = errorOf(with(R"(<Transform From="Image" To="Probe" Matrix="1 0 0 0 0 1 0 0 0 0 1 0"/>)"));
-  EXPECT_NE(e.find("c.xml: line 3: <Transform> Matrix: expected 16 numbers, got 12"), std::string::npos) << e;
-  e = errorOf(with(R"(<Transform From="Image" To="Probe" Matrix="1 0 0 0 0 1 0 0 0 0 1 0 0 0 0 x"/>)"));
-  EXPECT_NE(e.find("got 'x'"), std::string::npos) << e;
-  e = errorOf(with(R"(<Transform To="Probe" Matrix="1 0 0 0 0 1 0 0 0 0 1 0 0 0 0 1"/>)"));
-  EXPECT_NE(e.find("<Transform> From: expected the name of a coordinate frame (missing)"), std::string::npos) << e;
-  e = errorOf(with(R"(<Transform From="A" To="B" Matrix="0 0 0 0 0 1 0 0 0 0 1 0 0 0 0 1"/>)"));
-  EXPECT_NE(e.find("singular"), std::string::npos) << e;
-  e = errorOf(with("<Transform From=\"A\" To=\"B\" Matrix=\"1 0 0 0 0 1 0 0 0 0 1 0 0 0 0 1\"/>\n"
-                   "<Transform From=\"B\" To=\"A\" Matrix=\"1 0 0 0 0 1 0 0 0 0 1 0 0 0 0 1\"/>"));
-  EXPECT_NE(e.find("line 4: <Transform>: defines B -> A again (first on line 3)"), std::string::npos) << e;
-  e = errorOf("<PlusConfiguration><VolumeReconstruction OutputSpacing=\"1 1 1\" Interpolation=\"CUBIC\"/></PlusConfiguration>");
-  EXPECT_NE(e.find("Interpolation: expected one of NEAREST_NEIGHBOR, LINEAR, got 'CUBIC'"), std::string::npos) << e;
-  e = errorOf("<PlusConfiguration><VolumeReconstruction OutputSpacing=\"0.5 0 0.5\"/></PlusConfiguration>");
-  EXPECT_NE(e.find("OutputSpacing: expected three positive numbers"), std::string::npos) << e;
-  e = errorOf("<PlusConfiguration><VolumeReconstruction/></PlusConfiguration>");
-  EXPECT_NE(e.find("OutputSpacing: expected three positive numbers (mm) (missing"), std::string::npos) << e;
-  e = errorOf("<PlusConfiguration><VolumeReconstruction OutputSpacing=\"1 1 1\" FillHoles=\"On\"/></PlusConfiguration>");
-  EXPECT_NE(e.find("FillHoles: is On but no"), std::string::npos) << e;
-  e = errorOf("<PlusConfiguration><VolumeReconstruction OutputSpacing=\"1 1 1\" OutputExtent=\"0 9 5 1 0 1\"/></PlusConfiguration>");
-  EXPECT_NE(e.find("OutputExtent"), std::string::npos) << e;
-  e = errorOf("<PlusConfiguration><VolumeReconstruction OutputSpacing=\"1 1 1\" CompoundingMode=\"IMPORTANCE_MASK\"/></PlusConfiguration>");
-  EXPECT_NE(e.find("not supported"), std::string::npos) << e;
-  e = errorOf("<Plus><VolumeReconstruction/></Plus>");
-  EXPECT_NE(e.find("expected a PLUS configuration (root element <PlusConfiguration>), got <Plus>"), std::string::npos) << e;
-  e = errorOf("<PlusConfiguration>\n<VolumeReconstruction>\n</PlusConfiguration>");
-  EXPECT_NE(e.find("c.xml: line 2: not well-formed XML"), std::string::npos) << e;  // the unclosed element
-  e = errorOf(std::string("<PlusConfiguration><Transform From=\"\x1b[31m\"/></PlusConfiguration>"));
+  auto transforms = [](const std::string& body) {
+    return "<PlusConfiguration>\n<CoordinateDefinitions>\n" + body + "\n</CoordinateDefinitions>\n</PlusConfiguration>";
+  };
+  auto reconstruction = [](const std::string& attributes) {
+    return "<PlusConfiguration><VolumeReconstruction " + attributes + "/></PlusConfiguration>";
+  };
+  const std::string identity = "1 0 0 0 0 1 0 0 0 0 1 0 0 0 0 1";
+  const std::pair<std::string, std::string> cases[] = {
+      {transforms(R"(<Transform From="Image" To="Probe" Matrix="1 0 0 0 0 1 0 0 0 0 1 0"/>)"),
+       "c.xml: line 3: <Transform> Matrix: expected 16 numbers, got 12"},
+      {transforms(R"(<Transform From="Image" To="Probe" Matrix="1 0 0 0 0 1 0 0 0 0 1 0 0 0 0 x"/>)"), "got 'x'"},
+      {transforms("<Transform To=\"Probe\" Matrix=\"" + identity + "\"/>"),
+       "<Transform> From: expected the name of a coordinate frame (missing)"},
+      {transforms(R"(<Transform From="A" To="B" Matrix="0 0 0 0 0 1 0 0 0 0 1 0 0 0 0 1"/>)"), "singular"},
+      {transforms("<Transform From=\"A\" To=\"B\" Matrix=\"" + identity + "\"/>\n<Transform From=\"B\" To=\"A\" Matrix=\"" +
+                  identity + "\"/>"),
+       "line 4: <Transform>: defines B -> A again (first on line 3)"},
+      {reconstruction(R"(OutputSpacing="1 1 1" Interpolation="CUBIC")"),
+       "Interpolation: expected one of NEAREST_NEIGHBOR, LINEAR, got 'CUBIC'"},
+      {reconstruction(R"(OutputSpacing="0.5 0 0.5")"), "OutputSpacing: expected three positive numbers"},
+      {reconstruction(""), "OutputSpacing: expected three positive numbers (mm) (missing"},
+      {reconstruction(R"(OutputSpacing="1 1 1" FillHoles="On")"), "FillHoles: is On but no"},
+      {reconstruction(R"(OutputSpacing="1 1 1" OutputExtent="0 9 5 1 0 1")"), "OutputExtent"},
+      {reconstruction(R"(OutputSpacing="1 1 1" CompoundingMode="IMPORTANCE_MASK")"), "not supported"},
+      {"<PlusConfiguration><VolumeReconstruction OutputSpacing=\"1 1 1\" FillHoles=\"On\"><HoleFilling>"
+       "<HoleFillingElement Type=\"GAUSSIAN\" Size=\"51\"/></HoleFilling></VolumeReconstruction></PlusConfiguration>",
+       "Size: expected a kernel of at most 25 voxels"},
+      {"<Plus><VolumeReconstruction/></Plus>", "expected a PLUS configuration (root element <PlusConfiguration>), got <Plus>"},
+      {"<PlusConfiguration>\n<VolumeReconstruction>\n</PlusConfiguration>", "c.xml: line 2: not well-formed XML"},  // the unclosed element
+  };
+  for (const auto& [xml, expected] : cases) {
+    const std::string e = errorOf(xml);
+    EXPECT_NE(e.find(expected), std::string::npos) << e << "\n" << xml;
+  }
+  const std::string e = errorOf(std::string("<PlusConfiguration><Transform From=\"\x1b[31m\"/></PlusConfiguration>"));
   EXPECT_EQ(e.find('\x1b'), std::string::npos) << e;  // nothing from the file reaches the terminal raw
   EXPECT_THROW(io::readPlusConfig(kData / "missing.xml"), io::FileError);
   EXPECT_THROW(io::readPlusConfig("/dev/zero"), io::FileError);
