@@ -3,6 +3,7 @@
 // metafile and volume readers/writers: number formatting that round-trips,
 // zlib (de)compression, streamed pixel payloads, atomic file replacement.
 #include <cstdint>
+#include <cstdio>
 #include <filesystem>
 #include <functional>
 #include <fstream>
@@ -12,6 +13,8 @@
 #include <string_view>
 #include <utility>
 #include <vector>
+
+#include <Eigen/Core>
 
 #include "sonospine/io/file_error.hpp"
 
@@ -51,6 +54,16 @@ std::string_view trim(std::string_view s);
 /// token is not a number or the count differs from `expected` (if >= 0).
 std::vector<double> parseNumbers(const std::filesystem::path& file, const std::string& field, std::string_view value,
                                  int expected = -1);
+/// A sequence file's per-frame field prefix: "Seq_Frame0042".
+inline std::string frameLabel(std::size_t index) {
+  char buf[32];
+  std::snprintf(buf, sizeof buf, "Seq_Frame%04zu", index);
+  return buf;
+}
+/// 16 numbers (as parseNumbers(..., 16) returns them), row-major, as a 4 x 4 matrix.
+inline Eigen::Matrix4d matrixFromRowMajor(const std::vector<double>& v16) {
+  return Eigen::Map<const Eigen::Matrix<double, 4, 4, Eigen::RowMajor>>(v16.data());
+}
 /// Same for non-negative integers.
 std::vector<std::uint64_t> parseCounts(const std::filesystem::path& file, const std::string& field,
                                        std::string_view value, int expected = -1);

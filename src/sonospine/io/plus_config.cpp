@@ -13,18 +13,13 @@
 
 #include "sonospine/imaging/transform_repository.hpp"
 #include "sonospine/io/input_file.hpp"
+#include "sonospine/io/metaio.hpp"
 
 namespace sonospine::io {
 
 namespace {
 
 constexpr std::uint64_t kMaxConfigBytes = std::uint64_t{16} << 20;
-
-std::string frameLabel(std::size_t index) {
-  char buf[32];
-  std::snprintf(buf, sizeof buf, "Seq_Frame%04zu", index);
-  return buf;
-}
 
 // Errors name the line, the element and the attribute.
 struct Where {
@@ -94,9 +89,7 @@ PlusTransform readTransform(const Where& w, const tinyxml2::XMLElement* e) {
   if (t.to.empty()) w.fail(e, "To", "expected the name of a coordinate frame (missing)");
   if (t.from == t.to) w.fail(e, "To", "expected a frame other than From ('" + printable(t.from, 40) + "')");
   if (!e->Attribute("Matrix")) w.fail(e, "Matrix", "expected 16 numbers, row-major (missing)");
-  const std::vector<double> m = numbers(w, e, "Matrix", 16);
-  for (int r = 0; r < 4; ++r)
-    for (int c = 0; c < 4; ++c) t.matrix(r, c) = m[static_cast<std::size_t>(4 * r + c)];
+  t.matrix = matrixFromRowMajor(numbers(w, e, "Matrix", 16));
   if (t.matrix.row(3) != Eigen::RowVector4d(0, 0, 0, 1))
     w.fail(e, "Matrix", "expected a last row 0 0 0 1 (an affine transform)");
   if (!(std::abs(t.matrix.topLeftCorner<3, 3>().determinant()) > 1e-12))

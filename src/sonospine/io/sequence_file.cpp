@@ -25,12 +25,6 @@ constexpr std::string_view kPadKey = "SonospinePadding =";
 constexpr std::string_view kDataLine = "ElementDataFile = LOCAL\n";
 constexpr std::size_t kPage = 4096;
 
-std::string frameLabel(std::size_t index) {
-  char buf[32];
-  std::snprintf(buf, sizeof buf, "Seq_Frame%04zu", index);
-  return buf;
-}
-
 std::string paddingLine(std::size_t bytes) {
   // bytes >= kPadKey.size() + 1
   std::string s(kPadKey);
@@ -418,10 +412,7 @@ std::map<std::size_t, FieldMap> splitFields(const std::filesystem::path& path, c
     res.warnings.push_back(std::to_string(beyond) + " frame fields belong to frames past DimSize (" +
                            std::to_string(res.frames_declared) + " frames) and were ignored");
   if (const std::string* c = h.find("ImageToProbeTransform")) {
-    const std::vector<double> v = parseNumbers(path, "ImageToProbeTransform", *c, 16);
-    Eigen::Matrix4d m;
-    for (int r = 0; r < 4; ++r)
-      for (int k = 0; k < 4; ++k) m(r, k) = v[static_cast<std::size_t>(4 * r + k)];
+    const Eigen::Matrix4d m = matrixFromRowMajor(parseNumbers(path, "ImageToProbeTransform", *c, 16));
     if (!m.allFinite()) throw FileError(path, "ImageToProbeTransform", "expected 16 finite numbers, got '" + *c + "'");
     res.image_to_probe = m;
   }
@@ -441,9 +432,7 @@ void parseFrameTransform(const std::filesystem::path& path, const std::string& l
                          const std::string* value, const std::string* status, imaging::TrackedFrame& f) {
   if (status) f.transform_ok = *status == "OK";
   if (value) {
-    const std::vector<double> v = parseNumbers(path, label + "_" + tname, *value, 16);
-    for (int r = 0; r < 4; ++r)
-      for (int c = 0; c < 4; ++c) f.probe_to_tracker(r, c) = v[static_cast<std::size_t>(4 * r + c)];
+    f.probe_to_tracker = matrixFromRowMajor(parseNumbers(path, label + "_" + tname, *value, 16));
   } else if (f.transform_ok) {
     throw FileError(path, label + "_" + tname, "missing (expected 16 numbers, row-major, mm; is the transform named differently?)");
   }
@@ -603,9 +592,7 @@ std::vector<RecordedTransform> recordedTransforms(const imaging::TrackedFrame& f
     RecordedTransform t{ft->first, ft->second, Eigen::Matrix4d::Identity(), true};
     const auto status = frame.fields.find(key + "Status");
     t.valid = status == frame.fields.end() || status->second == "OK";
-    const std::vector<double> v = parseNumbers(file, frameLabel(frame_index) + "_" + key, value, 16);
-    for (int r = 0; r < 4; ++r)
-      for (int c = 0; c < 4; ++c) t.matrix(r, c) = v[static_cast<std::size_t>(4 * r + c)];
+    t.matrix = matrixFromRowMajor(parseNumbers(file, frameLabel(frame_index) + "_" + key, value, 16));
     out.push_back(std::move(t));
   }
   return out;
