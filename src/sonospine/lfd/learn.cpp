@@ -9,12 +9,13 @@ namespace sonospine::lfd {
 
 namespace {
 
-// Fits one model over the joint-layout columns of `groups`; K given, by BIC, or
-// by held-out demonstrations scored on each of `groups`.
-GroupModel fitGroupModel(const std::vector<Demonstration>& demos, const std::vector<std::string>& groups,
-                         const LearnOptions& opt, double n_eff, std::mt19937_64& rng, ModelFit& fit) {
+// Fits one model over the joint-layout columns of `groups` of the joint samples
+// `all` (jointSamples(demos)); K given, by BIC, or by held-out demonstrations
+// scored on each of `groups`.
+GroupModel fitGroupModel(const std::vector<Demonstration>& demos, const Eigen::MatrixXd& all,
+                         const std::vector<std::string>& groups, const LearnOptions& opt, double n_eff,
+                         std::mt19937_64& rng, ModelFit& fit) {
   const std::vector<int> cols = jointColumns(groups);
-  const Eigen::MatrixXd all = jointSamples(demos);
   const Eigen::MatrixXd X = all(Eigen::all, cols);
   const int k_min = opt.k > 0 ? opt.k : 1;
   const int k_max = opt.k > 0 ? opt.k : opt.k_max;
@@ -23,8 +24,12 @@ GroupModel fitGroupModel(const std::vector<Demonstration>& demos, const std::vec
   ComponentChoice choice{opt.k > 0 ? "given" : "bic", sel.bic, n_eff, {}};
   int chosen = sel.best_k;
   if (opt.k == 0 && opt.criterion == ComponentCriterion::HeldOut && demos.size() >= 2) {
-    std::vector<Eigen::MatrixXd> per_demo;
-    for (const Demonstration& d : demos) per_demo.push_back(jointSamples({d})(Eigen::all, cols));
+    std::vector<Eigen::MatrixXd> per_demo;  // the rows of each demonstration (jointSamples stacks them in order)
+    Eigen::Index row = 0;
+    for (const Demonstration& d : demos) {
+      per_demo.push_back(X.middleRows(row, d.samples()));
+      row += d.samples();
+    }
     std::vector<ScoredColumns> scored;
     int at = 1;
     for (const OutputGroup& g : kOutputGroups) {
@@ -50,7 +55,8 @@ GroupModel fitGroupModel(const std::vector<Demonstration>& demos, const std::vec
 LearnResult learnImpedance(const std::vector<Demonstration>& demos, const LearnOptions& opt, std::mt19937_64& rng) {
   if (demos.empty()) throw std::invalid_argument("learn: no demonstration");
   if (opt.k < 0 || opt.k_max < 1) throw std::invalid_argument("learn: k must be >= 0 (0 = chosen) and k_max >= 1");
-  if (!jointSamples(demos).allFinite()) throw std::invalid_argument("learn: demonstrations hold non-finite values");
+  const Eigen::MatrixXd all = jointSamples(demos);
+  if (!all.allFinite()) throw std::invalid_argument("learn: demonstrations hold non-finite values");
 
   LearnResult res{ImpedanceSchedule::constant(), effectiveSampleCount(demos), 0.0, {}};
   res.bic_samples = opt.bic_samples ? *opt.bic_samples : res.effective.total;
@@ -62,7 +68,7 @@ LearnResult learnImpedance(const std::vector<Demonstration>& demos, const LearnO
   std::vector<GroupModel> models;
   for (const auto& groups : layout) {
     res.fits.emplace_back();
-    models.push_back(fitGroupModel(demos, groups, opt, res.bic_samples, rng, res.fits.back()));
+    models.push_back(fitGroupModel(demos, all, groups, opt, res.bic_samples, rng, res.fits.back()));
   }
   res.schedule = ImpedanceSchedule::fromModels(std::move(models), opt.schedule);
   return res;
