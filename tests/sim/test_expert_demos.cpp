@@ -95,3 +95,20 @@ TEST(ExpertDemos, LateralSpreadIsLargerOverTheLumbarSpineAndLargestAtTheJunction
   };
   EXPECT_GT(spreadAt(0.5 * (tipY("T12") + tipY("L1"))), 1.5 * spreadAt(0.5 * (tipY("T6") + tipY("T7"))));
 }
+
+TEST(ExpertDemos, AllDemonstrationsShareTheStartsSkinFrame) {
+  // Without lateral and pace variability the probe follows the same line every
+  // time: the positions agree across demonstrations although each tilts the
+  // probe differently from its first sample on. (In each one's own tilted first
+  // frame the back's sagittal curve turned into millimetres of lateral spread.)
+  const sim::Anatomy a(sim::builtinSubject("subject-1"));
+  sim::ExpertDemoConfig cfg;
+  cfg.lateral_std_mm = 0.0;
+  cfg.pace_std = 0.0;
+  const auto demos = sim::expertDemonstrations(a, 20, 11, cfg);
+  double spread = 0.0;
+  for (int i = 0; i < 200; ++i) spread = std::max(spread, lateralSpread(demos, i));
+  EXPECT_LT(spread, 1e-6);
+  // ... while their orientations do differ, from the first sample on.
+  EXPECT_GT((demos[0].r_rad.row(0) - demos[1].r_rad.row(0)).norm(), 1e-3);
+}
